@@ -1,0 +1,1 @@
+"""Simulated gimbal vehicle and MAVLink link emulator."""
