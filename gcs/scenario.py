@@ -79,8 +79,9 @@ class DesignSet:
     #: Amplitude bounds (rad) within which the sectors of g and f are taken; None = global.
     input_bound: float | None
     output_bound_rad: float | None
-    #: Arrival probability the estimator is designed for (default: the S/C arrival).
-    estimator_arrival: float | None = None
+    #: Samples the estimator waits before fusing a measurement (None: the design's default,
+    #: the S/C delay bound, plus 2 with a single sensor so that late echoes are in).
+    estimator_lag_samples: int | None = None
 
 
 @dataclass(frozen=True)
@@ -387,7 +388,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     d = r.table(data, "design", "", required=False)
     pre = "design."
     r.keys(d, {"theta_min", "theta_max", "omega_min", "omega_max", "input_bound",
-               "output_bound_rad", "estimator_arrival"}, pre)
+               "output_bound_rad", "estimator_lag_samples"}, pre)
     theta_min = r.vector(d, "theta_min", pre, n_in, lo=0.0, hi=1.0) if "theta_min" in d \
         else tuple([1.0] * n_in)
     theta_max = r.vector(d, "theta_max", pre, n_in, lo=0.0, hi=1.0) if "theta_max" in d \
@@ -405,8 +406,8 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         if "input_bound" in d else None,
         output_bound_rad=r.number(d, "output_bound_rad", pre, lo=0.0, lo_open=True)
         if "output_bound_rad" in d else None,
-        estimator_arrival=r.number(d, "estimator_arrival", pre, lo=0.0, hi=1.0, lo_open=True)
-        if "estimator_arrival" in d else None,
+        estimator_lag_samples=int(r.number(d, "estimator_lag_samples", pre, lo=0.0, hi=50.0))
+        if "estimator_lag_samples" in d else None,
     )
 
     v = r.table(data, "vehicle", "", required=False)

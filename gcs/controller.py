@@ -1,0 +1,210 @@
+"""The ground station's remote controller: fixed-lag estimator and commands by age.
+
+Each tick ``k`` (sans-IO: the caller passes the vehicle sample index):
+
+1. The estimator advances its filtered estimate to stamp ``k - D`` (D = the S/C delay
+   bound): it predicts with the command the actuator really applied at ``k - D - 1``
+   (known from the echoes) and fuses ``y(k - D)`` if that packet arrived. Any packet with
+   delay <= D has arrived by then, so only drops matter and the estimator's randomness is
+   exactly Bernoulli.
+2. It predicts forward to ``k + 1`` assuming that each command packet ``t`` is applied at
+   age 0 (row 0 of the packet stamped ``t``); the integral of the tracking error advances.
+3. For the packet stamped ``k + 1`` it computes one row per age ``a``: the command to apply
+   if the packet is used at sample ``k + 1 + a``, with the gain ``K_a`` designed for that age
+   mode, acting on the state predicted for that sample under the packet's own plan.
+
+The closed loop of exactly this law is what :mod:`gcs.closedloop` builds for the exact
+mean-square test; ``tests/gcs/test_closedloop.py`` checks the two agree sample by sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.gains import GainSchedule
+from gcs.plant import CAMERA_STATE_INDEX
+
+Vector = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CommandSet:
+    """One command packet: stamp (first sample it is meant for) and a row per age."""
+
+    stamp: int
+    u_by_age: NDArray[np.float64]
+    gain_modes: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """What the controller believes, for logs and screens."""
+
+    sample: int
+    estimate: Vector
+    filtered_stamp: int | None
+    fused_stamp: int | None
+    sc_age: int | None
+    integral: float
+    reference_rad: float
+    echo_known_through: int | None
+
+
+def steady_state(ad: NDArray[np.float64], bd: NDArray[np.float64], reference_rad: float
+                 ) -> tuple[Vector, Vector]:
+    """Equilibrium ``(x_ss, u_ss)`` with the camera angle at the reference, least input norm.
+
+    Solves ``[Ad - I, Bd; e3^T, 0] [x; u] = [0; r]`` in the least-squares/least-norm sense.
+    """
+    n, m = bd.shape
+    top = np.hstack([ad - np.eye(n), bd])
+    row = np.zeros((1, n + m))
+    row[0, CAMERA_STATE_INDEX] = 1.0
+    lhs = np.vstack([top, row])
+    rhs = np.zeros(n + 1)
+    rhs[-1] = reference_rad
+    sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    return sol[:n], sol[n:]
+
+
+class RemoteController:
+    """Fault-tolerant remote controller for one vehicle (see the module docstring)."""
+
+    def __init__(self, schedule: GainSchedule, history: int = 32) -> None:
+        self.schedule = schedule
+        self.a = schedule.a
+        self.b = schedule.b
+        self.c = schedule.c
+        self.l = schedule.l
+        self.k = schedule.gain_matrices()
+        self.n_ages = schedule.n_ages
+        self.lag = schedule.sc_lag_samples
+        self.dt_s = schedule.dt_s
+        self.n_x, self.n_u = self.b.shape
+        self.history = max(history, self.lag + self.n_ages + 4)
+        self._meas: dict[int, Vector] = {}
+        self._applied_age: dict[int, int | None] = {}
+        self._applied_u: dict[int, Vector] = {}
+        self._held: set[int] = set()
+        self._plans: dict[int, NDArray[np.float64]] = {}
+        self._xf = np.zeros(self.n_x)
+        self._xf_stamp: int | None = None
+        self._q = 0.0
+        self._fused_stamp: int | None = None
+        self._newest_meas: int | None = None
+        self._sample = -1
+        self._estimate = np.zeros(self.n_x)
+        self._reference = 0.0
+        self._ss_cache: dict[float, tuple[Vector, Vector]] = {}
+
+    # -- inputs -------------------------------------------------------------------------
+    def on_measurement(self, stamp_sample: int, y: Vector) -> None:
+        """A sensor packet for sample ``stamp_sample`` (any order, duplicates ignored)."""
+        if self._xf_stamp is not None and stamp_sample <= self._xf_stamp:
+            return  # older than the filter's horizon: nothing left to correct
+        self._meas.setdefault(stamp_sample, np.asarray(y, dtype=float))
+        if self._newest_meas is None or stamp_sample > self._newest_meas:
+            self._newest_meas = stamp_sample
+
+    def on_echo(self, sample: int, age: int | None, u: Vector | None) -> None:
+        """The actuator applied ``u`` at ``sample`` from a packet of age ``age``.
+
+        ``u`` None means only the age is known (the echo's record of earlier samples) and
+        the command is read from the plan; ``age`` and ``u`` both None mean it held.
+        """
+        if age is None and u is None:
+            self._held.add(sample)
+        else:
+            self._applied_age.setdefault(sample, age)
+        if u is not None:
+            self._applied_u[sample] = np.asarray(u, dtype=float)
+
+    # -- the law ------------------------------------------------------------------------
+    def _assumed(self, t: int) -> Vector:
+        plan = self._plans.get(t)
+        return plan[0] if plan is not None else np.zeros(self.n_u)
+
+    def _applied(self, t: int, depth: int = 0) -> Vector:
+        u = self._applied_u.get(t)
+        if u is not None:
+            return u
+        if t in self._held and depth < self.history:
+            return self._applied(t - 1, depth + 1)
+        age = self._applied_age.get(t)
+        if age is not None:
+            plan = self._plans.get(t - age)
+            if plan is not None and age < len(plan):
+                return plan[age]
+        return self._assumed(t)
+
+    def _steady(self, reference_rad: float) -> tuple[Vector, Vector]:
+        cached = self._ss_cache.get(reference_rad)
+        if cached is None:
+            cached = steady_state(self.a, self.b, reference_rad)
+            if len(self._ss_cache) > 64:
+                self._ss_cache.clear()
+            self._ss_cache[reference_rad] = cached
+        return cached
+
+    def step(self, sample: int, reference_rad: float,
+             future_reference: list[float] | None = None) -> CommandSet:
+        """Compute the packet stamped ``sample + 1``; call once per sample, in order."""
+        tau = sample - self.lag
+        if self._xf_stamp is None:
+            self._xf_stamp = tau - 1
+        while self._xf_stamp < tau:
+            t = self._xf_stamp + 1
+            xp = self.a @ self._xf + self.b @ self._applied(t - 1)
+            y = self._meas.pop(t, None)
+            if y is not None:
+                xp = xp + self.l @ (y - self.c @ xp)
+                self._fused_stamp = t
+            self._xf = xp
+            self._xf_stamp = t
+        x = self._xf
+        for t in range(tau, sample + 1):
+            if t == sample:
+                self._estimate = x
+            x = self.a @ x + self.b @ self._assumed(t)
+        self._q += self.dt_s * (reference_rad - float(self._estimate[CAMERA_STATE_INDEX]))
+        self._reference = reference_rad
+        z_x, z_u, z_q = x, self._assumed(sample), self._q
+        rows = np.zeros((self.n_ages, self.n_u))
+        for a in range(self.n_ages):
+            r = reference_rad if future_reference is None else future_reference[a]
+            x_ss, u_ss = self._steady(r)
+            dz = np.concatenate([z_x - x_ss, z_u - u_ss, [z_q]])
+            u = u_ss + self.k[a] @ dz
+            rows[a] = u
+            z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
+            z_x = self.a @ z_x + self.b @ u
+            z_u = u
+        stamp = sample + 1
+        self._plans[stamp] = rows
+        self._sample = sample
+        self._prune(sample)
+        return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
+
+    def _prune(self, sample: int) -> None:
+        floor = sample - self.history
+        for store in (self._plans, self._applied_age, self._applied_u, self._meas):
+            for key in [k for k in store if k < floor]:
+                del store[key]
+        self._held = {t for t in self._held if t >= floor}
+
+    @property
+    def state(self) -> ControllerState:
+        known = [t for t in self._applied_u if t <= self._sample]
+        return ControllerState(
+            sample=self._sample,
+            estimate=self._estimate.copy(),
+            filtered_stamp=self._xf_stamp,
+            fused_stamp=self._fused_stamp,
+            sc_age=None if self._newest_meas is None else self._sample - self._newest_meas,
+            integral=self._q,
+            reference_rad=self._reference,
+            echo_known_through=max(known) if known else None,
+        )

@@ -1,0 +1,231 @@
+"""``gcs design``: from a scenario to a certified gain schedule.
+
+1. The net gain box the scenario asks for (:mod:`gcs.faultbox`), the partly known C/A
+   delay matrix's vertex completions, and from each the exact age chain of the applied
+   command, lumped to ages (:mod:`gcs.agechain`).
+2. Synthesis LMI on the centre completion's age rows over the actuator box vertices;
+   certificate LMI on every completion's rows (:mod:`gcs.synthesis`).
+3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI.
+4. Loop check: the full closed loop (estimator, commands by age, S/C losses) is mean-square
+   stable at every vertex of the gain box, on the lumped chain of the centre completion.
+5. If any step fails, bisect: first on the sectors' scale with the whole fault box, then,
+   if even no sector fails, on the fault box's scale; report the largest set that passed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.agechain import AgeChain, build_age_chain
+from gcs.designmodel import DesignModel
+from gcs.faultbox import NetGainBox, requested_box
+from gcs.gains import CertifiedSet, GainSchedule, matrix_tuple
+from gcs.loopcheck import check_vertices
+from gcs.scenario import Scenario
+from gcs.synthesis import (
+    Weights,
+    box_vertices,
+    certify,
+    certify_estimator,
+    kalman_gain,
+    synthesize,
+    unique_rows,
+)
+
+N_AGES = 4
+#: With one sensor the estimator waits this many samples beyond the S/C delay bound, so
+#: that the echoes of applied commands (each carries the last six ages) are in: a wrong
+#: guess of an applied command is what a single, nearly cancelling sensor cannot correct.
+SINGLE_SENSOR_EXTRA_LAG = 2
+MIN_SCALE = 1.0 / 64
+BISECTION_STEPS = 5
+#: Loop radius must stay below this (margin for the lumped-chain approximation).
+LOOP_RADIUS_LIMIT = 0.998
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Attempt:
+    scale: float
+    passed: bool
+    stage: str
+    detail: str
+
+
+@dataclass
+class DesignReport:
+    schedule: GainSchedule | None
+    attempts: list[Attempt] = field(default_factory=list)
+    requested: NetGainBox | None = None
+
+
+def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
+    aggregated = [c.aggregated() for c in chains]
+    return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
+
+
+def _estimator(scenario: Scenario, sensor_gain: float, box: NetGainBox
+               ) -> tuple[np.ndarray, np.ndarray]:
+    ad, _ = scenario.plant.discrete()
+    c_hat = scenario.plant.c.copy()
+    cam = scenario.plant.camera_output_index
+    c_hat[cam] *= sensor_gain
+    n_out = c_hat.shape[0]
+    measurement = [1e-4] * n_out
+    if n_out > 1:
+        # Trust the camera channel less, the more uncertain its gain is.
+        rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * sensor_gain)
+        measurement[cam] = 1e-4 * (1.0 + 400.0 * rel ** 2)
+    process = [1e-6, 1e-4, 1e-6, 1e-4]
+    return c_hat, kalman_gain(ad, c_hat, process, measurement)
+
+
+def design(scenario: Scenario, progress: Progress | None = None,
+           weights: Weights | None = None) -> DesignReport:
+    say = progress or (lambda _msg: None)
+    weights = weights or Weights()
+    started = time.perf_counter()
+    timings: dict[str, float] = {}
+    ad, bd = scenario.plant.discrete()
+    model = DesignModel(ad, bd, scenario.dt_s, N_AGES)
+    report = DesignReport(schedule=None, requested=requested_box(scenario))
+
+    t0 = time.perf_counter()
+    completions = list(scenario.ca.settings.delay_modes.vertices())
+    chains = [build_age_chain(p, scenario.ca.settings.arrival, N_AGES) for p in completions]
+    center_chain = build_age_chain(scenario.ca.settings.delay_modes.uniform_completion(),
+                                   scenario.ca.settings.arrival, N_AGES)
+    rows_all = _age_rows(chains)
+    rows_center = _age_rows([center_chain])
+    timings["age_chains"] = time.perf_counter() - t0
+    say(f"age chains: {len(chains)} vertex completions of the C/A matrix, "
+        f"{max(c.size for c in chains)} states at most")
+
+    lag = scenario.design.estimator_lag_samples
+    if lag is None:
+        lag = scenario.sc.settings.tau_max + (
+            SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0)
+
+    def attempt(fault_scale: float, sector_scale: float) -> GainSchedule | None:
+        b = requested_box(scenario, fault_scale, sector_scale)
+        scale = (fault_scale, sector_scale)
+        vertices = box_vertices(b.actuator_min, b.actuator_max)
+        say(f"fault box x{fault_scale:.3f}, sectors x{sector_scale:.3f}: actuator net gain in "
+            f"{_fmt_box(b.actuator_min, b.actuator_max)}, camera sensor net gain in "
+            f"[{b.sensor_min:.3f}, {b.sensor_max:.3f}]")
+        say("  synthesis LMI ...")
+        syn = synthesize(model, rows_center, vertices, weights)
+        timings["synthesis"] = timings.get("synthesis", 0.0) + syn.solve_time_s
+        if syn.gains is None:
+            report.attempts.append(Attempt(scale, False, "synthesis", syn.status))
+            say(f"  synthesis: {syn.status} ({syn.solve_time_s:.1f} s)")
+            return None
+        say(f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
+            f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ...")
+        cert = certify(model, syn.gains, rows_all, vertices, weights)
+        timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
+        if not cert.feasible:
+            report.attempts.append(Attempt(scale, False, "certificate", cert.status))
+            say(f"  certificate: {cert.status} ({cert.solve_time_s:.1f} s)")
+            return None
+        sensor_gain = b.sensor_center
+        c_hat, l_gain = _estimator(scenario, sensor_gain, b)
+        est = certify_estimator(ad, c_hat, l_gain, scenario.sc.settings.arrival)
+        if not est.feasible:
+            report.attempts.append(Attempt(scale, False, "estimator", est.status))
+            return None
+        theta_hat = np.array(b.actuator_center)
+        certified = CertifiedSet(
+            fault_scale=fault_scale, sector_scale=sector_scale,
+            theta_min=b.theta_min, theta_max=b.theta_max,
+            omega_min=b.omega_min, omega_max=b.omega_max,
+            g_sector=b.g_sector, f_sector=b.f_sector,
+            actuator_net_min=b.actuator_min, actuator_net_max=b.actuator_max,
+            sensor_net_min=b.sensor_min, sensor_net_max=b.sensor_max,
+            input_bound=scenario.design.input_bound,
+            output_bound_rad=scenario.design.output_bound_rad,
+            ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
+            ca_completions=len(chains),
+        )
+        schedule = GainSchedule(
+            scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
+            dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag,
+            ad=matrix_tuple(ad), bd_nominal=matrix_tuple(bd @ np.diag(theta_hat)),
+            c_nominal=matrix_tuple(c_hat),
+            gains=tuple(matrix_tuple(k) for k in syn.gains),
+            estimator_gain=matrix_tuple(l_gain), certified=certified,
+            formulation=(
+                "mode-dependent state feedback on the age-of-command Markov jump system "
+                "(z = [x, u_prev, q], ages 0..3 + hold), guaranteed-cost LMI on the centre "
+                "completion, polytopic over the net actuator gain box (sector of g by "
+                "vertices); certificate: analysis LMI over every vertex completion and box "
+                "vertex; estimator: fixed-lag Kalman gain with Bernoulli-arrival LMI; loop: "
+                "exact second-moment radius of the full linear loop at the box vertices"),
+            solver="cvxpy/CLARABEL",
+            certificate={
+                "synthesis": {"status": syn.status, "lmis": syn.n_lmis,
+                              "max_lmi_size": syn.max_lmi_size, "cost_bound": syn.cost_bound},
+                "analysis": {"status": cert.status, "lmis": cert.n_lmis,
+                             "margin": cert.margin},
+                "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
+            },
+        )
+        say("  loop check (full linear loop at the box vertices) ...")
+        t1 = time.perf_counter()
+        results = check_vertices(schedule, scenario, b, [center_chain], aggregated=True,
+                                 warmup=150, window=450,
+                                 stop_above=LOOP_RADIUS_LIMIT)
+        timings["loop_check"] = timings.get("loop_check", 0.0) + time.perf_counter() - t1
+        worst = max(r.radius for r in results)
+        if worst >= LOOP_RADIUS_LIMIT:
+            report.attempts.append(Attempt(scale, False, "loop", f"radius {worst:.4f}"))
+            say(f"  loop check: radius {worst:.4f} >= {LOOP_RADIUS_LIMIT} at a vertex")
+            return None
+        report.attempts.append(Attempt(scale, True, "all", f"loop radius {worst:.4f}"))
+        say(f"  passed: loop radius at most {worst:.4f}")
+        cert_info = dict(schedule.certificate)
+        cert_info["loop"] = {"radius_max": worst, "vertices": len(results),
+                             "chain": "lumped ages, centre completion"}
+        return _with(schedule, certificate=cert_info)
+
+    best = attempt(1.0, 1.0)
+    if best is None:
+        best = attempt(1.0, 0.0)
+        if best is not None:
+            best = _bisect(lambda s: attempt(1.0, s), best, 0.0, 1.0)
+        else:
+            best = attempt(MIN_SCALE, 0.0)
+            if best is not None:
+                best = _bisect(lambda s: attempt(s, 0.0), best, MIN_SCALE, 1.0)
+    timings["total"] = time.perf_counter() - started
+    if best is not None:
+        best = _with(best, timings_s=dict(timings))
+    report.schedule = best
+    return report
+
+
+def _bisect(trial: Callable[[float], GainSchedule | None], best: GainSchedule, lo: float,
+            hi: float) -> GainSchedule:
+    """Largest scale in ``(lo, hi)`` that passes, ``best`` being the schedule at ``lo``."""
+    for _ in range(BISECTION_STEPS):
+        mid = (lo + hi) / 2
+        candidate = trial(mid)
+        if candidate is None:
+            hi = mid
+        else:
+            best, lo = candidate, mid
+    return best
+
+
+def _with(schedule: GainSchedule, **changes: object) -> GainSchedule:
+    from dataclasses import replace
+    return replace(schedule, **changes)  # type: ignore[arg-type]
+
+
+def _fmt_box(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:
+    return " x ".join(f"[{a:.3f}, {b:.3f}]" for a, b in zip(lo, hi, strict=True))

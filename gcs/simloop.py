@@ -1,0 +1,133 @@
+"""The whole loop on a virtual clock: true plant, both links, actuator, a controller.
+
+Uses the same sans-IO objects as the live system (``GimbalPhysics``, ``LinkModel``,
+``AgeSelector``, the controller) wired together sample by sample, with the timing of the
+wire: the vehicle samples at ``k dt``, the ground station ticks a few milliseconds later and
+stamps its packet ``k + 1``. A 20 s run takes a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.actuator import AgeSelector, ApplyMode
+from gcs.faults import FaultModel
+from gcs.linkmodel import LinkConfig, LinkModel
+from gcs.physics import GimbalPhysics
+from gcs.plant import CAMERA_STATE_INDEX, PlantModel
+
+#: Offsets inside a sample period (fraction of dt) of the vehicle's send and the GCS tick.
+VEHICLE_SEND_FRACTION = 0.05
+GCS_TICK_FRACTION = 0.3
+#: Ages of the applied command each echo carries: this sample and the five before it.
+ECHO_HISTORY = 6
+_UNKNOWN = object()
+
+
+class Controller(Protocol):
+    def on_measurement(self, stamp_sample: int, y: NDArray[np.float64]) -> None: ...
+    def on_echo(self, sample: int, age: int | None, u: NDArray[np.float64]) -> None: ...
+    def step(self, sample: int, reference_rad: float) -> object: ...
+
+
+@dataclass(frozen=True)
+class RunResult:
+    diverged: bool
+    rms_error_rad: float | None
+    samples: int
+    max_abs_input: tuple[float, ...]
+    max_abs_output_rad: float
+    hold_fraction: float
+    safe_samples: int
+    camera_rad: NDArray[np.float64] | None = None
+    reference_rad: NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True)
+class LoopSetup:
+    plant: PlantModel
+    faults: FaultModel
+    sc: LinkConfig
+    ca: LinkConfig
+    reference: Callable[[float], float]
+    input_limit: NDArray[np.float64] | None
+    n_ages: int
+    timeout_samples: int
+    divergence_bound: float = 10.0
+
+
+def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: int,
+             keep_trace: bool = False, x0: NDArray[np.float64] | None = None) -> RunResult:
+    """Run one seeded closed loop for ``duration_s`` and report its tracking error."""
+    dt = setup.plant.dt_s
+    n_samples = int(round(duration_s / dt))
+    rng = np.random.SeedSequence(seed)
+    s_sc, s_ca = rng.spawn(2)
+    sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
+    ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
+    physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0)
+    selector = AgeSelector(setup.plant.n_inputs, setup.n_ages, setup.timeout_samples)
+    to_gcs: dict[int, list[tuple[str, int, object]]] = defaultdict(list)
+    to_vehicle: dict[int, list[tuple[int, NDArray[np.float64]]]] = defaultdict(list)
+    err_sq = 0.0
+    max_u = np.zeros(setup.plant.n_inputs)
+    max_y = 0.0
+    holds = 0
+    safe = 0
+    recent_ages: deque[int | None | object] = deque([_UNKNOWN] * ECHO_HISTORY, ECHO_HISTORY)
+    cam = np.zeros(n_samples) if keep_trace else None
+    refs = np.zeros(n_samples) if keep_trace else None
+    for k in range(n_samples):
+        now = k * dt
+        for stamp, table in to_vehicle.pop(k, ()):
+            selector.receive(stamp, table)
+        applied = selector.apply(k)
+        if applied.mode is ApplyMode.HOLD:
+            holds += 1
+        elif applied.mode is ApplyMode.SAFE:
+            safe += 1
+        y = physics.measure()
+        recent_ages.appendleft(applied.age if applied.mode is ApplyMode.FRESH else None)
+        echo = (applied.u, tuple(recent_ages))
+        for kind, payload in (("status", y), ("echo", echo)):
+            fate = sc.decide(now + VEHICLE_SEND_FRACTION * dt)
+            if not fate.dropped:
+                to_gcs[k + fate.mode].append((kind, k, payload))
+                if fate.duplicate:
+                    to_gcs[k + fate.mode].append((kind, k, payload))
+        for kind, stamp, payload in to_gcs.pop(k, ()):
+            if kind == "status":
+                controller.on_measurement(stamp, payload)  # type: ignore[arg-type]
+            else:
+                u_now, ages = payload  # type: ignore[misc]
+                controller.on_echo(stamp, ages[0], u_now)
+                for back, age in enumerate(ages[1:], start=1):
+                    if age is not _UNKNOWN:
+                        controller.on_echo(stamp - back, age, None)  # type: ignore[arg-type]
+        r = setup.reference(now)
+        cmd = controller.step(k, r)
+        fate = ca.decide(now + GCS_TICK_FRACTION * dt)
+        if not fate.dropped:
+            stamp = cmd.stamp  # type: ignore[attr-defined]
+            to_vehicle[stamp + fate.mode].append((stamp, cmd.u_by_age))  # type: ignore[attr-defined]
+        cam_rad = float(physics.x[CAMERA_STATE_INDEX])
+        err_sq += (cam_rad - r) ** 2
+        if cam is not None and refs is not None:
+            cam[k] = cam_rad
+            refs[k] = r
+        max_u = np.maximum(max_u, np.abs(applied.u))
+        max_y = max(max_y, abs(cam_rad))
+        physics.step(applied.u)
+        if physics.diverged(setup.divergence_bound):
+            return RunResult(True, None, k + 1, tuple(max_u), max_y, holds / (k + 1), safe,
+                             cam, refs)
+    rms = math.sqrt(err_sq / max(1, n_samples))
+    return RunResult(False, rms, n_samples, tuple(max_u), max_y, holds / max(1, n_samples),
+                     safe, cam, refs)
