@@ -329,7 +329,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         raise r.fail("plant.a", f"must be square, got {len(a)}x{len(a[0])}")
     if len(a) != 4:
         raise r.fail("plant.a", "the gimbal model has 4 states (angle 1, rate 1, angle 2, rate 2)")
-    b = r.matrix(p, "b", "plant.", len(a), None)
+    b = r.matrix(p, "b", "plant.", len(a), 2)
     dt_s = r.number(p, "dt_s", "plant.", lo=1e-4, hi=1.0)
     sensor_set = cast(SensorSet, r.string(p, "sensors", "plant.", default="camera",
                                           choices=("camera", "full")))

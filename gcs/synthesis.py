@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -90,13 +91,28 @@ def _scaling(model: DesignModel, theta: NDArray[np.float64], weights: Weights) -
     return np.asarray(v @ np.diag(w ** -0.5) @ v.T)
 
 
+#: Clarabel settings tried in turn: interior-point runs on these LMIs sometimes end in a
+#: numerical error close to the optimum, and a looser tolerance then finishes.
+_CLARABEL_TRIES: tuple[dict[str, float], ...] = (
+    {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-7, "tol_feas": 1e-7, "max_iter": 150},
+    {"tol_gap_rel": 1e-5, "tol_gap_abs": 1e-6, "tol_feas": 1e-6, "max_iter": 200,
+     "static_regularization_constant": 1e-7},
+)
+
+
 def _solve(problem: cp.Problem) -> str:
-    try:
-        problem.solve(solver=cp.CLARABEL, tol_gap_rel=1e-6, tol_gap_abs=1e-7, tol_feas=1e-7,
-                      max_iter=150)
-    except cp.error.SolverError:
-        return "solver_error"
-    return str(problem.status)
+    status = "solver_error"
+    for options in _CLARABEL_TRIES:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL, **options)
+        except cp.error.SolverError:
+            continue
+        status = str(problem.status)
+        if status in ("optimal", "optimal_inaccurate", "infeasible"):
+            return status
+    return status
 
 
 def synthesize(model: DesignModel, rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
