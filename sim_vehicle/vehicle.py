@@ -1,0 +1,230 @@
+"""The simulated gimbal as a MAVLink device, sans-IO.
+
+:class:`VehicleCore` owns the true plant (:class:`gcs.physics.GimbalPhysics`), the command
+selector (:class:`gcs.actuator.AgeSelector`) and the onboard pointing loop. It never reads a
+clock or a socket: the shell calls :meth:`VehicleCore.tick` once per sample, in order, and
+:meth:`VehicleCore.on_message` for every message received, passing the vehicle time.
+
+At sample ``k`` the vehicle (1) measures ``y(k)``, (2) chooses the command for ``k``, (3)
+emits GIMBAL_DEVICE_ATTITUDE_STATUS (``time_boot_ms = k dt``) and the echo
+ACTUATOR_CONTROL_TARGET, (4) advances the physics one sample (exact zero-order hold).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs import protocol
+from gcs.actuator import AgeSelector, ApplyMode
+from gcs.physics import GimbalPhysics
+from gcs.scenario import Scenario
+from sim_vehicle.onboard import OnboardLoop, Setpoint
+
+#: A command stamped further ahead than this is refused: it would block newer ones.
+MAX_FUTURE_S = 1.0
+
+VENDOR_NAME = b"gimbal-ftc"
+MODEL_NAME = b"sim-gimbal"
+
+
+@dataclass
+class VehicleCounters:
+    """Everything the vehicle received and did not use is counted here."""
+
+    commands: int = 0
+    commands_stale: int = 0  # not newer than the packet held
+    commands_invalid: int = 0  # other group, no usable pair
+    commands_future: int = 0  # stamped too far ahead
+    timesync_answered: int = 0
+    command_long: int = 0
+    command_unsupported: int = 0
+    set_attitude: int = 0
+    heartbeats_received: int = 0
+    ignored: int = 0  # valid messages we have no use for
+    fresh: int = 0
+    hold: int = 0
+    safe: int = 0
+    onboard: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class TruthSample:
+    """Ground truth of one sample (what the log records)."""
+
+    sample: int
+    time_s: float
+    x: tuple[float, ...]  # true state before the step
+    y: tuple[float, ...]  # what the sensors reported
+    mode: str
+    stamp: int | None
+    age: int | None
+    u: tuple[float, ...]  # command applied (plant units)
+    torque: tuple[float, ...]  # what the plant received (saturation, Theta u + g(u))
+    theta: tuple[float, ...]
+    omega: tuple[float, ...]
+    failure_flags: int
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    messages: list[Any]
+    truth: TruthSample
+    faults_changed: bool
+
+
+@dataclass
+class VehicleCore:
+    """The gimbal device: physics, command by age, safe state, onboard loop, MAVLink replies."""
+
+    scenario: Scenario
+    x0: NDArray[np.float64] | None = None
+    counters: VehicleCounters = field(default_factory=VehicleCounters)
+
+    def __post_init__(self) -> None:
+        sc = self.scenario
+        self.dt_s = sc.dt_s
+        self.full_scale = tuple(sc.vehicle.input_full_scale)
+        limit = np.asarray(self.full_scale, dtype=float)
+        self.physics = GimbalPhysics(sc.plant, sc.faults, input_limit=limit, x0=self.x0)
+        self.timeout_samples = max(1, round(sc.vehicle.command_timeout_s / self.dt_s))
+        self.selector = AgeSelector(sc.plant.n_inputs, protocol.N_AGES, self.timeout_samples)
+        self.onboard = OnboardLoop(sc.plant, limit)
+        self.heartbeat_every = max(1, round(1.0 / self.dt_s))
+        self._last_faults: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+    @property
+    def next_sample(self) -> int:
+        """The sample the next :meth:`tick` must be given."""
+        return self.physics.sample
+
+    # ------------------------------------------------------------------ per sample
+    def tick(self, sample: int) -> TickOutput:
+        """Run sample ``sample`` (must be :attr:`next_sample`); returns what to send."""
+        if sample != self.physics.sample:
+            raise ValueError(f"tick({sample}) out of order; expected {self.physics.sample}")
+        now_s = sample * self.dt_s
+        x = self.physics.x.copy()
+        y = self.physics.measure()
+        applied = self.selector.apply(sample)
+        mode = applied.mode.value
+        age = applied.age
+        u = applied.u
+        if applied.mode is ApplyMode.SAFE and self.onboard.engaged:
+            mode = "onboard"
+            age = None
+            u = self.onboard.command(x)
+        elif applied.mode is ApplyMode.SAFE:
+            age = None
+        setattr(self.counters, mode, getattr(self.counters, mode) + 1)
+        faults = self.scenario.faults.at(now_s)
+        flags = protocol.failure_flags_for(faults.theta, faults.omega, mode == "safe")
+        torque = self.physics.torque(u)
+        messages: list[Any] = []
+        if sample % self.heartbeat_every == 0:
+            messages.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL))
+        messages.append(protocol.build_status(sample, self.dt_s, y, self.scenario.sensor_set,
+                                              flags))
+        messages.append(protocol.build_echo(sample, age, mode, u, self.full_scale, self.dt_s))
+        self.physics.step(u)
+        key = (faults.theta, faults.omega)
+        changed = key != self._last_faults
+        self._last_faults = key
+        truth = TruthSample(
+            sample=sample, time_s=now_s, x=tuple(float(v) for v in x),
+            y=tuple(float(v) for v in y), mode=mode,
+            stamp=applied.stamp if age is not None else None, age=age,
+            u=tuple(float(v) for v in u), torque=tuple(float(v) for v in torque),
+            theta=faults.theta, omega=faults.omega, failure_flags=flags)
+        return TickOutput(messages, truth, changed)
+
+    # ------------------------------------------------------------------ incoming
+    def on_message(self, msg: Any, now_s: float) -> list[Any]:
+        """Handle one received message (already checked to be for us); returns replies.
+
+        ``now_s`` is the vehicle's time (seconds since sample 0), used for TIMESYNC.
+        """
+        mid = msg.get_msgId()
+        if mid == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
+            self._on_command(msg)
+            return []
+        if mid == protocol.MSG_ID_TIMESYNC:
+            if int(msg.tc1) == 0:
+                self.counters.timesync_answered += 1
+                return [protocol.build_timesync_reply(msg, round(now_s * 1e9))]
+            return []  # a reply to someone else's request
+        if mid in (mavlink2.MAVLINK_MSG_ID_COMMAND_LONG, mavlink2.MAVLINK_MSG_ID_COMMAND_INT):
+            return self._on_command_long(msg, now_s)
+        if mid == protocol.MSG_ID_GIMBAL_DEVICE_SET_ATTITUDE:
+            self._on_set_attitude(msg)
+            return []
+        if mid == protocol.MSG_ID_HEARTBEAT:
+            self.counters.heartbeats_received += 1
+            return []
+        self.counters.ignored += 1
+        return []
+
+    def _on_command(self, msg: Any) -> None:
+        command = protocol.parse_command(msg, self.full_scale, self.dt_s)
+        if command is None:
+            self.counters.commands_invalid += 1
+            return
+        if command.stamp > self.physics.sample + round(MAX_FUTURE_S / self.dt_s):
+            self.counters.commands_future += 1
+            return
+        if self.selector.receive(command.stamp, command.u_by_age):
+            self.counters.commands += 1
+            self.onboard.engaged = False  # a remote loop takes over from the onboard one
+        else:
+            self.counters.commands_stale += 1
+
+    def _on_command_long(self, msg: Any, now_s: float) -> list[Any]:
+        self.counters.command_long += 1
+        command = int(msg.command)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        replies: list[Any] = []
+        result = mavlink2.MAV_RESULT_UNSUPPORTED
+        if command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            wanted = float(msg.param1)
+            if wanted == protocol.MSG_ID_GIMBAL_DEVICE_INFORMATION:
+                replies.append(self.information(now_s))
+                result = mavlink2.MAV_RESULT_ACCEPTED
+            elif wanted == protocol.MSG_ID_HEARTBEAT:
+                replies.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL))
+                result = mavlink2.MAV_RESULT_ACCEPTED
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            self.counters.command_unsupported += 1
+        ack = mavlink2.MAVLink_command_ack_message(command, result, 0, 0, src[0], src[1])
+        return [*replies, ack]
+
+    def _on_set_attitude(self, msg: Any) -> None:
+        self.counters.set_attitude += 1
+        flags = int(msg.flags)
+        if flags & (mavlink2.GIMBAL_DEVICE_FLAGS_RETRACT | mavlink2.GIMBAL_DEVICE_FLAGS_NEUTRAL):
+            self.onboard.set(Setpoint(0.0, 0.0))
+            return
+        q = [float(v) for v in msg.q]
+        roll: float | None = None
+        pitch: float | None = None
+        if all(math.isfinite(v) for v in q) and any(v != 0.0 for v in q):
+            roll, pitch, _ = protocol.quaternion_to_euler(q)
+        self.onboard.set(Setpoint(roll, pitch, protocol.from_wire(msg.angular_velocity_x),
+                                  protocol.from_wire(msg.angular_velocity_y)))
+
+    def information(self, now_s: float) -> Any:
+        """GIMBAL_DEVICE_INFORMATION of this device."""
+        cap = (mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_ROLL_AXIS
+               | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_PITCH_AXIS
+               | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_NEUTRAL)
+        half_pi = math.pi / 2
+        return mavlink2.MAVLink_gimbal_device_information_message(
+            round(now_s * 1e3), VENDOR_NAME, MODEL_NAME, self.scenario.name.encode()[:32],
+            1, 1, 0, cap, 0, -half_pi, half_pi, -half_pi, half_pi, math.nan, math.nan, 0, 0)

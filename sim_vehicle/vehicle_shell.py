@@ -1,0 +1,183 @@
+"""Real-time asyncio shell of the simulated gimbal: one UDP endpoint, samples on a grid.
+
+Sample ``k`` runs at ``t0 + k * dt`` on the event loop's monotonic clock (``loop.call_at``
+at absolute times, so there is no drift; a late sample is run at once and the grid kept).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs import protocol
+from gcs.scenario import Scenario
+from sim_vehicle.endpoint import Address, ConnectionSpec, UdpEndpoint
+from sim_vehicle.jsonlog import (
+    BOOLEAN,
+    INTEGER,
+    NULLABLE_INTEGER,
+    NULLABLE_NUMBER,
+    NUMBER,
+    STRING,
+    TopicSchemaLog,
+    array_of,
+    object_schema,
+)
+from sim_vehicle.vehicle import TruthSample, VehicleCore
+
+#: Boot a little after start-up so the first samples are not late.
+START_DELAY_S = 0.05
+
+TRUTH_SCHEMAS: dict[str, dict[str, Any]] = {
+    "/truth/state": object_schema("truth.State", {
+        "sample": INTEGER, "time_boot_ms": INTEGER, "time_s": NUMBER,
+        # null once a diverged state is no longer finite (JSON has no NaN or inf)
+        "angle1_rad": NULLABLE_NUMBER, "rate1_rad_s": NULLABLE_NUMBER,
+        "angle2_rad": NULLABLE_NUMBER, "rate2_rad_s": NULLABLE_NUMBER,
+        "y": array_of(NULLABLE_NUMBER)}),
+    "/truth/applied": object_schema("truth.Applied", {
+        "sample": INTEGER, "time_usec": INTEGER, "mode": STRING, "stamp": NULLABLE_INTEGER,
+        "stamp_usec": NULLABLE_INTEGER, "age": NULLABLE_INTEGER,
+        "u": array_of(NULLABLE_NUMBER), "torque": array_of(NULLABLE_NUMBER),
+        "failure_flags": INTEGER}),
+    "/truth/faults": object_schema("truth.Faults", {
+        "sample": INTEGER, "time_s": NUMBER, "theta": array_of(NUMBER),
+        "omega": array_of(NUMBER)}),
+    "/vehicle/info": object_schema("vehicle.Info", {
+        "scenario": STRING, "fingerprint": STRING, "seed": INTEGER, "dt_s": NUMBER,
+        "sensor_set": STRING, "connection": STRING, "final": BOOLEAN}),
+}
+
+
+def truth_records(t: TruthSample, dt_s: float) -> dict[str, dict[str, Any]]:
+    """The log records of one sample, by topic."""
+    state = {"sample": t.sample, "time_boot_ms": protocol.sample_to_ms(t.sample, dt_s),
+             "time_s": t.time_s, "angle1_rad": t.x[0], "rate1_rad_s": t.x[1],
+             "angle2_rad": t.x[2], "rate2_rad_s": t.x[3], "y": list(t.y)}
+    applied = {"sample": t.sample, "time_usec": protocol.sample_to_usec(t.sample, dt_s),
+               "mode": t.mode, "stamp": t.stamp,
+               "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp,
+                                                                                  dt_s),
+               "age": t.age, "u": list(t.u), "torque": list(t.torque),
+               "failure_flags": t.failure_flags}
+    return {"/truth/state": state, "/truth/applied": applied}
+
+
+@dataclass
+class VehicleRun:
+    """The running vehicle: core, endpoint, codec, optional log."""
+
+    core: VehicleCore
+    endpoint: UdpEndpoint
+    codec: protocol.MavlinkCodec
+    log: TopicSchemaLog | None
+    t0: float = 0.0
+    not_sent: int = 0
+    handler_errors: int = 0
+    late_s: list[float] = field(default_factory=list)  # how late each sample ran
+
+    def lateness_ms(self) -> tuple[float, float, float]:
+        """Median, 99th percentile and maximum of how late the samples ran, in ms."""
+        if not self.late_s:
+            return (0.0, 0.0, 0.0)
+        ordered = sorted(self.late_s)
+        p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+        return (ordered[len(ordered) // 2] * 1e3, p99 * 1e3, ordered[-1] * 1e3)
+
+    def stats_line(self) -> str:
+        c = self.core.counters
+        k = self.codec.counters
+        return (f"sim-vehicle: samples={self.core.next_sample} sent={k.sent - self.not_sent} "
+                f"not_sent={self.not_sent} received={k.datagrams} messages={k.messages} "
+                f"commands={c.commands} stale={c.commands_stale} invalid={c.commands_invalid} "
+                f"future={c.commands_future} fresh={c.fresh} hold={c.hold} safe={c.safe} "
+                f"onboard={c.onboard} timesync={c.timesync_answered} "
+                f"command_long={c.command_long} garbage={k.garbage} bad_crc={k.bad_crc} "
+                f"unknown={k.unknown} other_system={k.other_system} ignored={c.ignored} "
+                f"handler_errors={self.handler_errors} "
+                "late_ms median={:.2f} p99={:.2f} max={:.1f}".format(*self.lateness_ms())
+                + (f" log_dropped={self.log.dropped}" if self.log else ""))
+
+
+async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0,
+                      duration_s: float | None = None, log_path: str | None = None,
+                      announce: Callable[[str], None] = print,
+                      stop: asyncio.Event | None = None,
+                      handle_signals: bool = True) -> VehicleRun:
+    """Run the vehicle until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``."""
+    loop = asyncio.get_running_loop()
+    stop = stop or asyncio.Event()
+    core = VehicleCore(scenario)
+    codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
+    run: VehicleRun
+
+    def on_datagram(data: bytes, addr: Address, arrival: float) -> None:
+        # before boot (a request right after start-up) the vehicle clock reads 0
+        now_s = max(0.0, arrival - run.t0)
+        for msg in codec.decode(data):
+            try:
+                replies = core.on_message(msg, now_s)
+            except Exception:  # a message we did not foresee must not stop the gimbal
+                run.handler_errors += 1
+                continue
+            for reply in replies:
+                if not endpoint.send(codec.encode(reply)):
+                    run.not_sent += 1
+
+    endpoint = UdpEndpoint(spec, on_datagram)
+    await endpoint.open()
+    log = TopicSchemaLog(log_path, TRUTH_SCHEMAS) if log_path else None
+    run = VehicleRun(core, endpoint, codec, log)
+    run.t0 = loop.time() + START_DELAY_S
+    dt = scenario.dt_s
+    info = {"scenario": scenario.name, "fingerprint": scenario.fingerprint, "seed": seed,
+            "dt_s": dt, "sensor_set": scenario.sensor_set, "connection": endpoint.describe(),
+            "final": False}
+    if log:
+        log.write("/vehicle/info", time.time_ns(), info)
+    announce(f"sim-vehicle: out={endpoint.describe()} scenario={scenario.name} "
+             f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set}")
+    last_sample = None if duration_s is None else max(1, round(duration_s / dt))
+
+    def tick() -> None:
+        k = core.next_sample
+        late = loop.time() - (run.t0 + k * dt)
+        if len(run.late_s) < 1_000_000:
+            run.late_s.append(late)
+        out = core.tick(k)
+        for msg in out.messages:
+            if not endpoint.send(codec.encode(msg)):
+                run.not_sent += 1
+        if log:
+            now_ns = time.time_ns()
+            for topic, record in truth_records(out.truth, dt).items():
+                log.write(topic, now_ns, record)
+            if out.faults_changed:
+                log.write("/truth/faults", now_ns, {"sample": k, "time_s": out.truth.time_s,
+                                                    "theta": list(out.truth.theta),
+                                                    "omega": list(out.truth.omega)})
+        if last_sample is not None and core.next_sample >= last_sample:
+            stop.set()
+            return
+        run_handle[0] = loop.call_at(run.t0 + core.next_sample * dt, tick)
+
+    if handle_signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+    run_handle = [loop.call_at(run.t0, tick)]
+    try:
+        await stop.wait()
+    finally:
+        run_handle[0].cancel()
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+        endpoint.close()
+        if log:
+            log.write("/vehicle/info", time.time_ns(), {**info, "final": True})
+            log.close()
+    return run
