@@ -294,6 +294,8 @@ class Echo:
     age: int | None
     mode: str  # "fresh", "hold", "safe", "onboard"
     u: NDArray[np.float64]
+    #: What was applied at ``sample - 1 - i``: an age, ``HELD``, or None (not known).
+    history: tuple[int | None, ...] = ()
 
     @property
     def stamp(self) -> int | None:
@@ -301,13 +303,26 @@ class Echo:
         return None if self.age is None else self.sample - self.age
 
 
+#: Samples before the echo's own whose use the echo repeats (controls[4..7]).
+ECHO_HISTORY = 4
+#: In the echo's history: the command held at that sample (no fresh packet in its table).
+HELD = -1
+
+
 def build_echo(sample: int, age: int | None, mode: str, u: NDArray[np.float64],
-               full_scale: Sequence[float], dt_s: float
+               full_scale: Sequence[float], dt_s: float,
+               history: Sequence[int | None] = ()
                ) -> mavlink2.MAVLink_actuator_control_target_message:
-    """ACTUATOR_CONTROL_TARGET (group 2): the torques applied at ``sample``, normalised."""
+    """ACTUATOR_CONTROL_TARGET (group 2): the torques applied at ``sample``, normalised.
+
+    ``history[i]`` is what was applied at ``sample - 1 - i``: the packet's age, ``HELD``, or
+    None (safe, onboard, unknown), so that one lost echo loses no record of applied commands.
+    """
     pair = normalise(u, full_scale)
+    past = [to_wire(None if h is None else float(h)) for h in list(history)[:ECHO_HISTORY]]
+    past += [math.nan] * (ECHO_HISTORY - len(past))
     controls = [float(pair[0]), float(pair[1]), to_wire(None if age is None else float(age)),
-                float(APPLY_MODE_CODES[mode])] + [math.nan] * 4
+                float(APPLY_MODE_CODES[mode]), *past]
     return mavlink2.MAVLink_actuator_control_target_message(
         sample_to_usec(sample, dt_s), GIMBAL_CONTROL_GROUP, controls)
 
@@ -322,9 +337,13 @@ def parse_echo(msg: Any, full_scale: Sequence[float], dt_s: float) -> Echo | Non
     age_value = from_wire(controls[2])
     mode_code = from_wire(controls[3])
     mode = APPLY_MODE_NAMES.get(int(mode_code), "fresh") if mode_code is not None else "fresh"
+    history: list[int | None] = []
+    for value in controls[4:4 + ECHO_HISTORY]:
+        v = from_wire(value)
+        history.append(None if v is None or v < HELD else round(v))
     return Echo(sample=usec_to_sample(int(msg.time_usec), dt_s),
                 age=None if age_value is None else round(age_value), mode=mode,
-                u=denormalise(np.array(controls[:2]), full_scale))
+                u=denormalise(np.array(controls[:2]), full_scale), history=tuple(history))
 
 
 # --------------------------------------------------------------------------- others

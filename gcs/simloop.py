@@ -26,9 +26,10 @@ from gcs.plant import CAMERA_STATE_INDEX, PlantModel
 #: Offsets inside a sample period (fraction of dt) of the vehicle's send and the GCS tick.
 VEHICLE_SEND_FRACTION = 0.05
 GCS_TICK_FRACTION = 0.3
-#: Ages of the applied command each echo carries: this sample and the five before it.
-ECHO_HISTORY = 6
+#: Samples before its own whose applied command each echo repeats (as on the wire).
+ECHO_HISTORY = 4
 _UNKNOWN = object()
+_HELD = object()
 
 
 class Controller(Protocol):
@@ -81,7 +82,7 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
     max_y = 0.0
     holds = 0
     safe = 0
-    recent_ages: deque[int | None | object] = deque([_UNKNOWN] * ECHO_HISTORY, ECHO_HISTORY)
+    recent_ages: deque[int | object] = deque([_UNKNOWN] * ECHO_HISTORY, ECHO_HISTORY)
     cam = np.zeros(n_samples) if keep_trace else None
     refs = np.zeros(n_samples) if keep_trace else None
     for k in range(n_samples):
@@ -94,8 +95,10 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
         elif applied.mode is ApplyMode.SAFE:
             safe += 1
         y = physics.measure()
-        recent_ages.appendleft(applied.age if applied.mode is ApplyMode.FRESH else None)
-        echo = (applied.u, tuple(recent_ages))
+        age_now = applied.age if applied.mode is ApplyMode.FRESH else None
+        echo = (applied.u, age_now, tuple(recent_ages))
+        recent_ages.appendleft(age_now if age_now is not None
+                               else _HELD if applied.mode is ApplyMode.HOLD else _UNKNOWN)
         for kind, payload in (("status", y), ("echo", echo)):
             fate = sc.decide(now + VEHICLE_SEND_FRACTION * dt)
             if not fate.dropped:
@@ -106,10 +109,12 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
             if kind == "status":
                 controller.on_measurement(stamp, payload)  # type: ignore[arg-type]
             else:
-                u_now, ages = payload  # type: ignore[misc]
-                controller.on_echo(stamp, ages[0], u_now)
-                for back, age in enumerate(ages[1:], start=1):
-                    if age is not _UNKNOWN:
+                u_now, age_now, history = payload  # type: ignore[misc]
+                controller.on_echo(stamp, age_now, u_now)
+                for back, age in enumerate(history, start=1):
+                    if age is _HELD:
+                        controller.on_echo(stamp - back, None, None)
+                    elif age is not _UNKNOWN:
                         controller.on_echo(stamp - back, age, None)  # type: ignore[arg-type]
         r = setup.reference(now)
         cmd = controller.step(k, r)

@@ -13,6 +13,7 @@ ACTUATOR_CONTROL_TARGET, (4) advances the physics one sample (exact zero-order h
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -100,6 +101,7 @@ class VehicleCore:
         self.onboard = OnboardLoop(sc.plant, limit)
         self.heartbeat_every = max(1, round(1.0 / self.dt_s))
         self._last_faults: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._recent_use: deque[int | None] = deque(maxlen=protocol.ECHO_HISTORY)
 
     @property
     def next_sample(self) -> int:
@@ -133,7 +135,10 @@ class VehicleCore:
             messages.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL))
         messages.append(protocol.build_status(sample, self.dt_s, y, self.scenario.sensor_set,
                                               flags))
-        messages.append(protocol.build_echo(sample, age, mode, u, self.full_scale, self.dt_s))
+        messages.append(protocol.build_echo(sample, age, mode, u, self.full_scale, self.dt_s,
+                                            tuple(self._recent_use)))
+        self._recent_use.appendleft(age if mode == "fresh" else
+                                    protocol.HELD if mode == "hold" else None)
         self.physics.step(u)
         key = (faults.theta, faults.omega)
         changed = key != self._last_faults
