@@ -229,3 +229,45 @@ def _with(schedule: GainSchedule, **changes: object) -> GainSchedule:
 
 def _fmt_box(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:
     return " x ".join(f"[{a:.3f}, {b:.3f}]" for a, b in zip(lo, hi, strict=True))
+
+
+def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None = None,
+                     sensor_gain: float = 1.0, lag: int | None = None,
+                     weights: Weights | None = None) -> GainSchedule:
+    """A schedule without LMIs: the LQR of the design model in every age row.
+
+    The model assumes the given net gains (default: healthy). Not certified; for baselines,
+    for comparisons with the LMI design and for fast tests.
+    """
+    import scipy.linalg
+
+    weights = weights or Weights()
+    ad, bd = scenario.plant.discrete()
+    theta = np.ones(bd.shape[1]) if actuator_gain is None else np.array(actuator_gain)
+    model = DesignModel(ad, bd, scenario.dt_s, N_AGES)
+    a, b = model.a_mode(0, theta), model.b_mode(0, theta)
+    q, r = np.diag(weights.state), np.diag(weights.input)
+    p = scipy.linalg.solve_discrete_are(a, b, q, r)
+    k = -np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+    c_hat = scenario.plant.c.copy()
+    c_hat[scenario.plant.camera_output_index] *= sensor_gain
+    l_gain = kalman_gain(ad, c_hat, [1e-6, 1e-4, 1e-6, 1e-4], [1e-4] * c_hat.shape[0])
+    n_in = bd.shape[1]
+    if lag is None:
+        lag = scenario.sc.settings.tau_max + (
+            SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0)
+    net = tuple(float(v) for v in theta)
+    certified = CertifiedSet(
+        fault_scale=0.0, sector_scale=0.0, theta_min=(1.0,) * n_in, theta_max=(1.0,) * n_in,
+        omega_min=1.0, omega_max=1.0, g_sector=(0.0, 0.0), f_sector=(0.0, 0.0),
+        actuator_net_min=net, actuator_net_max=net, sensor_net_min=sensor_gain,
+        sensor_net_max=sensor_gain, input_bound=None, output_bound_rad=None,
+        ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
+        ca_completions=0, note="nominal LQR, not certified")
+    return GainSchedule(
+        scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
+        dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag, ad=matrix_tuple(ad),
+        bd_nominal=matrix_tuple(bd @ np.diag(theta)), c_nominal=matrix_tuple(c_hat),
+        gains=tuple(matrix_tuple(k) for _ in range(N_AGES)),
+        estimator_gain=matrix_tuple(l_gain), certified=certified,
+        formulation="nominal LQR in every age row (not certified)", solver="none")

@@ -13,6 +13,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -435,39 +436,12 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
     return len(contents.messages)
 
 
-def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[object, object]:
-    """A gain schedule without LMIs (nominal LQR in every age row): for fast tests.
-
-    Returns ``(scenario, schedule)``. The gains are the discrete LQR of the nominal design
-    model, the estimator the steady-state Kalman gain of the nominal sensor.
-    """
-    import scipy.linalg
-
-    from gcs.designmodel import DesignModel
-    from gcs.gains import CertifiedSet, GainSchedule, matrix_tuple
+def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[Any, Any]:
+    """``(scenario, schedule)`` with the nominal LQR schedule (no LMIs): for fast tests."""
+    from gcs.design import nominal_schedule
     from gcs.scenario import load_scenario
-    from gcs.synthesis import Weights, kalman_gain
 
     scenario = load_scenario(scenario_path)
-    ad, bd = scenario.plant.discrete()
-    model = DesignModel(ad, bd, scenario.dt_s, 4)
-    w = Weights()
-    theta = np.ones(bd.shape[1])
-    a, b = model.a_mode(0, theta), model.b_mode(0, theta)
-    q, r = np.diag(w.state), np.diag(w.input)
-    p = scipy.linalg.solve_discrete_are(a, b, q, r)
-    k = -np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-    c = scenario.plant.c
-    l_gain = kalman_gain(ad, c, [1e-6, 1e-4, 1e-6, 1e-4], [1e-4] * c.shape[0])
-    n_in = bd.shape[1]
-    cert = CertifiedSet(1.0, 1.0, (1.0,) * n_in, (1.0,) * n_in, 1.0, 1.0, (0.0, 0.0),
-                        (0.0, 0.0), (1.0,) * n_in, (1.0,) * n_in, 1.0, 1.0, None, None,
-                        scenario.ca.settings.arrival, scenario.sc.settings.arrival, 1)
-    schedule = GainSchedule(
-        scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
-        dt_s=scenario.dt_s, n_ages=4,
-        sc_lag_samples=scenario.sc.settings.tau_max if lag is None else lag,
-        ad=matrix_tuple(ad), bd_nominal=matrix_tuple(bd), c_nominal=matrix_tuple(c),
-        gains=tuple(matrix_tuple(k) for _ in range(4)), estimator_gain=matrix_tuple(l_gain),
-        certified=cert, formulation="nominal LQR (test helper)", solver="none")
-    return scenario, schedule
+    if lag is None:
+        lag = scenario.sc.settings.tau_max
+    return scenario, nominal_schedule(scenario, lag=lag)
