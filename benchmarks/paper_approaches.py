@@ -54,7 +54,7 @@ def main() -> None:
     print()
     print(f"| model | reference scale | diverged of {args.runs} | rms (rad) |")
     print("|---|---|---|---|")
-    timeout = int(round(s.vehicle.command_timeout_s / s.dt_s))
+    timeout = round(s.vehicle.command_timeout_s / s.dt_s)
     for scale in (1.0, 0.1, 0.02):
         setup = LoopSetup(s.plant, s.faults, s.sc, s.ca,
                           lambda t, k=scale: k * s.reference.at(t),

@@ -69,8 +69,11 @@ class AgeSelector:
                 return Applied(sample, self._stamp, age, ApplyMode.FRESH, u)
         if (self._last_fresh_sample is not None
                 and sample - self._last_fresh_sample < self.timeout_samples):
-            age = None if self._stamp is None else sample - self._stamp
-            return Applied(sample, self._stamp, age, ApplyMode.HOLD, self._last_u.copy())
+            return Applied(sample, self._stamp, self._age(sample), ApplyMode.HOLD,
+                           self._last_u.copy())
         self._last_u = np.zeros(self.n_inputs)
-        age = None if self._stamp is None else sample - self._stamp
-        return Applied(sample, self._stamp, age, ApplyMode.SAFE, self._last_u.copy())
+        return Applied(sample, self._stamp, self._age(sample), ApplyMode.SAFE,
+                       self._last_u.copy())
+
+    def _age(self, sample: int) -> int | None:
+        return None if self._stamp is None else sample - self._stamp

@@ -80,7 +80,7 @@ class ClosedLoop:
         self.a_hat = schedule.a
         self.b_hat = schedule.b
         self.c_hat = schedule.c
-        self.l = schedule.l
+        self.gain_l = schedule.estimator_matrix
         self.k = schedule.gain_matrices()
         self.ad = ad
         self.bd = bd_true
@@ -116,7 +116,7 @@ class ClosedLoop:
         xp = self.a_hat @ xf + self.b_hat @ uh[d]
         if gamma:
             y = self.c_true @ xh[d]
-            xp = xp + self.l @ (y - self.c_hat @ xp)
+            xp = xp + self.gain_l @ (y - self.c_hat @ xp)
         xf_new = xp
         xhat = xf_new
         est = xhat

@@ -78,7 +78,7 @@ class RemoteController:
         self.a = schedule.a
         self.b = schedule.b
         self.c = schedule.c
-        self.l = schedule.l
+        self.gain_l = schedule.estimator_matrix
         self.k = schedule.gain_matrices()
         self.n_ages = schedule.n_ages
         self.lag = schedule.sc_lag_samples
@@ -137,7 +137,7 @@ class RemoteController:
         if age is not None:
             plan = self._plans.get(t - age)
             if plan is not None and age < len(plan):
-                return plan[age]
+                return np.asarray(plan[age])
         return self._assumed(t)
 
     def _steady(self, reference_rad: float) -> tuple[Vector, Vector]:
@@ -160,7 +160,7 @@ class RemoteController:
             xp = self.a @ self._xf + self.b @ self._applied(t - 1)
             y = self._meas.pop(t, None)
             if y is not None:
-                xp = xp + self.l @ (y - self.c @ xp)
+                xp = xp + self.gain_l @ (y - self.c @ xp)
                 self._fused_stamp = t
             self._xf = xp
             self._xf_stamp = t

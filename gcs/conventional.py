@@ -40,7 +40,7 @@ class ConventionalController:
         w = np.diag([1e-6, 1e-4, 1e-6, 1e-4])
         v = np.eye(self.c.shape[0]) * 1e-4
         pf = scipy.linalg.solve_discrete_are(self.ad.T, self.c.T, w, v)
-        self.l = self.ad @ pf @ self.c.T @ np.linalg.inv(self.c @ pf @ self.c.T + v)
+        self.gain_l = self.ad @ pf @ self.c.T @ np.linalg.inv(self.c @ pf @ self.c.T + v)
         self._x = np.zeros(n)
         self._q = 0.0
         self._u = np.zeros(m)
@@ -59,7 +59,7 @@ class ConventionalController:
         x_now = self._x
         self._x = self.ad @ self._x + self.bd @ self._u
         if self._pending is not None:
-            self._x = self._x + self.l @ (self._pending - self.c @ x_now)
+            self._x = self._x + self.gain_l @ (self._pending - self.c @ x_now)
         self._pending = None
         self._q += self.dt_s * (reference_rad - float(x_now[CAMERA_STATE_INDEX]))
         x_ss, u_ss = steady_state(self.ad, self.bd, reference_rad)

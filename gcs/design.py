@@ -51,7 +51,8 @@ Progress = Callable[[str], None]
 
 @dataclass(frozen=True)
 class Attempt:
-    scale: float
+    #: (fault box scale, sector scale)
+    scale: tuple[float, float]
     passed: bool
     stage: str
     detail: str

@@ -83,7 +83,7 @@ class GainSchedule:
         return np.array(self.c_nominal, dtype=float)
 
     @property
-    def l(self) -> NDArray[np.float64]:
+    def estimator_matrix(self) -> NDArray[np.float64]:
         return np.array(self.estimator_gain, dtype=float)
 
     def to_json(self) -> str:

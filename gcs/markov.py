@@ -148,5 +148,4 @@ def stationary_distribution(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
     w, v = np.linalg.eig(matrix.T)
     k = int(np.argmin(np.abs(w - 1.0)))
     pi = np.real(v[:, k])
-    pi = np.abs(pi) / np.abs(pi).sum()
-    return pi
+    return np.asarray(np.abs(pi) / np.abs(pi).sum(), dtype=float)

@@ -1,4 +1,4 @@
-"""The gimbal plant: continuous model of the paper (eq. 33) and its zero-order-hold discretisation."""
+"""The gimbal plant: the paper's continuous model (eq. 33) and its ZOH discretisation."""
 
 from __future__ import annotations
 
@@ -96,4 +96,4 @@ class PlantModel:
 def continuous_poles(model: PlantModel) -> NDArray[np.complex128]:
     """Eigenvalues of the continuous A, sorted by real part, largest first."""
     poles = np.linalg.eigvals(model.a)
-    return poles[np.argsort(-poles.real)]
+    return np.asarray(poles[np.argsort(-poles.real)], dtype=np.complex128)

@@ -150,10 +150,12 @@ class _Reader:
     def keys(self, data: Mapping[str, Any], allowed: set[str], prefix: str) -> None:
         for key in data:
             if key not in allowed:
-                raise self.fail(f"{prefix}{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+                allowed_list = ", ".join(sorted(allowed))
+                raise self.fail(f"{prefix}{key}", f"unknown key (allowed: {allowed_list})")
 
-    def number(self, data: Mapping[str, Any], key: str, prefix: str, *, default: float | None = None,
-               lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
+    def number(self, data: Mapping[str, Any], key: str, prefix: str, *,
+               default: float | None = None, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False) -> float:
         name = f"{prefix}{key}"
         if key not in data:
             if default is None:
@@ -215,7 +217,8 @@ class _Reader:
             raise self.fail(name, f"must be one of {', '.join(choices)}, got {value!r}")
         return value
 
-    def array_of_tables(self, data: Mapping[str, Any], key: str, prefix: str) -> list[dict[str, Any]]:
+    def array_of_tables(self, data: Mapping[str, Any], key: str, prefix: str
+                        ) -> list[dict[str, Any]]:
         value = data.get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.fail(f"{prefix}{key}", "expected an array of tables ([[...]])")
@@ -341,7 +344,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     r.keys(f, {"theta", "omega", "actuator_nonlinearity", "sensor_nonlinearity", "timeline"},
            "faults.")
     initial = _fault_state(r, f, "faults.", n_in, n_out, camera, None)
-    events = []
+    events: list[FaultEvent] = []
     state = initial
     for i, item in enumerate(r.array_of_tables(f, "timeline", "faults.")):
         pre = f"faults.timeline[{i}]."

@@ -12,7 +12,7 @@ import math
 from collections import defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,7 @@ _HELD = object()
 
 class Controller(Protocol):
     def on_measurement(self, stamp_sample: int, y: NDArray[np.float64]) -> None: ...
-    def on_echo(self, sample: int, age: int | None, u: NDArray[np.float64]) -> None: ...
+    def on_echo(self, sample: int, age: int | None, u: NDArray[np.float64] | None) -> None: ...
     def step(self, sample: int, reference_rad: float) -> object: ...
 
 
@@ -68,14 +68,14 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
              keep_trace: bool = False, x0: NDArray[np.float64] | None = None) -> RunResult:
     """Run one seeded closed loop for ``duration_s`` and report its tracking error."""
     dt = setup.plant.dt_s
-    n_samples = int(round(duration_s / dt))
+    n_samples = round(duration_s / dt)
     rng = np.random.SeedSequence(seed)
     s_sc, s_ca = rng.spawn(2)
     sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
     ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
     physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0)
     selector = AgeSelector(setup.plant.n_inputs, setup.n_ages, setup.timeout_samples)
-    to_gcs: dict[int, list[tuple[str, int, object]]] = defaultdict(list)
+    to_gcs: dict[int, list[tuple[str, int, Any]]] = defaultdict(list)
     to_vehicle: dict[int, list[tuple[int, NDArray[np.float64]]]] = defaultdict(list)
     err_sq = 0.0
     max_u = np.zeros(setup.plant.n_inputs)
@@ -99,23 +99,23 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
         echo = (applied.u, age_now, tuple(recent_ages))
         recent_ages.appendleft(age_now if age_now is not None
                                else _HELD if applied.mode is ApplyMode.HOLD else _UNKNOWN)
-        for kind, payload in (("status", y), ("echo", echo)):
+        for kind, item in (("status", y), ("echo", echo)):
             fate = sc.decide(now + VEHICLE_SEND_FRACTION * dt)
             if not fate.dropped:
-                to_gcs[k + fate.mode].append((kind, k, payload))
+                to_gcs[k + fate.mode].append((kind, k, item))
                 if fate.duplicate:
-                    to_gcs[k + fate.mode].append((kind, k, payload))
+                    to_gcs[k + fate.mode].append((kind, k, item))
         for kind, stamp, payload in to_gcs.pop(k, ()):
             if kind == "status":
-                controller.on_measurement(stamp, payload)  # type: ignore[arg-type]
+                controller.on_measurement(stamp, payload)
             else:
-                u_now, age_now, history = payload  # type: ignore[misc]
+                u_now, age_now, history = payload
                 controller.on_echo(stamp, age_now, u_now)
                 for back, age in enumerate(history, start=1):
                     if age is _HELD:
                         controller.on_echo(stamp - back, None, None)
                     elif age is not _UNKNOWN:
-                        controller.on_echo(stamp - back, age, None)  # type: ignore[arg-type]
+                        controller.on_echo(stamp - back, int(age), None)
         r = setup.reference(now)
         cmd = controller.step(k, r)
         fate = ca.decide(now + GCS_TICK_FRACTION * dt)

@@ -75,7 +75,7 @@ def _setup(scenario: Scenario, n_ages: int, ideal: bool) -> LoopSetup:
         faults = FaultModel(FaultState(tuple([1.0] * scenario.plant.n_inputs),
                                        tuple([1.0] * n_out)))
         sc, ca = _perfect(sc), _perfect(ca)
-    timeout = max(1, int(round(scenario.vehicle.command_timeout_s / scenario.dt_s)))
+    timeout = max(1, round(scenario.vehicle.command_timeout_s / scenario.dt_s))
     return LoopSetup(scenario.plant, faults, sc, ca, scenario.reference.at,
                      np.array(scenario.vehicle.input_full_scale), n_ages, timeout)
 

@@ -84,7 +84,7 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
         load_scenario(tmp_path / "none.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("name = \n")
-    with pytest.raises(ScenarioError, match="bad.toml: toml"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: toml"):
         load_scenario(bad)
 
 
