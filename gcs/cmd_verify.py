@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     result: dict[str, object] = {}
     if not args.no_mss:
         log.message("exact mean-square test: every gain-box vertex x every completion")
-        result["mss"] = exact_mss(schedule, scenario, progress=log.count)
+        result["mss"] = exact_mss(schedule, scenario, progress=log.count, workers=args.workers)
     log.message(f"Monte Carlo: {args.runs} runs x {args.duration:g} s x 3 controllers")
     result["controllers"] = monte_carlo(schedule, scenario, args.runs, args.seed,
                                         args.duration, args.workers, progress=log.count)

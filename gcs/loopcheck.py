@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -52,19 +54,35 @@ def loop_radius(loop: ClosedLoop, chain: AgeChain, sc_arrival: float, aggregated
 def check_vertices(schedule: GainSchedule, scenario: Scenario, box: NetGainBox,
                    chains: list[AgeChain], aggregated: bool,
                    progress: Callable[[int, int], None] | None = None,
-                   stop_above: float | None = None, warmup: int = 300, window: int = 1200
-                   ) -> list[VertexResult]:
-    """Radius at every (gain vertex, completion) pair; stops early past ``stop_above``."""
-    results: list[VertexResult] = []
+                   stop_above: float | None = None, warmup: int = 300, window: int = 1200,
+                   workers: int = 1) -> list[VertexResult]:
+    """Radius at every (gain vertex, completion) pair; stops early past ``stop_above``.
+
+    With ``workers > 1`` the cases run in that many forked processes (no early stop).
+    """
     cases = [(v, i) for v in gain_vertices(box) for i in range(len(chains))]
-    for n, ((act, sen), i) in enumerate(cases):
-        loop = closed_loop_at(schedule, scenario, act, sen)
-        r = loop_radius(loop, chains[i], scenario.sc.settings.arrival, aggregated, warmup, window)
-        results.append(VertexResult(act, sen, i, r))
-        if progress is not None:
-            progress(n + 1, len(cases))
-        if stop_above is not None and r >= stop_above:
-            break
-    return results
+    args = [(schedule, scenario, act, sen, chains[i], aggregated, warmup, window)
+            for (act, sen), i in cases]
+    radii: list[float] = []
+    if workers > 1 and len(cases) > 1:
+        ctx = multiprocessing.get_context("fork")
+        with ctx.Pool(workers) as pool:
+            for n, r in enumerate(pool.imap(_case_radius, args)):
+                radii.append(r)
+                if progress is not None:
+                    progress(n + 1, len(cases))
+    else:
+        for n, a in enumerate(args):
+            radii.append(_case_radius(a))
+            if progress is not None:
+                progress(n + 1, len(cases))
+            if stop_above is not None and radii[-1] >= stop_above:
+                break
+    return [VertexResult(act, sen, i, r) for ((act, sen), i), r in zip(cases, radii,
+                                                                       strict=False)]
 
 
+def _case_radius(args: tuple[Any, ...]) -> float:
+    schedule, scenario, act, sen, chain, aggregated, warmup, window = args
+    loop = closed_loop_at(schedule, scenario, act, sen)
+    return loop_radius(loop, chain, scenario.sc.settings.arrival, aggregated, warmup, window)

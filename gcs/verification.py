@@ -42,7 +42,8 @@ def certified_box(schedule: GainSchedule) -> NetGainBox:
 
 
 def exact_mss(schedule: GainSchedule, scenario: Scenario, progress: Progress | None = None,
-              warmup: int = 300, window: int = 900) -> dict[str, Any]:
+              warmup: int = 300, window: int = 900, workers: int | None = None
+              ) -> dict[str, Any]:
     """Radius over (gain vertex, completion) pairs on the exact age chains."""
     completions = list(scenario.ca.settings.delay_modes.vertices())
     chains = [build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages)
@@ -50,7 +51,7 @@ def exact_mss(schedule: GainSchedule, scenario: Scenario, progress: Progress | N
     results = check_vertices(
         schedule, scenario, certified_box(schedule), chains, aggregated=False,
         progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
-        warmup=warmup, window=window)
+        warmup=warmup, window=window, workers=workers or min(2, os.cpu_count() or 1))
     worst = max(results, key=lambda r: r.radius)
     return {
         "radius_max": worst.radius,
