@@ -39,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
         schedule.save(args.output)
     except OSError as exc:
         raise UsageError(f"{args.output}: cannot write: {exc.strerror}") from None
-    c = schedule.certified
+    c = schedule.certified.box
+    bounds = schedule.certified
     req = requested_box(scenario)
     whole = c.fault_scale == 1.0 and c.sector_scale == 1.0
     print(f"wrote {args.output} ({schedule.timings_s.get('total', 0.0):.1f} s, "
@@ -49,14 +50,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"  theta in {_box(c.theta_min, c.theta_max)}, omega in [{c.omega_min:.3f}, "
           f"{c.omega_max:.3f}]  (fault box x{c.fault_scale:.3f})")
     print(f"  g(u)/u in [{c.g_sector[0]:.3f}, {c.g_sector[1]:.3f}] of requested "
-          f"[{req.g_sector[0]:.3f}, {req.g_sector[1]:.3f}] for |u| <= {c.input_bound}; "
+          f"[{req.g_sector[0]:.3f}, {req.g_sector[1]:.3f}] for |u| <= {bounds.input_bound}; "
           f"f(y)/y in [{c.f_sector[0]:.3f}, {c.f_sector[1]:.3f}] of requested "
-          f"[{req.f_sector[0]:.3f}, {req.f_sector[1]:.3f}] for |y| <= {c.output_bound_rad} rad"
+          f"[{req.f_sector[0]:.3f}, {req.f_sector[1]:.3f}] for |y| <= {bounds.output_bound_rad} rad"
           f"  (sectors x{c.sector_scale:.3f})")
-    print(f"  net actuator gain {_box(c.actuator_net_min, c.actuator_net_max)}, net camera "
-          f"sensor gain [{c.sensor_net_min:.3f}, {c.sensor_net_max:.3f}]")
-    print(f"  every completion of the C/A delay matrix ({c.ca_completions} vertices), "
-          f"arrival {c.ca_arrival} (C/A) and {c.sc_arrival} (S/C)")
+    print(f"  net actuator gain {_box(c.actuator_min, c.actuator_max)}, net camera "
+          f"sensor gain [{c.sensor_min:.3f}, {c.sensor_max:.3f}]")
+    print(f"  every completion of the C/A delay matrix ({bounds.ca_completions} vertices), "
+          f"arrival {bounds.ca_arrival} (C/A) and {bounds.sc_arrival} (S/C)")
     loop = schedule.certificate.get("loop", {})
     print(f"  loop radius at the box vertices: {loop.get('radius_max', float('nan')):.4f} "
           f"(run gcs verify for the exact test on every completion and the Monte Carlo)")

@@ -142,13 +142,7 @@ def design(scenario: Scenario, progress: Progress | None = None,
             return None
         theta_hat = np.array(b.actuator_center)
         certified = CertifiedSet(
-            fault_scale=fault_scale, sector_scale=sector_scale,
-            theta_min=b.theta_min, theta_max=b.theta_max,
-            omega_min=b.omega_min, omega_max=b.omega_max,
-            g_sector=b.g_sector, f_sector=b.f_sector,
-            actuator_net_min=b.actuator_min, actuator_net_max=b.actuator_max,
-            sensor_net_min=b.sensor_min, sensor_net_max=b.sensor_max,
-            input_bound=scenario.design.input_bound,
+            box=b, input_bound=scenario.design.input_bound,
             output_bound_rad=scenario.design.output_bound_rad,
             ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
             ca_completions=len(chains),
@@ -253,16 +247,13 @@ def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None
     c_hat = scenario.plant.c.copy()
     c_hat[scenario.plant.camera_output_index] *= sensor_gain
     l_gain = kalman_gain(ad, c_hat, [1e-6, 1e-4, 1e-6, 1e-4], [1e-4] * c_hat.shape[0])
-    n_in = bd.shape[1]
     if lag is None:
         lag = scenario.sc.settings.tau_max + (
             SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0)
     net = tuple(float(v) for v in theta)
+    point = NetGainBox(0.0, 0.0, net, net, sensor_gain, sensor_gain, (0.0, 0.0), (0.0, 0.0))
     certified = CertifiedSet(
-        fault_scale=0.0, sector_scale=0.0, theta_min=(1.0,) * n_in, theta_max=(1.0,) * n_in,
-        omega_min=1.0, omega_max=1.0, g_sector=(0.0, 0.0), f_sector=(0.0, 0.0),
-        actuator_net_min=net, actuator_net_max=net, sensor_net_min=sensor_gain,
-        sensor_net_max=sensor_gain, input_bound=None, output_bound_rad=None,
+        box=point, input_bound=None, output_bound_rad=None,
         ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
         ca_completions=0, note="nominal LQR, not certified")
     return GainSchedule(

@@ -17,26 +17,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.errors import UsageError
+from gcs.faultbox import NetGainBox
 
 FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
 class CertifiedSet:
-    """What the certificate covers: net gain boxes, the sector amplitudes, the TPM set."""
+    """What the certificate covers: the fault box and sectors, their amplitudes, the links."""
 
-    fault_scale: float
-    sector_scale: float
-    theta_min: tuple[float, ...]
-    theta_max: tuple[float, ...]
-    omega_min: float
-    omega_max: float
-    g_sector: tuple[float, float]
-    f_sector: tuple[float, float]
-    actuator_net_min: tuple[float, ...]
-    actuator_net_max: tuple[float, ...]
-    sensor_net_min: float
-    sensor_net_max: float
+    box: NetGainBox
     input_bound: float | None
     output_bound_rad: float | None
     ca_arrival: float
@@ -98,7 +88,9 @@ class GainSchedule:
             if data.get("version") != FORMAT_VERSION:
                 raise UsageError(f"{where}: version: expected {FORMAT_VERSION}, "
                                  f"got {data.get('version')!r}")
-            cert = CertifiedSet(**_tuples(data["certified"]))
+            cert_fields = _tuples(data["certified"])
+            cert_fields["box"] = NetGainBox(**cert_fields["box"])
+            cert = CertifiedSet(**cert_fields)
             fields = {k: v for k, v in data.items() if k != "certified"}
             fields = _tuples(fields, keep=("timings_s", "certificate"))
             schedule = cls(certified=cert, **fields)
@@ -159,6 +151,8 @@ def _tuples(data: dict[str, Any], keep: tuple[str, ...] = ()) -> dict[str, Any]:
     def conv(v: Any) -> Any:
         if isinstance(v, list):
             return tuple(conv(x) for x in v)
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
         return v
     return {k: (v if k in keep else conv(v)) for k, v in data.items()}
 

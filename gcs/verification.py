@@ -22,7 +22,6 @@ import numpy as np
 from gcs.agechain import build_age_chain
 from gcs.controller import RemoteController
 from gcs.conventional import ConventionalController
-from gcs.faultbox import NetGainBox
 from gcs.faults import FaultModel, FaultState
 from gcs.gains import GainSchedule
 from gcs.linkmodel import LinkConfig, LinkSettings
@@ -35,12 +34,6 @@ CONTROLLERS = ("ftc", "conventional", "ideal")
 Progress = Callable[[str, int, int], None]
 
 
-def certified_box(schedule: GainSchedule) -> NetGainBox:
-    c = schedule.certified
-    return NetGainBox(c.fault_scale, c.sector_scale, c.theta_min, c.theta_max, c.omega_min,
-                      c.omega_max, c.g_sector, c.f_sector)
-
-
 def exact_mss(schedule: GainSchedule, scenario: Scenario, progress: Progress | None = None,
               warmup: int = 300, window: int = 900, workers: int | None = None
               ) -> dict[str, Any]:
@@ -49,7 +42,7 @@ def exact_mss(schedule: GainSchedule, scenario: Scenario, progress: Progress | N
     chains = [build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages)
               for p in completions]
     results = check_vertices(
-        schedule, scenario, certified_box(schedule), chains, aggregated=False,
+        schedule, scenario, schedule.certified.box, chains, aggregated=False,
         progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
         warmup=warmup, window=window, workers=workers or min(2, os.cpu_count() or 1))
     worst = max(results, key=lambda r: r.radius)

@@ -29,7 +29,7 @@ def toy_design() -> GainSchedule:
 
 
 def test_toy_design_certifies_the_whole_requested_set(toy_design: GainSchedule) -> None:
-    c = toy_design.certified
+    c = toy_design.certified.box
     assert (c.fault_scale, c.sector_scale) == (1.0, 1.0)
     assert toy_design.certificate["analysis"]["status"] == "optimal"
     assert toy_design.certificate["loop"]["radius_max"] < 1.0
