@@ -51,16 +51,27 @@ class Sine:
 
 @dataclass(frozen=True)
 class Reference:
-    """Reference for the camera channel: a sum of steps and an optional sine."""
+    """Reference for the camera channel: steps, each smoothed, plus an optional sine.
+
+    With ``smoothing_s`` = tau > 0 every step is a first-order rise,
+    ``r(t) = sum_i (v_i - v_{i-1}) (1 - exp(-(t - t_i) / tau))``, so that the commands a
+    step asks for stay inside the amplitude the design's sectors are taken over.
+    """
 
     steps: tuple[Step, ...] = ()
     sine: Sine | None = None
+    smoothing_s: float = 0.0
 
     def at(self, now_s: float) -> float:
         value = 0.0
+        previous = 0.0
         for step in self.steps:
             if step.at_s <= now_s:
-                value = step.value_rad
+                rise = 1.0
+                if self.smoothing_s > 0:
+                    rise = -math.expm1(-(now_s - step.at_s) / self.smoothing_s)
+                value += (step.value_rad - previous) * rise
+            previous = step.value_rad
         if self.sine is not None and now_s >= self.sine.start_s:
             value += self.sine.amplitude_rad * math.sin(
                 2 * math.pi * self.sine.frequency_hz * (now_s - self.sine.start_s)
@@ -371,7 +382,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     ca = _link(r, r.table(links, "ca", "links."), "ca", dt_s)
 
     ref = r.table(data, "reference", "", required=False)
-    r.keys(ref, {"steps", "sine"}, "reference.")
+    r.keys(ref, {"steps", "sine", "smoothing_s"}, "reference.")
     steps = []
     for i, item in enumerate(r.array_of_tables(ref, "steps", "reference.")):
         pre = f"reference.steps[{i}]."
@@ -386,7 +397,9 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         sine = Sine(r.number(s, "amplitude_rad", pre, lo=0.0, hi=1.0),
                     r.number(s, "frequency_hz", pre, lo=0.0, hi=10.0),
                     r.number(s, "start_s", pre, default=0.0, lo=0.0))
-    reference = Reference(steps=tuple(sorted(steps, key=lambda st: st.at_s)), sine=sine)
+    reference = Reference(steps=tuple(sorted(steps, key=lambda st: st.at_s)), sine=sine,
+                          smoothing_s=r.number(ref, "smoothing_s", "reference.", default=0.0,
+                                               lo=0.0, hi=60.0))
 
     d = r.table(data, "design", "", required=False)
     pre = "design."
