@@ -13,7 +13,8 @@ Topics
 ------
 Per vehicle ``V`` (``v1``, ``v2``, ... in the order of ``--master``); times in records are
 vehicle samples (``*_sample``), ground-station seconds (``*_s``) or ms. ``log_time`` is
-the ground station's clock (epoch ns) when the record was made.
+the ground station's clock (epoch ns) when the record was made (for packets: the tick that
+took them; their receive time, from the kernel where available, is ``receive_s``).
 
 ===========================  ==================  ==========================================
 topic                        schema              one message per
@@ -120,7 +121,8 @@ SCHEMAS: dict[str, JsonSchema] = {
         "controls": _arr(_OPT_NUM), "gain_modes": _arr(_INT), "reference_rad": _NUM}),
     "gcs.Echo": _obj("Echo of the applied command (ACTUATOR_CONTROL_TARGET)", {
         "sample": _INT, "age": _OPT_INT, "stamp": _OPT_INT, "mode": _STR,
-        "u_nm": _arr(_OPT_NUM), "tick_sample": _INT, "history": _arr(_OPT_INT)}),
+        "u_nm": _arr(_OPT_NUM), "tick_sample": _INT, "history": _arr(_OPT_INT),
+        "receive_s": _NUM}, optional=("history", "receive_s")),
     "gcs.LinkStats": _obj("Link statistics from packet stamps", _LINK_PROPS),
     "gcs.DelayModes": _obj("Delay modes seen at one tick", {
         "tick_sample": _INT, "sc_delays": _arr(_INT), "sc_mode": _OPT_INT,

@@ -344,12 +344,10 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
             faults = sc.faults.at(k * sc.dt_s)  # type: ignore[attr-defined]
             flags = protocol.failure_flags_for(faults.theta, faults.omega, a.mode.value == "safe")
             to_gcs(at, protocol.build_status(k, sc.dt_s, y, sc.sensor_set, flags), stamp=k)  # type: ignore[attr-defined]
-            echo = protocol.build_echo(k, age, a.mode.value, a.u, full_scale, sc.dt_s)  # type: ignore[attr-defined]
-            for back in range(1, echo_history + 1):
-                if len(applied) > back:
-                    _, b_age, b_mode = applied[-1 - back]
-                    echo.controls[3 + back] = (float(b_age) if b_mode == "fresh"
-                                               and b_age is not None else float("nan"))
+            history = [(b_age if b_mode == "fresh" else protocol.HELD if b_mode == "hold"
+                        else None) for _, b_age, b_mode in reversed(applied[-1 - echo_history:-1])]
+            echo = protocol.build_echo(k, age, a.mode.value, a.u, full_scale, sc.dt_s,  # type: ignore[attr-defined]
+                                       history)
             to_gcs(at, echo)
             physics.step(a.u)
         elif where == "vehicle":

@@ -1,0 +1,479 @@
+"""The ground station's asyncio shell: UDP endpoints, tick timers, log writer, display.
+
+One :class:`gcs.station.Station` per vehicle (one ``--master`` each), all on one event loop.
+The shell reads the clock (``time.monotonic_ns``), hands every datagram's messages to the
+station with their receive time, sends what the station queues, and runs each station's
+tick on a timer aligned to that vehicle's sample instants (``Station.tick_due_ns``): timers
+are set at absolute times with ``loop.call_at``, so they do not drift; a tick that fires a
+sample or more late skips to the current sample and counts the skipped ones. Log records go
+to :class:`gcs.mcaplog.McapLog` (a writer thread); the display, if any, renders immutable
+snapshots in its own thread. SIGINT/SIGTERM and ``duration_s`` stop the loop cleanly and the
+log is finished.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import signal
+import socket
+import struct
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+from gcs import protocol
+from gcs.errors import UsageError
+from gcs.mcaplog import McapLog
+from gcs.scenario import Scenario
+from gcs.snapshot import StationSnapshot
+from gcs.station import ControllerLike, Station, StationConfig
+
+NS = 1_000_000_000
+#: Housekeeping period (heartbeat, TIMESYNC, timeouts) of every station.
+POLL_INTERVAL_S = 0.02
+#: Display refresh rate.
+DISPLAY_HZ = 10.0
+
+
+@dataclass(frozen=True)
+class Master:
+    """A ``--master`` connection string: ``udpin:HOST:PORT`` (listen) or ``udpout``."""
+
+    mode: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.mode}:{self.host}:{self.port}"
+
+
+def parse_master(text: str) -> Master:
+    """Parse ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` / ``udpout:HOST:PORT``."""
+    parts = text.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udp", "udpout"):
+        raise UsageError(f"--master: expected udpin:HOST:PORT or udpout:HOST:PORT, got {text!r}")
+    mode = "udpout" if parts[0] == "udpout" else "udpin"
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise UsageError(f"--master: port must be a number, got {parts[2]!r}") from None
+    if not 0 <= port <= 65535 or (mode == "udpout" and port == 0):
+        raise UsageError(f"--master: port {port} out of range in {text!r}")
+    return Master(mode, parts[1] or "127.0.0.1", port)
+
+
+#: Linux socket option and control message for receive times in ns (``SO_TIMESTAMPNS``;
+#: the socket module does not name it). Elsewhere the event loop's clock is used.
+_SO_TIMESTAMPNS = 35
+_TIMESTAMP_CMSG = struct.Struct("qq")
+
+
+class _Endpoint:
+    """One UDP socket: ``udpin`` answers whoever sent last, ``udpout`` sends to its target.
+
+    Datagrams are read on the event loop (``add_reader``) with the kernel's receive time
+    where the platform gives it: the time a packet really arrived, not when a busy loop got
+    round to it, is what its delay is measured from.
+    """
+
+    def __init__(self, master: Master,
+                 on_datagram: Callable[[bytes, tuple[str, int], int], None]) -> None:
+        self.master = master
+        self.on_datagram = on_datagram
+        self.sock: socket.socket | None = None
+        self.peer: tuple[str, int] | None = None
+        self.send_errors = 0
+        self.sent = 0
+        self.kernel_times = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    async def open(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        if self.master.mode == "udpin":
+            local = (self.master.host, self.master.port)
+        else:
+            info = socket.getaddrinfo(self.master.host, self.master.port, socket.AF_INET,
+                                      socket.SOCK_DGRAM)[0][4]
+            self.peer = (str(info[0]), int(info[1]))
+            # answer on loopback only when talking to loopback (nothing else can reach us)
+            local = ("127.0.0.1" if self.peer[0].startswith("127.") else "0.0.0.0", 0)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(local)
+        except OSError as exc:
+            sock.close()
+            raise UsageError(f"--master {self.master}: cannot bind {local[0]}:{local[1]}: "
+                             f"{exc.strerror or exc}") from None
+        sock.setblocking(False)
+        if sys.platform.startswith("linux"):
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self.kernel_times = True
+            except OSError:
+                self.kernel_times = False
+        self.sock = sock
+        self._loop.add_reader(sock.fileno(), self._readable)
+
+    def describe(self) -> str:
+        if self.sock is None:
+            return str(self.master)
+        host, port = self.sock.getsockname()[:2]
+        if self.master.mode == "udpin":
+            return f"udpin:{host}:{port}"
+        return f"{self.master} (from {host}:{port})"
+
+    def _readable(self) -> None:
+        sock = self.sock
+        if sock is None:
+            return
+        # one wall-to-monotonic shift per batch keeps the batch's times in order
+        shift = time.time_ns() - time.monotonic_ns()
+        for _ in range(64):  # bounded, so one flood cannot starve the timers
+            try:
+                data, ancillary, _flags, addr = sock.recvmsg(65536, 64)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.send_errors += 1  # ICMP unreachable reported on the socket
+                return
+            now_ns = time.monotonic_ns()
+            recv_ns = now_ns
+            for level, kind, payload in ancillary:
+                if (level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS
+                        and len(payload) >= _TIMESTAMP_CMSG.size):
+                    sec, nsec = _TIMESTAMP_CMSG.unpack_from(payload)
+                    # kernel time is the wall clock: bring it onto the monotonic clock
+                    wall = sec * NS + nsec
+                    recv_ns = min(now_ns, wall - shift)
+            address = (str(addr[0]), int(addr[1]))
+            if self.master.mode == "udpin":
+                self.peer = address
+            self.on_datagram(data, address, recv_ns)
+
+    def send(self, data: bytes) -> bool:
+        if self.sock is None or self.peer is None:
+            return False
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:  # full buffer or unreachable: a lost packet, as on any link
+            self.send_errors += 1
+            return False
+        self.sent += 1
+        return True
+
+    def close(self) -> None:
+        if self.sock is not None:
+            if self._loop is not None:
+                self._loop.remove_reader(self.sock.fileno())
+            self.sock.close()
+            self.sock = None
+
+
+@dataclass
+class _Vehicle:
+    station: Station
+    endpoint: _Endpoint
+    codec: protocol.MavlinkCodec
+    next_sample: int | None = None
+    timer: asyncio.TimerHandle | None = None
+    ticks: int = 0
+    receive_ns: int = 0  #: spent on this vehicle's datagrams since the last tick
+
+
+@dataclass
+class RunSummary:
+    """What a run did, for the closing line and for tests."""
+
+    duration_s: float
+    vehicles: list[dict[str, Any]] = field(default_factory=list)
+    log_path: str | None = None
+    log_written: int = 0
+    log_dropped: int = 0
+    log_error: str | None = None
+
+    def line(self) -> str:
+        parts = [f"gcs run: {self.duration_s:.1f} s"]
+        for v in self.vehicles:
+            parts.append(
+                f"{v['name']}: state={v['state']} ticks={v['ticks']} skipped={v['skipped']} "
+                f"sc_loss={_fmt(v['sc_loss'])} ca_loss={_fmt(v['ca_loss'])} "
+                f"proc_ms_median={_fmt(v['proc_ms_median'], 3)} "
+                f"proc_ms_p99={_fmt(v['proc_ms_p99'], 3)};")
+        if self.log_path:
+            parts.append(f"log={self.log_path} written={self.log_written} "
+                         f"dropped={self.log_dropped}")
+        if self.log_error:
+            parts.append(f"log_error={self.log_error}")
+        return " ".join(parts)
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+Display = Callable[[StationSnapshot], None]
+
+
+class _DisplayThread:
+    """Renders the newest snapshot at a fixed rate, off the event loop's thread.
+
+    With :mod:`gcs.tui` this is its ``LiveView`` (full screen, ``q`` calls ``on_quit``);
+    otherwise a minimal table refreshed by a thread of its own.
+    """
+
+    def __init__(self, on_quit: Callable[[], None] | None = None) -> None:
+        self._latest: StationSnapshot | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="gcs-display", daemon=True)
+        self._view: Any = None
+        self._on_quit = on_quit
+        self._error: BaseException | None = None
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._error if self._view is None else self._view.error
+
+    def start(self) -> None:
+        try:
+            tui = importlib.import_module("gcs.tui")
+        except ImportError:
+            self._thread.start()
+            return
+        self._view = tui.LiveView(self._newest, on_quit=self._on_quit, rate_hz=DISPLAY_HZ)
+        self._view.start()
+
+    def offer(self, snapshot: StationSnapshot) -> None:
+        with self._lock:
+            self._latest = snapshot
+
+    def _newest(self) -> StationSnapshot | None:
+        with self._lock:
+            return self._latest
+
+    def _run(self) -> None:
+        try:
+            from rich.live import Live
+
+            render = _renderer()
+            with Live(auto_refresh=False, screen=False, transient=False) as live:
+                while not self._stop.wait(1.0 / DISPLAY_HZ):
+                    snap = self._newest()
+                    if snap is not None:
+                        live.update(render(snap), refresh=True)
+        except BaseException as exc:  # the display must never take the loop down
+            self._error = exc
+
+    def stop(self) -> None:
+        if self._view is not None:
+            self._view.stop()
+            return
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def _renderer() -> Callable[[StationSnapshot], Any]:
+    """``gcs.tui.render`` when it exists, else a minimal table."""
+    try:
+        tui = importlib.import_module("gcs.tui")
+    except ImportError:
+        return minimal_render
+    return cast(Callable[[StationSnapshot], Any], tui.render)
+
+
+def minimal_render(snapshot: StationSnapshot) -> Any:
+    """A small Rich table of the snapshot (used until the full TUI is available)."""
+    from rich.table import Table
+
+    table = Table(title=f"gcs run - {snapshot.scenario} at {snapshot.rate_hz:.0f} Hz"
+                        + (f" - log {snapshot.log_path}" if snapshot.log_path else ""))
+    for col in ("vehicle", "state", "S/C delay", "S/C loss", "C/A age", "C/A loss",
+                "reference", "output", "error", "proc ms", "in set"):
+        table.add_column(col)
+    for v in snapshot.vehicles:
+        def pct(x: float | None) -> str:
+            return "-" if x is None else f"{100 * x:.1f}%"
+
+        inside = [s.inside_certified_set for s in (v.sc, v.ca)]
+        table.add_row(
+            v.name, v.supervisor.state,
+            "-" if v.sc.delay_now_samples is None else str(v.sc.delay_now_samples),
+            pct(v.sc.loss_rate), "-" if v.gimbal.applied_age is None else str(
+                v.gimbal.applied_age), pct(v.ca.loss_rate),
+            _fmt(v.gimbal.reference_rad), _fmt(v.gimbal.output_rad),
+            _fmt(v.gimbal.tracking_error_rad), _fmt(v.timing.processing_ms_median),
+            "/".join("?" if i is None else ("yes" if i else "NO") for i in inside))
+    return table
+
+
+async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
+                      masters: Sequence[Master], *, log_path: str | None = None,
+                      duration_s: float | None = None, display: bool = False,
+                      kind: str = "ftc",
+                      certified_arrival: tuple[float, float] | None = None,
+                      announce: Callable[[str], None] = print,
+                      stop: asyncio.Event | None = None, handle_signals: bool = True,
+                      metadata: dict[str, str] | None = None) -> RunSummary:
+    """Serve every vehicle until stopped; returns the run's summary."""
+    loop = asyncio.get_running_loop()
+    stop = stop or asyncio.Event()
+    clock_shift_ns = time.time_ns() - time.monotonic_ns()
+    log = McapLog(log_path, metadata={
+        "scenario": scenario.name, "fingerprint": scenario.fingerprint,
+        "controller": kind, "masters": " ".join(str(m) for m in masters),
+        **(metadata or {})}) if log_path else None
+    vehicles: list[_Vehicle] = []
+    start_ns = time.monotonic_ns()
+
+    def flush(v: _Vehicle) -> None:
+        out, records = v.station.drain()
+        for msg in out:
+            v.endpoint.send(v.codec.encode(msg))
+        if log is not None:
+            for topic, t_ns, data in records:
+                log.write(topic, t_ns + clock_shift_ns, data)
+
+    def receiver(v_ref: list[_Vehicle]) -> Callable[[bytes, tuple[str, int], int], None]:
+        def on_datagram(data: bytes, addr: tuple[str, int], recv_ns: int) -> None:
+            v = v_ref[0]
+            begin = time.monotonic_ns()
+            where = f"{addr[0]}:{addr[1]}"
+            for msg in v.codec.decode(data):
+                v.station.on_message(msg, recv_ns, where)
+            flush(v)
+            v.receive_ns += time.monotonic_ns() - begin
+            if v.next_sample is None and v.station.synced:
+                start_ticks(v)
+        return on_datagram
+
+    def start_ticks(v: _Vehicle) -> None:
+        s = v.station.sample_at(time.monotonic_ns())
+        if s is None:
+            return
+        v.next_sample = s + 1
+        arm(v)
+
+    def arm(v: _Vehicle) -> None:
+        assert v.next_sample is not None
+        due = v.station.tick_due_ns(v.next_sample)
+        if due is None:
+            return
+        v.timer = loop.call_at(due / NS, on_tick, v, due)
+
+    def on_tick(v: _Vehicle, due_ns: int) -> None:
+        assert v.next_sample is not None
+        begin = time.monotonic_ns()
+        sample = v.next_sample
+        skipped = 0
+        current = v.station.sample_at(begin)
+        if current is not None and current > sample:
+            # late by a sample or more (or the clock estimate moved): run the current one
+            skipped = current - sample
+            sample = current
+            due_ns = v.station.tick_due_ns(sample) or due_ns
+        v.station.tick(sample, begin)
+        flush(v)
+        end = time.monotonic_ns()
+        v.station.record_timing(sample, due_ns, begin, end, skipped, v.receive_ns)
+        v.receive_ns = 0
+        v.ticks += 1
+        v.next_sample = sample + 1
+        if not stop.is_set():
+            arm(v)
+
+    for i, master in enumerate(masters):
+        name = f"v{i + 1}"
+        ref: list[_Vehicle] = []
+        endpoint = _Endpoint(master, receiver(ref))
+        await endpoint.open()
+        station = Station(scenario, controllers[i],
+                          StationConfig(name=name, kind=kind), now_ns=start_ns,
+                          certified_arrival=certified_arrival)
+        v = _Vehicle(station, endpoint,
+                     protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID))
+        ref.append(v)
+        vehicles.append(v)
+        announce(f"gcs run: {name} master={endpoint.describe()} scenario={scenario.name} "
+                 f"controller={kind}")
+
+    async def poller() -> None:
+        while not stop.is_set():
+            now = time.monotonic_ns()
+            for v in vehicles:
+                v.station.poll(now)
+                flush(v)
+                if v.next_sample is None and v.station.synced:
+                    start_ticks(v)
+            await asyncio.sleep(POLL_INTERVAL_S)
+
+    # q on the screen stops the run like Ctrl-C (from the key thread: thread-safe)
+    screen = _DisplayThread(on_quit=lambda: loop.call_soon_threadsafe(stop.set)) \
+        if display else None
+
+    async def displayer() -> None:
+        assert screen is not None
+        screen.start()
+        while not stop.is_set():
+            screen.offer(snapshot_of(scenario, vehicles, log))
+            await asyncio.sleep(1.0 / DISPLAY_HZ)
+
+    if handle_signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+    deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
+    tasks = [asyncio.create_task(poller())]
+    if screen is not None:
+        tasks.append(asyncio.create_task(displayer()))
+    try:
+        await stop.wait()
+    finally:
+        if deadline is not None:
+            deadline.cancel()
+        for v in vehicles:
+            if v.timer is not None:
+                v.timer.cancel()
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+        if screen is not None:
+            screen.offer(snapshot_of(scenario, vehicles, log))
+            screen.stop()
+        for v in vehicles:
+            flush(v)
+            v.endpoint.close()
+        if log is not None:
+            log.close()
+    summary = RunSummary(duration_s=(time.monotonic_ns() - start_ns) / NS, log_path=log_path)
+    for v in vehicles:
+        snap = v.station.snapshot(time.monotonic_ns())
+        summary.vehicles.append({
+            "name": snap.name, "state": snap.supervisor.state, "ticks": v.ticks,
+            "skipped": snap.timing.skipped_ticks, "sc_loss": snap.sc.loss_rate,
+            "ca_loss": v.station.ca.loss_rate(),
+            "proc_ms_median": snap.timing.processing_ms_median,
+            "proc_ms_p99": snap.timing.processing_ms_p99})
+    if log is not None:
+        summary.log_written = log.written
+        summary.log_dropped = log.dropped
+        summary.log_error = None if log.error is None else str(log.error)
+    return summary
+
+
+def snapshot_of(scenario: Scenario, vehicles: Sequence[_Vehicle], log: McapLog | None
+                ) -> StationSnapshot:
+    now = time.monotonic_ns()
+    return StationSnapshot(
+        now_s=now / NS, scenario=scenario.name, rate_hz=scenario.rate_hz,
+        vehicles=tuple(v.station.snapshot(now) for v in vehicles),
+        log_path=None if log is None else log.path,
+        log_dropped=0 if log is None else log.dropped)
