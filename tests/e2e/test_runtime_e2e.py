@@ -104,6 +104,14 @@ def truth_by_stamp(link_log: Path, direction: str, msg_id: int, unit: int
     return out
 
 
+def realised_loss(link_log: Path, direction: str, msg_id: int, unit: int) -> float:
+    """Fraction of one message type's stamps the emulator dropped (after the first second,
+    as the ground station counts from when it is synchronised)."""
+    fates = truth_by_stamp(link_log, direction, msg_id, unit)
+    steady = [d for stamp, d in fates.items() if stamp >= 100]
+    return sum(1 for d in steady if d["dropped"]) / max(1, len(steady))
+
+
 def fraction(pairs: list[tuple[Any, Any]]) -> float:
     return sum(a == b for a, b in pairs) / max(1, len(pairs))
 
@@ -170,10 +178,15 @@ def test_two_vehicles_delays_losses_and_gain_switching(tmp_path: Path) -> None:
             assert m["ca_delay_match"] >= 0.95, m
             assert m["echo_age_match"] >= 0.95, m
             assert m["gain_events"] > 50 and m["gain_match"] >= 0.95, m
+        # against the loss the emulator really gave (configured 0.25 and 0.30), so that the
+        # bound is on the estimate, not on the sampling spread of a 15 s run
         sc = final_link(run, "v1", "sc")
-        assert abs(sc["loss_rate"] - 0.25) <= 0.05, sc
+        assert abs(sc["loss_rate"] - realised_loss(run.link_logs[0], "sc", 285, 10)) <= 0.05, sc
+        assert abs(sc["loss_rate"] - 0.25) <= 0.08, sc
         ca = final_link(run, "v2", "ca")
-        assert abs(ca["loss_rate"] - 0.30) <= 0.05, ca
+        truth_ca = realised_loss(run.link_logs[1], "ca", 139, 10_000)
+        assert abs(ca["loss_rate"] - truth_ca) <= 0.05, (ca, truth_ca)
+        assert abs(ca["loss_rate"] - 0.30) <= 0.08, ca
         assert final_link(run, "v2", "sc")["lost"] == 0
 
 
