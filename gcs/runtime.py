@@ -411,9 +411,11 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
                     start_ticks(v)
             await asyncio.sleep(POLL_INTERVAL_S)
 
-    # q on the screen stops the run like Ctrl-C (from the key thread: thread-safe)
-    screen = _DisplayThread(on_quit=lambda: loop.call_soon_threadsafe(stop.set)) \
-        if display else None
+    def quit_from_screen() -> None:
+        # q on the screen stops the run like Ctrl-C (called from the key thread)
+        loop.call_soon_threadsafe(stop.set)
+
+    screen = _DisplayThread(on_quit=quit_from_screen) if display else None
 
     async def displayer() -> None:
         assert screen is not None
