@@ -1,0 +1,98 @@
+"""``gcs demo`` with its live screen in a real terminal (tmux): panels, live numbers, q quits.
+
+The test starts its own tmux server (a private socket), runs ``gcs demo --log`` in an 80x24
+pane, reads the pane until the loop is ACTIVE, checks that the panels are there and that
+the numbers move, sends ``q`` and expects a clean stop with a finished, valid log.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
+
+TMUX = shutil.which("tmux")
+PANELS = ("S/C link", "C/A link", "gimbal", "controller", "faults", "supervisor")
+
+
+def _gcs() -> str:
+    script = Path(sys.executable).with_name("gcs")
+    return str(script) if script.exists() else f"{sys.executable} -m gcs.cli"
+
+
+class Tmux:
+    def __init__(self, socket: Path) -> None:
+        assert TMUX is not None
+        self.base = [TMUX, "-S", str(socket)]
+
+    def __call__(self, *args: str) -> str:
+        return subprocess.run([*self.base, *args], capture_output=True, text=True,
+                              timeout=10).stdout
+
+    def pane(self) -> str:
+        return self("capture-pane", "-p", "-t", "demo")
+
+    def wait_for(self, predicate: object, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        text = ""
+        while time.monotonic() < deadline:
+            text = self.pane()
+            if predicate(text):  # type: ignore[operator]
+                return text
+            time.sleep(0.2)
+        raise AssertionError(f"pane did not show what was expected:\n{text}")
+
+
+@pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")
+def test_demo_screen_in_tmux(tmp_path: Path) -> None:
+    from gcs.cmd_demo import default_cached
+    from gcs.cmd_log import check_log
+
+    if default_cached() is None:
+        pytest.skip("no cached demo gains (run gcs demo once; the design takes about a minute)")
+    log = tmp_path / "demo.mcap"
+    # the demo would stop by itself after 40 s; q must stop it long before
+    command = (f"{_gcs()} demo --duration 40 --log {shlex.quote(str(log))}; "
+               f"echo DEMO-EXIT=$?; sleep 60")
+    tmux = Tmux(tmp_path / "tmux.sock")
+    env = {**os.environ, "TERM": "xterm-256color"}
+    subprocess.run([*tmux.base, "new-session", "-d", "-s", "demo", "-x", "80", "-y", "24",
+                    command], check=True, env=env, timeout=10)
+    try:
+        # ACTIVE, and the link statistics have counted packets
+        first = tmux.wait_for(lambda t: "ACTIVE" in t and re.search(r"sample \d+", t)
+                              and re.search(r"now \d smp = \d+ ms", t)
+                              and re.search(r"loss \d+\.\d %", t), timeout_s=15)
+        for panel in PANELS:
+            assert panel in first, panel
+        assert re.search(r"now \d smp = \d+ ms", first), first
+        assert re.search(r"loss \d+\.\d %", first), first
+        assert re.search(r"reference [+-]\d\.\d{3} rad", first), first
+        assert "q quits" in first
+        sample1 = int(re.search(r"sample (\d+)", first).group(1))  # type: ignore[union-attr]
+        second = tmux.wait_for(
+            lambda t: (m := re.search(r"sample (\d+)", t)) is not None
+            and int(m.group(1)) > sample1 + 20, timeout_s=5)
+        assert "ACTIVE" in second
+        tmux("send-keys", "-t", "demo", "q")
+        done = tmux.wait_for(lambda t: "DEMO-EXIT=" in t, timeout_s=15)
+        assert "DEMO-EXIT=0" in done, done
+        assert "gcs run:" in done  # the ground station's closing summary line
+    finally:
+        tmux("kill-server")
+    result = check_log(log)
+    assert result.contents.finished, "q must leave a finished log"
+    assert result.ok, result.problems[:5]
+    check = subprocess.run([*shlex.split(_gcs()), "log", "check", str(log)],
+                           capture_output=True, text=True, timeout=30)
+    assert check.returncode == 0, check.stdout[-2000:]
+    assert "gcs log check: OK" in check.stdout
