@@ -16,19 +16,10 @@ import importlib
 import sys
 from typing import Any
 
+from gcs.argtypes import positive_float
 from gcs.errors import UsageError
 from gcs.runtime import parse_master, run_station
 from gcs.scenario import Scenario, load_scenario
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "repeat for several vehicles")
     parser.add_argument("--log", default=None, help="write the run to this MCAP file")
     parser.add_argument("--headless", action="store_true", help="no terminal display")
-    parser.add_argument("--duration", type=_positive, default=None,
+    parser.add_argument("--duration", type=positive_float, default=None,
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--controller", choices=("ftc", "conventional"), default="ftc",
                         help="ftc: the designed gain schedule; conventional: LQR + observer")

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable, Coroutine, Iterator, Sequence
 from typing import Any, TypeVar
 
+from gcs.argtypes import positive_float
 from gcs.errors import UsageError
 from gcs.scenario import load_scenario
 from sim_vehicle.endpoint import parse_connection
@@ -22,16 +23,6 @@ from sim_vehicle.endpoint import parse_connection
 
 def _announce(line: str) -> None:
     print(line, flush=True)
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
 
 
 def _add_realtime(p: argparse.ArgumentParser) -> None:
@@ -81,7 +72,7 @@ def vehicle_parser() -> argparse.ArgumentParser:
                    help="udpout:HOST:PORT (send to a ground station or link emulator) or "
                         "udpin:HOST:PORT (listen; port 0 lets the OS choose)")
     p.add_argument("--seed", type=int, default=0, help="seed (recorded in the log)")
-    p.add_argument("--duration", type=_positive, default=None,
+    p.add_argument("--duration", type=positive_float, default=None,
                    help="stop after this many seconds of vehicle time (default: run on)")
     p.add_argument("--log", default=None, help="write the ground truth to this MCAP file")
     _add_realtime(p)
@@ -99,7 +90,7 @@ def link_parser() -> argparse.ArgumentParser:
                    help="ground-station side, e.g. udpout:127.0.0.1:14551")
     p.add_argument("--scenario", required=True, help="scenario TOML file (links.sc, links.ca)")
     p.add_argument("--seed", type=int, default=0, help="seed of the link models")
-    p.add_argument("--duration", type=_positive, default=None,
+    p.add_argument("--duration", type=positive_float, default=None,
                    help="stop after this many seconds (default: run on)")
     p.add_argument("--log", default=None, help="write every decision to this MCAP file")
     _add_realtime(p)
