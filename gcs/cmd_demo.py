@@ -1,6 +1,6 @@
 """``gcs demo``: vehicle, link emulator and ground station on loopback, one command.
 
-``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N]``
+``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]``
 
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies a gain
    schedule for it, else ``device.toml`` (the paper's faults with the device's full sensor
@@ -51,6 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--headless", action="store_true", help="no live display")
     parser.add_argument("--log", default=None, help="ground-station MCAP log to write")
     parser.add_argument("--seed", type=int, default=0, help="seed of the link emulator")
+    parser.add_argument("--report", default=None, metavar="DIR",
+                        help="after the run, write gcs report's figures and summary here "
+                             "(needs --log)")
 
 
 def cache_dir() -> Path:
@@ -309,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else scenario.duration_s
     if duration <= 0:
         raise UsageError("--duration: must be > 0")
+    if args.report and not args.log:
+        raise UsageError("--report: needs --log (the report is made from the log)")
     children: list[_Child] = []
     interrupted = False
     side_logs: dict[str, list[str]] = {"sim-link": [], "sim-vehicle": []}
@@ -369,5 +374,10 @@ def run(args: argparse.Namespace) -> int:
              f"gcs log check {args.log}")
     if interrupted:
         return 130
+    if args.report and station_rc == 0:
+        from gcs.cmd_report import make_report
+
+        summary, figures = make_report(args.log, args.report)
+        _say(f"report {summary} ({len(figures)} figures)")
     return 0 if station_rc == 0 else 1
 
