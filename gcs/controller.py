@@ -98,7 +98,8 @@ class RemoteController:
         self._sample = -1
         self._estimate = np.zeros(self.n_x)
         self._reference = 0.0
-        self._ss_cache: dict[float, tuple[Vector, Vector]] = {}
+        # the equilibrium is linear in the reference: solve it once for 1 rad
+        self._x_ss_per_rad, self._u_ss_per_rad = steady_state(self.a, self.b, 1.0)
 
     # -- inputs -------------------------------------------------------------------------
     def on_measurement(self, stamp_sample: int, y: Vector) -> None:
@@ -140,15 +141,6 @@ class RemoteController:
                 return np.asarray(plan[age])
         return self._assumed(t)
 
-    def _steady(self, reference_rad: float) -> tuple[Vector, Vector]:
-        cached = self._ss_cache.get(reference_rad)
-        if cached is None:
-            cached = steady_state(self.a, self.b, reference_rad)
-            if len(self._ss_cache) > 64:
-                self._ss_cache.clear()
-            self._ss_cache[reference_rad] = cached
-        return cached
-
     def step(self, sample: int, reference_rad: float,
              future_reference: list[float] | None = None) -> CommandSet:
         """Compute the packet stamped ``sample + 1``; call once per sample, in order."""
@@ -175,7 +167,7 @@ class RemoteController:
         rows = np.zeros((self.n_ages, self.n_u))
         for a in range(self.n_ages):
             r = reference_rad if future_reference is None else future_reference[a]
-            x_ss, u_ss = self._steady(r)
+            x_ss, u_ss = r * self._x_ss_per_rad, r * self._u_ss_per_rad
             dz = np.concatenate([z_x - x_ss, z_u - u_ss, [z_q]])
             u = u_ss + self.k[a] @ dz
             rows[a] = u

@@ -41,6 +41,7 @@ class ConventionalController:
         v = np.eye(self.c.shape[0]) * 1e-4
         pf = scipy.linalg.solve_discrete_are(self.ad.T, self.c.T, w, v)
         self.gain_l = self.ad @ pf @ self.c.T @ np.linalg.inv(self.c @ pf @ self.c.T + v)
+        self._x_ss_per_rad, self._u_ss_per_rad = steady_state(self.ad, self.bd, 1.0)
         self._x = np.zeros(n)
         self._q = 0.0
         self._u = np.zeros(m)
@@ -62,7 +63,8 @@ class ConventionalController:
             self._x = self._x + self.gain_l @ (self._pending - self.c @ x_now)
         self._pending = None
         self._q += self.dt_s * (reference_rad - float(x_now[CAMERA_STATE_INDEX]))
-        x_ss, u_ss = steady_state(self.ad, self.bd, reference_rad)
+        x_ss = reference_rad * self._x_ss_per_rad
+        u_ss = reference_rad * self._u_ss_per_rad
         u = u_ss + self.k @ np.concatenate([self._x - x_ss, [self._q]])
         self._u = u
         rows = np.tile(u, (self.n_ages, 1))

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -218,7 +218,6 @@ def _bisect(trial: Callable[[float], GainSchedule | None], best: GainSchedule, l
 
 
 def _with(schedule: GainSchedule, **changes: object) -> GainSchedule:
-    from dataclasses import replace
     return replace(schedule, **changes)  # type: ignore[arg-type]
 
 
