@@ -1,4 +1,4 @@
-"""Shared test helpers (add functions; do not rewrite others')."""
+"""Shared test helpers: link simulators, process management, fakes and small schedules."""
 
 from __future__ import annotations
 
