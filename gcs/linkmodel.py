@@ -10,7 +10,7 @@ The model never reads a clock: the caller passes ``now_s``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,11 +26,6 @@ class GilbertElliott:
     p_bad_to_good: float
     loss_good: float = 0.0
     loss_bad: float = 1.0
-
-    def stationary_loss(self) -> float:
-        total = self.p_good_to_bad + self.p_bad_to_good
-        pi_bad = self.p_good_to_bad / total if total > 0 else 0.0
-        return (1 - pi_bad) * self.loss_good + pi_bad * self.loss_bad
 
 
 @dataclass(frozen=True)
@@ -84,9 +79,6 @@ class LinkConfig:
                 break
         return settings
 
-    def with_arrival(self, arrival: float) -> LinkConfig:
-        return replace(self, settings=replace(self.settings, arrival=arrival), timeline=())
-
 
 @dataclass(frozen=True)
 class Decision:
@@ -118,7 +110,6 @@ class LinkModel:
         self._sample = 0
         self._mode = config.initial_mode
         self._bad = False
-        self.mode_history: list[tuple[int, int]] = [(0, self._mode)]
 
     def completion_for(self, settings: LinkSettings) -> NDArray[np.float64]:
         key = id(settings.delay_modes)
@@ -141,7 +132,6 @@ class LinkModel:
             tau_max = settings.tau_max
             row = p[min(self._mode, tau_max)]
             self._mode = int(self._rng.choice(tau_max + 1, p=row / row.sum()))
-            self.mode_history.append((self._sample, self._mode))
         return self._mode
 
     def decide(self, now_s: float) -> Decision:

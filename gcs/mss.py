@@ -98,9 +98,3 @@ def _growth_rate(apply: Callable[[NDArray[np.float64]], NDArray[np.float64]], n_
 def _trace(vec: NDArray[np.float64], n_states: int, dim: int) -> float:
     q = vec.reshape(n_states, dim, dim)
     return float(np.trace(q, axis1=1, axis2=2).sum())
-
-
-def kron_radius(matrices: list[NDArray[np.float64]], weights: NDArray[np.float64]) -> float:
-    """Spectral radius of ``sum_i w_i M_i (x) M_i``: mean-square stability for i.i.d. modes."""
-    op = sum(w * np.kron(m, m) for w, m in zip(weights, matrices, strict=True))
-    return float(np.max(np.abs(np.linalg.eigvals(op))))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from gcs.mss import kron_radius, second_moment_radius
+from gcs.mss import second_moment_radius
 
 
 def test_scalar_bernoulli_has_closed_form() -> None:
@@ -77,9 +77,7 @@ def test_second_moments_agree_with_monte_carlo() -> None:
     assert empirical == pytest.approx(predicted, rel=0.05)
 
 
-def test_kron_radius_and_sparse_transition() -> None:
-    m = [np.array([[0.5]]), np.array([[1.5]])]
-    assert kron_radius(m, np.array([0.5, 0.5])) == pytest.approx(0.5 * 0.25 + 0.5 * 2.25)
+def test_sparse_transition_matrix_is_accepted() -> None:
     mats = [[np.array([[0.5]])], [np.array([[1.5]])]]
     r = second_moment_radius(mats, np.array([1.0]), sp.csr_matrix([[0.5, 0.5], [0.5, 0.5]]),
                              np.array([0, 1]))
