@@ -65,6 +65,15 @@ class DesignReport:
     requested: NetGainBox | None = None
 
 
+def estimator_lag(scenario: Scenario) -> int:
+    """Samples the estimator waits: the scenario's choice, else the S/C delay bound (plus
+    ``SINGLE_SENSOR_EXTRA_LAG`` with a single sensor)."""
+    if scenario.design.estimator_lag_samples is not None:
+        return scenario.design.estimator_lag_samples
+    extra = SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0
+    return scenario.sc.settings.tau_max + extra
+
+
 def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
     aggregated = [c.aggregated() for c in chains]
     return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
@@ -107,10 +116,7 @@ def design(scenario: Scenario, progress: Progress | None = None,
     say(f"age chains: {len(chains)} vertex completions of the C/A matrix, "
         f"{max(c.size for c in chains)} states at most")
 
-    lag = scenario.design.estimator_lag_samples
-    if lag is None:
-        lag = scenario.sc.settings.tau_max + (
-            SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0)
+    lag = estimator_lag(scenario)
 
     def attempt(fault_scale: float, sector_scale: float) -> GainSchedule | None:
         b = requested_box(scenario, fault_scale, sector_scale)
@@ -247,8 +253,7 @@ def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None
     c_hat[scenario.plant.camera_output_index] *= sensor_gain
     l_gain = kalman_gain(ad, c_hat, [1e-6, 1e-4, 1e-6, 1e-4], [1e-4] * c_hat.shape[0])
     if lag is None:
-        lag = scenario.sc.settings.tau_max + (
-            SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0)
+        lag = estimator_lag(scenario)
     net = tuple(float(v) for v in theta)
     point = NetGainBox(0.0, 0.0, net, net, sensor_gain, sensor_gain, (0.0, 0.0), (0.0, 0.0))
     certified = CertifiedSet(
