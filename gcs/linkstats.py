@@ -113,7 +113,9 @@ class LinkStatsConfig:
     interval_z: float = 1.96  #: confidence of the displayed loss interval (95 %)
     test_z: float = 3.0  #: confidence of the certified-set test (few false alarms)
     min_window_packets: int = 100  #: below this many expected stamps the test says None
-    min_row_count: int = 25  #: transition rows with fewer counts are not tested
+    #: transition rows with fewer counts are not tested: the Wilson bounds at test_z are
+    #: too loose a guide below this, and the first second after sync is still settling
+    min_row_count: int = 60
     transition_slack: float = 0.03
     late_tolerance: float = 0.05  #: fraction of packets allowed beyond tau_max
     #: ... and never fewer than this many (a single packet late from scheduling jitter at
