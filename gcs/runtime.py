@@ -17,9 +17,6 @@ import asyncio
 import contextlib
 import importlib
 import signal
-import socket
-import struct
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -27,11 +24,11 @@ from dataclasses import dataclass, field
 from typing import Any, cast
 
 from gcs import protocol
-from gcs.errors import UsageError
 from gcs.mcaplog import McapLog
 from gcs.scenario import Scenario
 from gcs.snapshot import StationSnapshot
 from gcs.station import ControllerLike, Station, StationConfig
+from gcs.udp import ConnectionSpec, UdpEndpoint, parse_connection
 
 NS = 1_000_000_000
 #: Housekeeping period (heartbeat, TIMESYNC, timeouts) of every station.
@@ -40,144 +37,24 @@ POLL_INTERVAL_S = 0.02
 DISPLAY_HZ = 10.0
 
 
-@dataclass(frozen=True)
-class Master:
-    """A ``--master`` connection string: ``udpin:HOST:PORT`` (listen) or ``udpout``."""
-
-    mode: str
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.mode}:{self.host}:{self.port}"
+def _in_ns(on_datagram: Callable[[bytes, tuple[str, int], int], None]
+           ) -> Callable[[bytes, tuple[str, int], float], None]:
+    """The endpoint reports arrival in seconds on the loop's (monotonic) clock; the station
+    counts monotonic nanoseconds."""
+    def forward(data: bytes, addr: tuple[str, int], arrival_s: float) -> None:
+        on_datagram(data, addr, round(arrival_s * NS))
+    return forward
 
 
-def parse_master(text: str) -> Master:
-    """Parse ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` / ``udpout:HOST:PORT``."""
-    parts = text.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpin", "udp", "udpout"):
-        raise UsageError(f"--master: expected udpin:HOST:PORT or udpout:HOST:PORT, got {text!r}")
-    mode = "udpout" if parts[0] == "udpout" else "udpin"
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise UsageError(f"--master: port must be a number, got {parts[2]!r}") from None
-    if not 0 <= port <= 65535 or (mode == "udpout" and port == 0):
-        raise UsageError(f"--master: port {port} out of range in {text!r}")
-    return Master(mode, parts[1] or "127.0.0.1", port)
-
-
-#: Linux socket option and control message for receive times in ns (``SO_TIMESTAMPNS``;
-#: the socket module does not name it). Elsewhere the event loop's clock is used.
-_SO_TIMESTAMPNS = 35
-_TIMESTAMP_CMSG = struct.Struct("qq")
-
-
-class _Endpoint:
-    """One UDP socket: ``udpin`` answers whoever sent last, ``udpout`` sends to its target.
-
-    Datagrams are read on the event loop (``add_reader``) with the kernel's receive time
-    where the platform gives it: the time a packet really arrived, not when a busy loop got
-    round to it, is what its delay is measured from.
-    """
-
-    def __init__(self, master: Master,
-                 on_datagram: Callable[[bytes, tuple[str, int], int], None]) -> None:
-        self.master = master
-        self.on_datagram = on_datagram
-        self.sock: socket.socket | None = None
-        self.peer: tuple[str, int] | None = None
-        self.send_errors = 0
-        self.sent = 0
-        self.kernel_times = False
-        self._loop: asyncio.AbstractEventLoop | None = None
-
-    async def open(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        if self.master.mode == "udpin":
-            local = (self.master.host, self.master.port)
-        else:
-            info = socket.getaddrinfo(self.master.host, self.master.port, socket.AF_INET,
-                                      socket.SOCK_DGRAM)[0][4]
-            self.peer = (str(info[0]), int(info[1]))
-            # answer on loopback only when talking to loopback (nothing else can reach us)
-            local = ("127.0.0.1" if self.peer[0].startswith("127.") else "0.0.0.0", 0)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            sock.bind(local)
-        except OSError as exc:
-            sock.close()
-            raise UsageError(f"--master {self.master}: cannot bind {local[0]}:{local[1]}: "
-                             f"{exc.strerror or exc}") from None
-        sock.setblocking(False)
-        if sys.platform.startswith("linux"):
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-                self.kernel_times = True
-            except OSError:
-                self.kernel_times = False
-        self.sock = sock
-        self._loop.add_reader(sock.fileno(), self._readable)
-
-    def describe(self) -> str:
-        if self.sock is None:
-            return str(self.master)
-        host, port = self.sock.getsockname()[:2]
-        if self.master.mode == "udpin":
-            return f"udpin:{host}:{port}"
-        return f"{self.master} (from {host}:{port})"
-
-    def _readable(self) -> None:
-        sock = self.sock
-        if sock is None:
-            return
-        # one wall-to-monotonic shift per batch keeps the batch's times in order
-        shift = time.time_ns() - time.monotonic_ns()
-        for _ in range(64):  # bounded, so one flood cannot starve the timers
-            try:
-                data, ancillary, _flags, addr = sock.recvmsg(65536, 64)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.send_errors += 1  # ICMP unreachable reported on the socket
-                return
-            now_ns = time.monotonic_ns()
-            recv_ns = now_ns
-            for level, kind, payload in ancillary:
-                if (level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS
-                        and len(payload) >= _TIMESTAMP_CMSG.size):
-                    sec, nsec = _TIMESTAMP_CMSG.unpack_from(payload)
-                    # kernel time is the wall clock: bring it onto the monotonic clock
-                    wall = sec * NS + nsec
-                    recv_ns = min(now_ns, wall - shift)
-            address = (str(addr[0]), int(addr[1]))
-            if self.master.mode == "udpin":
-                self.peer = address
-            self.on_datagram(data, address, recv_ns)
-
-    def send(self, data: bytes) -> bool:
-        if self.sock is None or self.peer is None:
-            return False
-        try:
-            self.sock.sendto(data, self.peer)
-        except OSError:  # full buffer or unreachable: a lost packet, as on any link
-            self.send_errors += 1
-            return False
-        self.sent += 1
-        return True
-
-    def close(self) -> None:
-        if self.sock is not None:
-            if self._loop is not None:
-                self._loop.remove_reader(self.sock.fileno())
-            self.sock.close()
-            self.sock = None
+def parse_master(text: str) -> ConnectionSpec:
+    """Parse a ``--master`` connection string (``udpin:``, ``udp:`` or ``udpout:HOST:PORT``)."""
+    return parse_connection(text, "--master")
 
 
 @dataclass
 class _Vehicle:
     station: Station
-    endpoint: _Endpoint
+    endpoint: UdpEndpoint
     codec: protocol.MavlinkCodec
     next_sample: int | None = None
     timer: asyncio.TimerHandle | None = None
@@ -312,7 +189,7 @@ def minimal_render(snapshot: StationSnapshot) -> Any:
 
 
 async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
-                      masters: Sequence[Master], *, log_path: str | None = None,
+                      masters: Sequence[ConnectionSpec], *, log_path: str | None = None,
                       duration_s: float | None = None, display: bool = False,
                       kind: str = "ftc",
                       certified_arrival: tuple[float, float] | None = None,
@@ -389,7 +266,7 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
     for i, master in enumerate(masters):
         name = f"v{i + 1}"
         ref: list[_Vehicle] = []
-        endpoint = _Endpoint(master, receiver(ref))
+        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)))
         await endpoint.open()
         station = Station(scenario, controllers[i],
                           StationConfig(name=name, kind=kind), now_ns=start_ns,

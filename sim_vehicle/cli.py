@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 from gcs.argtypes import positive_float
 from gcs.errors import UsageError
 from gcs.scenario import load_scenario
-from sim_vehicle.endpoint import parse_connection
+from gcs.udp import parse_connection
 
 
 def _announce(line: str) -> None:

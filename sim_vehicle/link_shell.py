@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.scenario import Scenario
+from gcs.udp import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.emulator import DIRECTION_FROM_SIDE, DIRECTIONS, EmulatorCore, PacketFate
-from sim_vehicle.endpoint import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.jsonlog import (
     BOOLEAN,
     INTEGER,

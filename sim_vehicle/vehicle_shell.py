@@ -15,7 +15,7 @@ from typing import Any
 
 from gcs import protocol
 from gcs.scenario import Scenario
-from sim_vehicle.endpoint import Address, ConnectionSpec, UdpEndpoint
+from gcs.udp import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.jsonlog import (
     BOOLEAN,
     INTEGER,

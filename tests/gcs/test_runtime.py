@@ -8,8 +8,9 @@ import pytest
 from gcs.cli import main
 from gcs.errors import UsageError
 from gcs.mcaplog import read_log
-from gcs.runtime import Master, minimal_render, parse_master, run_station
+from gcs.runtime import minimal_render, parse_master, run_station
 from gcs.scenario import load_scenario
+from gcs.udp import ConnectionSpec as Master
 from tests.helpers import FakeController
 
 PAPER = str(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml")

@@ -11,8 +11,8 @@ import pytest
 from gcs import protocol
 from gcs.errors import UsageError
 from gcs.scenario import load_scenario
+from gcs.udp import ConnectionSpec, parse_connection
 from sim_vehicle.cli import link_main, run_precise, vehicle_main
-from sim_vehicle.endpoint import ConnectionSpec, parse_connection
 from sim_vehicle.link_shell import run_link
 from sim_vehicle.vehicle_shell import run_vehicle
 

@@ -124,19 +124,25 @@ class UdpEndpoint:
             return f"udpin:{host}:{port}"
         return str(self.spec)
 
-    def _arrival(self, ancdata: list[tuple[int, int, bytes]], now: float) -> float:
+    @staticmethod
+    def _arrival_ns(ancdata: list[tuple[int, int, bytes]], now_ns: int, shift_ns: int) -> int:
+        """The kernel's receive time on the monotonic clock (``now_ns`` without one).
+
+        Integer nanoseconds with one wall-to-monotonic shift per batch, so that a batch's
+        arrivals stay in order; a float wall clock would jitter them by hundreds of ns.
+        """
         for level, kind, data in ancdata:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS \
                     and len(data) >= _TIMESPEC.size:
                 sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
-                sec, nsec = int(sec), int(nsec)
-                age = time.time() - (sec + nsec * 1e-9)
-                if 0.0 <= age < 1.0:  # a wall-clock step would make it meaningless
-                    return float(now - age)
-        return now
+                arrival = int(sec) * 1_000_000_000 + int(nsec) - shift_ns
+                if now_ns - 1_000_000_000 < arrival:  # a wall-clock step: meaningless
+                    return min(now_ns, arrival)
+        return now_ns
 
     def _on_readable(self) -> None:
         assert self.sock is not None and self._loop is not None
+        shift_ns = time.time_ns() - time.monotonic_ns()
         for _ in range(64):  # bounded: let timers run between bursts
             try:
                 data, ancdata, _flags, addr = self.sock.recvmsg(65536, 64)
@@ -146,12 +152,13 @@ class UdpEndpoint:
                 # ICMP errors reported on the socket (peer not there yet): keep going
                 self.send_errors += 1
                 return
-            arrival = self._arrival(ancdata, self._loop.time())
+            arrival_ns = self._arrival_ns(ancdata, time.monotonic_ns(), shift_ns)
             self.received += 1
             address = (str(addr[0]), int(addr[1]))
             if self.spec.mode == "udpin":
                 self.peer = address
-            self.on_datagram(data, address, arrival)
+            # the loop's clock is time.monotonic(), in seconds
+            self.on_datagram(data, address, arrival_ns / 1e9)
 
     def send(self, data: bytes) -> bool:
         """Send to the peer; False when no peer is known yet or the send failed."""
