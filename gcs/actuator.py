@@ -60,20 +60,24 @@ class AgeSelector:
 
     def apply(self, sample: int) -> Applied:
         """The command for ``sample``; call once per sample, in order."""
-        if self._stamp is not None and self._table is not None and self._stamp <= sample:
-            age = sample - self._stamp
-            if age < min(self.n_ages, len(self._table)):
-                u = self._table[age].copy()
+        mode, age, u = self.choose(sample)
+        return Applied(sample, self._stamp, age, mode, u)
+
+    def choose(self, sample: int) -> tuple[ApplyMode, int | None, NDArray[np.float64]]:
+        """What :meth:`apply` returns, as ``(mode, age, u)`` (``stamp`` is
+        :attr:`newest_stamp`): the same step without building the record."""
+        stamp = self._stamp
+        table = self._table
+        if stamp is not None and table is not None and stamp <= sample:
+            age = sample - stamp
+            if age < min(self.n_ages, len(table)):
+                u = table[age].copy()
                 self._last_u = u
                 self._last_fresh_sample = sample
-                return Applied(sample, self._stamp, age, ApplyMode.FRESH, u)
+                return ApplyMode.FRESH, age, u
+        age_now = None if stamp is None else sample - stamp
         if (self._last_fresh_sample is not None
                 and sample - self._last_fresh_sample < self.timeout_samples):
-            return Applied(sample, self._stamp, self._age(sample), ApplyMode.HOLD,
-                           self._last_u.copy())
+            return ApplyMode.HOLD, age_now, self._last_u.copy()
         self._last_u = np.zeros(self.n_inputs)
-        return Applied(sample, self._stamp, self._age(sample), ApplyMode.SAFE,
-                       self._last_u.copy())
-
-    def _age(self, sample: int) -> int | None:
-        return None if self._stamp is None else sample - self._stamp
+        return ApplyMode.SAFE, age_now, self._last_u.copy()

@@ -26,18 +26,21 @@ class GimbalPhysics:
         self.ad, self.bd = plant.discrete()
         self.c = plant.c
         self.input_limit = input_limit
+        self._low = None if input_limit is None else -np.asarray(input_limit)
+        self._dt_s = plant.dt_s
         self.x = np.zeros(plant.n_states) if x0 is None else np.asarray(x0, dtype=float).copy()
         self.sample = 0
 
     def measure(self) -> NDArray[np.float64]:
         """What the sensors report now: ``Omega C x + f(C x)``."""
-        return self.faults.sensor_output(self.c @ self.x, self.sample * self.plant.dt_s)
+        return self.faults.sensor_output(self.c @ self.x, self.sample * self._dt_s)
 
     def torque(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """Torque the plant receives for command ``u`` now (after saturation and faults)."""
-        if self.input_limit is not None:
-            u = np.clip(u, -self.input_limit, self.input_limit)
-        return self.faults.actuator_output(u, self.sample * self.plant.dt_s)
+        if self.input_limit is not None and self._low is not None:
+            # np.clip(u, -limit, limit), NaN included, without its Python-side overhead
+            u = np.minimum(np.maximum(u, self._low), self.input_limit)
+        return self.faults.actuator_output(u, self.sample * self._dt_s)
 
     def step(self, u: NDArray[np.float64]) -> None:
         """Apply ``u`` over one sample period."""
@@ -45,4 +48,5 @@ class GimbalPhysics:
         self.sample += 1
 
     def diverged(self, bound: float = 10.0) -> bool:
-        return not bool(np.all(np.isfinite(self.x))) or float(np.max(np.abs(self.x))) > bound
+        """Any state not finite or beyond ``bound`` in magnitude (NaN fails the comparison)."""
+        return not all(-bound <= v <= bound for v in self.x.tolist())

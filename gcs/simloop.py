@@ -78,59 +78,73 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
     to_gcs: dict[int, list[tuple[str, int, Any]]] = defaultdict(list)
     to_vehicle: dict[int, list[tuple[int, NDArray[np.float64]]]] = defaultdict(list)
     err_sq = 0.0
-    max_u = np.zeros(setup.plant.n_inputs)
+    # running max of |u| per input; NaN, once seen, stays (as np.maximum would keep it)
+    max_u = [0.0] * setup.plant.n_inputs
     max_y = 0.0
     holds = 0
     safe = 0
     recent_ages: deque[int | object] = deque([_UNKNOWN] * ECHO_HISTORY, ECHO_HISTORY)
     cam = np.zeros(n_samples) if keep_trace else None
     refs = np.zeros(n_samples) if keep_trace else None
+    # Bound methods and constants out of the loop: this body runs 2000 times a run.
+    sc_draw, ca_draw = sc.draw, ca.draw
+    receive, choose = selector.receive, selector.choose
+    measure, step, diverged = physics.measure, physics.step, physics.diverged
+    on_measurement, on_echo = controller.on_measurement, controller.on_echo
+    controller_step, reference = controller.step, setup.reference
+    bound = setup.divergence_bound
+    fresh, hold = ApplyMode.FRESH, ApplyMode.HOLD
+    send_offset, tick_offset = VEHICLE_SEND_FRACTION * dt, GCS_TICK_FRACTION * dt
     for k in range(n_samples):
         now = k * dt
         for stamp, table in to_vehicle.pop(k, ()):
-            selector.receive(stamp, table)
-        applied = selector.apply(k)
-        if applied.mode is ApplyMode.HOLD:
+            receive(stamp, table)
+        mode, age, u = choose(k)
+        if mode is hold:
             holds += 1
-        elif applied.mode is ApplyMode.SAFE:
+        elif mode is not fresh:
             safe += 1
-        y = physics.measure()
-        age_now = applied.age if applied.mode is ApplyMode.FRESH else None
-        echo = (applied.u, age_now, tuple(recent_ages))
+        y = measure()
+        age_now = age if mode is fresh else None
+        echo = (u, age_now, tuple(recent_ages))
         recent_ages.appendleft(age_now if age_now is not None
-                               else _HELD if applied.mode is ApplyMode.HOLD else _UNKNOWN)
+                               else _HELD if mode is hold else _UNKNOWN)
+        t_send = now + send_offset
         for kind, item in (("status", y), ("echo", echo)):
-            fate = sc.decide(now + VEHICLE_SEND_FRACTION * dt)
-            if not fate.dropped:
-                to_gcs[k + fate.mode].append((kind, k, item))
-                if fate.duplicate:
-                    to_gcs[k + fate.mode].append((kind, k, item))
+            delay, why, duplicate = sc_draw(t_send)
+            if not why:
+                to_gcs[k + delay].append((kind, k, item))
+                if duplicate:
+                    to_gcs[k + delay].append((kind, k, item))
         for kind, stamp, payload in to_gcs.pop(k, ()):
             if kind == "status":
-                controller.on_measurement(stamp, payload)
+                on_measurement(stamp, payload)
             else:
-                u_now, age_now, history = payload
-                controller.on_echo(stamp, age_now, u_now)
-                for back, age in enumerate(history, start=1):
-                    if age is _HELD:
-                        controller.on_echo(stamp - back, None, None)
-                    elif age is not _UNKNOWN:
-                        controller.on_echo(stamp - back, int(age), None)
-        r = setup.reference(now)
-        cmd = controller.step(k, r)
-        fate = ca.decide(now + GCS_TICK_FRACTION * dt)
-        if not fate.dropped:
+                u_now, age_then, history = payload
+                on_echo(stamp, age_then, u_now)
+                for back, old in enumerate(history, start=1):
+                    if old is _HELD:
+                        on_echo(stamp - back, None, None)
+                    elif old is not _UNKNOWN:
+                        on_echo(stamp - back, int(old), None)
+        r = reference(now)
+        cmd = controller_step(k, r)
+        delay, why, _ = ca_draw(now + tick_offset)
+        if not why:
             stamp = cmd.stamp  # type: ignore[attr-defined]
-            to_vehicle[stamp + fate.mode].append((stamp, cmd.u_by_age))  # type: ignore[attr-defined]
+            to_vehicle[stamp + delay].append((stamp, cmd.u_by_age))  # type: ignore[attr-defined]
         cam_rad = float(physics.x[CAMERA_STATE_INDEX])
         err_sq += (cam_rad - r) ** 2
         if cam is not None and refs is not None:
             cam[k] = cam_rad
             refs[k] = r
-        max_u = np.maximum(max_u, np.abs(applied.u))
+        for i, v in enumerate(u.tolist()):
+            v = abs(v)
+            if v > max_u[i] or v != v:
+                max_u[i] = v
         max_y = max(max_y, abs(cam_rad))
-        physics.step(applied.u)
-        if physics.diverged(setup.divergence_bound):
+        step(u)
+        if diverged(bound):
             return RunResult(True, None, k + 1, tuple(max_u), max_y, holds / (k + 1), safe,
                              cam, refs)
     rms = math.sqrt(err_sq / max(1, n_samples))

@@ -1,0 +1,523 @@
+"""Ground-station runtime: per-sample cost, vehicles per process, and the floor beneath.
+
+1. Floor: loopback UDP round trip (a tiny echo in a second process) and the cost of one
+   MAVLink message: ``gcs.protocol.MavlinkCodec`` encode and decode, and raw pymavlink
+   ``pack`` and ``parse_buffer``, for the four messages of the loop.
+2. Capacity: for each N in ``--vehicles``, one ``gcs run`` process with N ``--master``
+   (MCAP log on, pinned to core 0 with ``taskset``) and N simulated vehicles
+   (``sim_vehicle.vehicle_shell.run_vehicle`` coroutines in one host process, pinned to
+   core 1) sending directly over loopback UDP (no link emulator), for ``--duration``
+   seconds. From the station's ``/vK/timing`` records after ``--warmup`` seconds: the
+   per-sample processing (packets in to command out), the tick timer's lateness, and the
+   samples that missed their deadline: a skipped tick, or a command sent later than
+   ``dt - tick_guard`` after the tick was due (it then reaches the vehicle after the sample
+   it was stamped for).
+3. ``--compare-log N``: N vehicles with and without the MCAP log (from the summary line of
+   ``gcs run``: median and p99 of the per-sample processing, skipped ticks).
+
+Usage: ``python benchmarks/runtime_capacity.py --gains G.json [--scenario F]
+[--vehicles 1 5 10 20 30 40] [--duration 12] [--compare-log 10] [--no-pin] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import multiprocessing
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from common import SCENARIOS, load_gains, machine, median, percentile, table
+
+from gcs.scenario import load_scenario
+
+#: When the station's tick for sample s is due after the vehicle's instant s (StationConfig).
+TICK_GUARD_MS = 2.5
+
+# --------------------------------------------------------------------------- floor
+
+
+def _echo_server(port_queue: Any, core: int | None) -> None:
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    port_queue.put(sock.getsockname()[1])
+    while True:
+        data, addr = sock.recvfrom(2048)
+        if data == b"stop":
+            break
+        sock.sendto(data, addr)
+    sock.close()
+
+
+def udp_round_trip(rounds: int, size: int, pin: bool) -> list[float]:
+    """Round trips (µs) of ``size``-byte datagrams to an echo process on loopback."""
+    ctx = multiprocessing.get_context("fork")
+    ports: Any = ctx.Queue()
+    server = ctx.Process(target=_echo_server, args=(ports, 1 if pin else None), daemon=True)
+    server.start()
+    try:
+        port = ports.get(timeout=10)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.settimeout(2.0)
+        payload = bytes(size)
+        out = []
+        for i in range(rounds + 100):
+            t0 = time.perf_counter_ns()
+            sock.sendto(payload, ("127.0.0.1", port))
+            sock.recvfrom(2048)
+            if i >= 100:  # the first ones warm the caches and the scheduler up
+                out.append((time.perf_counter_ns() - t0) / 1e3)
+        sock.sendto(b"stop", ("127.0.0.1", port))
+        sock.close()
+        return out
+    finally:
+        server.join(5)
+        if server.is_alive():
+            server.kill()
+
+
+def _per_call_us(fn: Callable[[], object], rounds: int) -> float:
+    """Median over 5 batches of the time per call, µs."""
+    batches = []
+    for _ in range(5):
+        t0 = time.perf_counter_ns()
+        for _ in range(rounds):
+            fn()
+        batches.append((time.perf_counter_ns() - t0) / rounds / 1e3)
+    return median(batches)
+
+
+def codec_costs(scenario: Any, rounds: int) -> list[list[str]]:
+    """Per-message µs: our codec's encode/decode and raw pymavlink pack/parse_buffer."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from gcs import protocol
+
+    full_scale = scenario.vehicle.input_full_scale
+    dt = scenario.dt_s
+    y = np.array([0.01, -0.2, 0.05, 0.3])
+    messages = {
+        "SET_ACTUATOR_CONTROL_TARGET (command)": protocol.build_command(
+            1234, np.full((4, 2), 0.1), full_scale, dt),
+        "GIMBAL_DEVICE_ATTITUDE_STATUS (sensor)": protocol.build_status(
+            1234, dt, y, "full", 0),
+        "ACTUATOR_CONTROL_TARGET (echo)": protocol.build_echo(
+            1234, 1, "fresh", np.array([0.1, -0.1]), full_scale, dt, (0, 1, 2, 1)),
+        "TIMESYNC": protocol.build_timesync_request(123456789),
+    }
+    rows = []
+    for name, msg in messages.items():
+        codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
+        receiver = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
+        frame = codec.encode(msg)
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=154)
+        raw_rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        raw_rx.robust_parsing = True
+        enc = _per_call_us(partial(codec.encode, msg), rounds)
+        dec = _per_call_us(partial(receiver.decode, frame), rounds)
+        pack = _per_call_us(partial(msg.pack, mav), rounds)
+        parse = _per_call_us(partial(raw_rx.parse_buffer, frame), rounds)
+        rows.append([name, str(len(frame)), f"{enc:.1f}", f"{dec:.1f}", f"{pack:.1f}",
+                     f"{parse:.1f}"])
+    return rows
+
+
+# --------------------------------------------------------------------------- vehicles host
+
+
+async def _vehicles(scenario_path: str, targets: list[str], duration_s: float,
+                    stagger: bool) -> str:
+    from gcs.udp import parse_connection
+    from sim_vehicle.vehicle_shell import run_vehicle
+
+    scenario = load_scenario(scenario_path)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+
+    async def one(i: int, target: str) -> Any:
+        if stagger:  # spread the vehicles' sample instants over one sample period
+            await asyncio.sleep(i * scenario.dt_s / len(targets))
+        return await run_vehicle(scenario, parse_connection(f"udpout:{target}", "--target"),
+                                 seed=i, duration_s=duration_s, announce=lambda _line: None,
+                                 stop=stop, handle_signals=False)
+
+    runs = await asyncio.gather(*(one(i, t) for i, t in enumerate(targets)))
+    late = sorted(v for r in runs for v in getattr(r, "late_s", []))
+    if not late:
+        return "vehicles: no samples"
+    return (f"vehicles: n={len(runs)} samples={len(late)} late_ms median="
+            f"{1e3 * median(late):.3f} p99={1e3 * percentile(late, 0.99):.3f} "
+            f"max={1e3 * late[-1]:.3f}")
+
+
+def vehicles_main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="runtime_capacity.py _vehicles")
+    parser.add_argument("--scenario", required=True)
+    parser.add_argument("--duration", type=float, required=True)
+    parser.add_argument("--target", action="append", required=True, help="HOST:PORT")
+    parser.add_argument("--stagger", action="store_true")
+    args = parser.parse_args(argv)
+    from sim_vehicle.cli import run_precise
+
+    print(run_precise(_vehicles(args.scenario, args.target, args.duration, args.stagger)),
+          flush=True)
+    return 0
+
+
+# --------------------------------------------------------------------------- one run
+
+
+@dataclass
+class RunResult:
+    vehicles: int
+    log: bool
+    summary: str = ""
+    vehicles_line: str = ""
+    timing: list[dict[str, Any]] = field(default_factory=list)
+    per_vehicle: list[dict[str, Any]] = field(default_factory=list)
+    log_written: int = 0
+    log_dropped: int = 0
+    wall_s: float = 0.0
+    log_path: str | None = None
+    gcs_cpu_s: float = math.nan
+    gcs_wall_s: float = math.nan
+
+
+class CpuWatch:
+    """CPU seconds (user + system, all threads) of a running process, read from /proc
+    every 0.2 s by a thread; :attr:`seconds` is the last reading before it exited."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.seconds = math.nan
+        self._stop = threading.Event()
+        self._tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> float | None:
+        try:
+            with open(f"/proc/{self.pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            return None
+        return (int(fields[11]) + int(fields[12])) / self._tick  # utime, stime
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.2):
+            value = self._read()
+            if value is None:
+                return
+            self.seconds = value
+
+    def stop(self) -> None:
+        value = self._read()
+        if value is not None:
+            self.seconds = value
+        self._stop.set()
+        self._thread.join(1.0)
+
+
+def _pinned(cmd: list[str], core: int, pin: bool) -> list[str]:
+    return ["taskset", "-c", str(core), *cmd] if pin else cmd
+
+
+def _stop(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    return out or ""
+
+
+_SUMMARY = re.compile(r"(v\d+): state=(\S+) ticks=(\d+) skipped=(\d+) .*?"
+                      r"proc_ms_median=(\S+) proc_ms_p99=(\S+);")
+
+
+def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log: bool,
+                 pin: bool, tmp: str, keep_log: bool = False, profile: str | None = None,
+                 stagger: bool = False, switch_interval_s: float | None = None
+                 ) -> RunResult:
+    """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
+    is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
+    from gcs.mcaplog import read_log
+
+    log_path = os.path.join(tmp, f"run-{n}-{int(log)}.mcap")
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "--scenario", scenario_path, "--gains",
+           gains, "--headless", "--duration", f"{duration_s:g}"]
+    cmd += [a for _ in range(n) for a in ("--master", "udpin:127.0.0.1:0")]
+    if log:
+        cmd += ["--log", log_path]
+    result = RunResult(n, log)
+    t0 = time.monotonic()
+    if switch_interval_s is not None:  # the interpreter's GIL switch interval, for a trial
+        cmd[1:3] = ["-c", f"import sys; sys.setswitchinterval({switch_interval_s!r}); "
+                          "sys.argv[0] = 'gcs'; from gcs.cli import main; sys.exit(main())"]
+    if profile is not None:
+        cmd[1:3] = ["-m", "cProfile", "-o", profile, "-m", "gcs.cli"]
+    gcs = subprocess.Popen(_pinned(cmd, 0, pin), stdout=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    started = time.monotonic()
+    watch = CpuWatch(gcs.pid)
+    helper: subprocess.Popen[str] | None = None
+    try:
+        assert gcs.stdout is not None
+        ports: list[int] = []
+        while len(ports) < n:
+            line = gcs.stdout.readline()
+            if not line:
+                raise SystemExit(f"gcs run ended before announcing {n} masters")
+            m = re.search(r"master=udpin:[\d.]+:(\d+)", line)
+            if m:
+                ports.append(int(m.group(1)))
+        helper_cmd = [sys.executable, str(Path(__file__).resolve()), "_vehicles",
+                      "--scenario", scenario_path, "--duration", f"{duration_s:g}"]
+        helper_cmd += [a for p in ports for a in ("--target", f"127.0.0.1:{p}")]
+        helper_cmd += ["--stagger"] if stagger else []
+        helper = subprocess.Popen(_pinned(helper_cmd, 1, pin), stdout=subprocess.PIPE,
+                                  text=True)
+        rest = _stop(gcs, duration_s + 30)
+        watch.stop()
+        result.gcs_cpu_s, result.gcs_wall_s = watch.seconds, time.monotonic() - started
+        result.summary = next((ln for ln in rest.splitlines() if ln.startswith("gcs run:")
+                               and "ticks=" in ln), "")
+    finally:
+        if gcs.poll() is None:
+            gcs.kill()
+            gcs.wait()
+        if helper is not None:
+            if helper.poll() is None:
+                helper.send_signal(signal.SIGINT)
+            result.vehicles_line = _stop(helper, 15).strip()
+    result.wall_s = time.monotonic() - t0
+    for m in _SUMMARY.finditer(result.summary):
+        result.per_vehicle.append({"name": m.group(1), "state": m.group(2),
+                                   "ticks": int(m.group(3)), "skipped": int(m.group(4)),
+                                   "proc_median": float(m.group(5)) if m.group(5) != "-"
+                                   else None,
+                                   "proc_p99": float(m.group(6)) if m.group(6) != "-"
+                                   else None})
+    wm = re.search(r"written=(\d+) dropped=(\d+)", result.summary)
+    if wm:
+        result.log_written, result.log_dropped = int(wm.group(1)), int(wm.group(2))
+    if log and os.path.exists(log_path):
+        contents = read_log(log_path)
+        for msg in contents.messages:
+            if msg.topic.endswith("/timing"):
+                rec = json.loads(msg.data)
+                rec["vehicle"] = msg.topic.strip("/").split("/")[0]
+                result.timing.append(rec)
+        if keep_log:
+            result.log_path = log_path
+        else:
+            os.remove(log_path)
+    return result
+
+
+def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
+    """Table row: per-sample processing, lateness, missed deadlines after the warm-up."""
+    by_vehicle: dict[str, list[dict[str, Any]]] = {}
+    for rec in r.timing:
+        by_vehicle.setdefault(rec["vehicle"], []).append(rec)
+    kept: list[dict[str, Any]] = []
+    for recs in by_vehicle.values():
+        start = min(x["due_s"] for x in recs) + warmup_s
+        kept += [x for x in recs if x["due_s"] >= start]
+    budget = dt_ms - TICK_GUARD_MS
+    skipped = sum(int(x["skipped"]) for x in kept)
+    late = sum(1 for x in kept if x["lateness_ms"] + x.get("tick_ms", x["processing_ms"])
+               > budget)
+    samples = len(kept) + skipped
+    proc = [x["processing_ms"] for x in kept]
+    lateness = [x["lateness_ms"] for x in kept]
+    missed = (skipped + late) / samples if samples else float("nan")
+    synced = sum(1 for v in r.per_vehicle if v["ticks"] > 0)
+    veh = re.search(r"p99=([\d.]+)", r.vehicles_line)
+    cpu = 100 * r.gcs_cpu_s / r.gcs_wall_s if r.gcs_wall_s > 0 else math.nan
+    return [str(r.vehicles), f"{synced}/{r.vehicles}", str(samples), f"{cpu:.0f} %",
+            f"{median(proc):.2f}" if proc else "-",
+            f"{percentile(proc, 0.99):.2f}" if proc else "-",
+            f"{median(lateness):.2f}" if lateness else "-",
+            f"{percentile(lateness, 0.99):.2f}" if lateness else "-",
+            str(skipped), str(late), f"{100 * missed:.2f} %",
+            str(r.log_dropped), veh.group(1) if veh else "-"]
+
+
+def _module(filename: str) -> str:
+    path = Path(filename)
+    for pkg in ("gcs", "sim_vehicle"):
+        if path.parent.name == pkg:
+            return f"{pkg}/{path.name}"
+    for lib in ("pymavlink", "numpy", "asyncio", "json", "mcap", "selectors", "threading",
+                "queue"):
+        if f"/{lib}/" in filename or path.stem == lib:
+            return lib
+    return "builtins / C calls" if filename.startswith("~") else "other"
+
+
+#: Where the event loop waits for the next datagram or timer: asleep, not working.
+IDLE_CALLS = ("<method 'poll' of 'select.epoll' objects>", "<built-in method select.select>",
+              "<method 'select' of 'select.epoll' objects>")
+
+
+def profile_table(path: str, top: int = 12) -> tuple[str, str]:
+    """Own time by module and the top functions of the station's main thread (the event
+    loop's waits left out)."""
+    import pstats
+
+    rows = {k: v for k, v in pstats.Stats(path).stats.items()  # type: ignore[attr-defined]
+            if k[2] not in IDLE_CALLS}
+    by_module: dict[str, float] = {}
+    for (filename, _line, _name), row in rows.items():
+        by_module[_module(filename)] = by_module.get(_module(filename), 0.0) + row[2]
+    total = sum(by_module.values())
+    modules = sorted(by_module.items(), key=lambda kv: -kv[1])
+    mod_rows = [[m, f"{t:.2f}", f"{100 * t / total:.0f} %"] for m, t in modules
+                if t / total >= 0.01]
+    funcs = sorted(rows.items(), key=lambda kv: -kv[1][2])[:top]
+    fn_rows = [[f"{_module(f)}:{line} {name}", str(row[1]), f"{row[2]:.2f}",
+                f"{100 * row[2] / total:.1f} %", f"{row[3]:.2f}"]
+               for (f, line, name), row in funcs]
+    return (table(["module", "own s", "share of busy time"], mod_rows),
+            table(["function", "calls", "own s", "share", "cumulative s"], fn_rows))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["_vehicles"]:
+        return vehicles_main(argv[1:])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(SCENARIOS / "device.toml"))
+    parser.add_argument("--gains", default=None, help="gain schedule (default: designed, cached)")
+    parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 5, 10, 20, 30, 40])
+    parser.add_argument("--duration", type=float, default=12.0, help="seconds per run")
+    parser.add_argument("--warmup", type=float, default=2.0,
+                        help="seconds after each vehicle's first tick left out")
+    parser.add_argument("--compare-log", type=int, default=None, metavar="N",
+                        help="also N vehicles with and without the MCAP log")
+    parser.add_argument("--profile", type=int, default=None, metavar="N",
+                        help="also run N vehicles with the station under cProfile (its main "
+                             "thread: the event loop; the log writer thread is not profiled)")
+    parser.add_argument("--no-floor", action="store_true", help="skip the UDP and codec floor")
+    parser.add_argument("--udp-rounds", type=int, default=5000)
+    parser.add_argument("--codec-rounds", type=int, default=2000)
+    parser.add_argument("--stagger", action="store_true",
+                        help="spread the vehicles' sample instants over a sample period "
+                             "(default: all in phase, the worst case)")
+    parser.add_argument("--switch-interval", type=float, default=None, metavar="S",
+                        help="run the station with this GIL switch interval (trial)")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin with taskset")
+    parser.add_argument("--quick", action="store_true", help="1 and 2 vehicles, 4 s, short floor")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.vehicles, args.duration, args.warmup = [1, 2], 4.0, 1.0
+        args.udp_rounds, args.codec_rounds = 500, 200
+    pin = not args.no_pin and shutil.which("taskset") is not None and (os.cpu_count() or 1) > 1
+    scenario = load_scenario(args.scenario)
+    schedule, where = load_gains(scenario, args.gains)
+    if schedule is None:
+        raise SystemExit(f"{args.scenario}: no gains ({where}); pass --gains")
+    gains_path = args.gains
+    tmp = tempfile.mkdtemp(prefix="gcs-capacity-")
+    try:
+        if gains_path is None:
+            gains_path = os.path.join(tmp, "gains.json")
+            schedule.save(gains_path)
+        print(f"runtime capacity: {scenario.name} at {scenario.rate_hz:g} Hz, gains {where}, "
+              f"{'gcs on core 0, vehicles on core 1' if pin else 'not pinned'}, vehicles "
+              f"{'staggered over a sample' if args.stagger else 'in phase'}"
+              + ("" if args.switch_interval is None
+                 else f", GIL switch interval {args.switch_interval * 1e3:g} ms"))
+        print(f"machine: {machine()}")
+        print()
+        if not args.no_floor:
+            if pin:
+                os.sched_setaffinity(0, {0})
+            rtt = udp_round_trip(args.udp_rounds, 64, pin)
+            print(f"loopback UDP round trip, 64-byte datagrams, {len(rtt)} rounds: median "
+                  f"{median(rtt):.1f} µs, p99 {percentile(rtt, 0.99):.1f} µs, "
+                  f"max {max(rtt):.0f} µs")
+            print(table(["message", "bytes", "codec encode µs", "codec decode µs",
+                         "pymavlink pack µs", "pymavlink parse_buffer µs"],
+                        codec_costs(scenario, args.codec_rounds)))
+            if pin:
+                os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+            print()
+        rows = []
+        for n in args.vehicles:
+            r = run_capacity(args.scenario, gains_path, n, args.duration, True, pin, tmp,
+                             stagger=args.stagger, switch_interval_s=args.switch_interval)
+            row = capacity_row(r, scenario.dt_s * 1e3, args.warmup)
+            rows.append(row)
+            print(f"  {n} vehicles: missed {row[10]}, processing p99 {row[5]} ms "
+                  f"({r.wall_s:.0f} s)", flush=True)
+        print(table(["vehicles", "synced", "samples", "gcs CPU (one core)",
+                     "processing median ms",
+                     "processing p99 ms", "lateness median ms", "lateness p99 ms",
+                     "skipped ticks", "late commands", "missed deadline", "log dropped",
+                     "vehicle host lateness p99 ms"], rows))
+        print(f"deadline: command out within dt - tick guard = "
+              f"{scenario.dt_s * 1e3 - TICK_GUARD_MS:g} ms of the tick's due time, no skipped "
+              f"tick; first {args.warmup:g} s of each vehicle left out")
+        if args.compare_log:
+            print()
+            rows = []
+            for log in (True, False):
+                r = run_capacity(args.scenario, gains_path, args.compare_log, args.duration, log,
+                                 pin, tmp, stagger=args.stagger,
+                                 switch_interval_s=args.switch_interval)
+                med = [v["proc_median"] for v in r.per_vehicle if v["proc_median"] is not None]
+                p99 = [v["proc_p99"] for v in r.per_vehicle if v["proc_p99"] is not None]
+                ticks = sum(v["ticks"] for v in r.per_vehicle)
+                skipped = sum(v["skipped"] for v in r.per_vehicle)
+                rows.append([str(args.compare_log), "on" if log else "off",
+                             f"{median(med):.3f}" if med else "-",
+                             f"{max(p99):.3f}" if p99 else "-", f"{skipped} / {ticks + skipped}",
+                             str(r.log_written) if log else "-"])
+            print(table(["vehicles", "MCAP log", "processing median ms (median of vehicles)",
+                         "processing p99 ms (worst vehicle)", "skipped ticks",
+                         "records written"], rows))
+        if args.profile:
+            print()
+            prof = os.path.join(tmp, "gcs.prof")
+            r = run_capacity(args.scenario, gains_path, args.profile, args.duration, True, pin,
+                             tmp, profile=prof, stagger=args.stagger)
+            if os.path.exists(prof):
+                modules, functions = profile_table(prof)
+                print(f"gcs run with {args.profile} vehicles under cProfile (main thread, "
+                      f"{r.gcs_wall_s:.0f} s):")
+                print(modules)
+                print()
+                print(functions)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
