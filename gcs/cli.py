@@ -1,4 +1,4 @@
-"""``gcs`` command line: design, verify, run, demo, log check, report.
+"""``gcs`` command line: design, verify, run, demo, log check, report, keygen.
 
 Each subcommand lives in its own module and is imported only when used, so ``gcs --help``
 stays fast. Bad input exits with status 2 and one line naming the file and field.
@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("gcs.cmd_demo", "vehicle + link emulator + ground station on loopback, one command"),
     "log": ("gcs.cmd_log", "inspect MCAP logs (gcs log check RUN.mcap)"),
     "report": ("gcs.cmd_report", "plots and a summary from a run's MCAP log"),
+    "keygen": ("gcs.cmd_keygen", "make a MAVLink 2 signing key file (--signing-key-file)"),
 }
 
 

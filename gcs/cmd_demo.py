@@ -1,6 +1,7 @@
 """``gcs demo``: vehicle, link emulator and ground station on loopback, one command.
 
-``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]``
+``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]
+[--signing-key-file KEY]``
 
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies a gain
    schedule for it, else ``device.toml`` (the paper's faults with the device's full sensor
@@ -10,7 +11,9 @@
    ``~/.cache/gimbal-ftc``); a scenario the design cannot certify is cached as such too.
 3. Starts ``sim-link`` (both sides listening on OS-chosen ports), ``sim-vehicle`` sending to
    the link's vehicle side and ``gcs run`` sending to its ground-station side, as separate
-   processes; ``gcs run`` shows the live display unless ``--headless``.
+   processes; ``gcs run`` shows the live display unless ``--headless``. With
+   ``--signing-key-file`` the vehicle and the ground station sign their frames with that key
+   (the link emulator forwards bytes and needs none).
 4. Stops everything cleanly after ``--duration`` (or on Ctrl-C) and prints each process's
    summary line; with ``--log X.mcap``, the ground station's MCAP log is ready for
    ``gcs log check``, beside ``X.vehicle.mcap`` (the simulation's true state) and
@@ -37,6 +40,7 @@ from pathlib import Path
 
 from gcs.errors import UsageError
 from gcs.scenario import Scenario, load_scenario
+from gcs.signing import KEY_FILE_HELP, load_key
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 DEFAULT_CHOICES = ("paper.toml", "device.toml")
@@ -54,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", default=None, metavar="DIR",
                         help="after the run, write gcs report's figures and summary here "
                              "(needs --log)")
+    parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
 def cache_dir() -> Path:
@@ -308,6 +313,10 @@ def _start(name: str, cmd: list[str], capture: bool = True) -> _Child:
 
 
 def run(args: argparse.Namespace) -> int:
+    signing: list[str] = []
+    if args.signing_key_file is not None:
+        load_key(args.signing_key_file)  # a bad key file stops the demo before it starts
+        signing = ["--signing-key-file", str(Path(args.signing_key_file).resolve())]
     scenario, gains = choose(args)
     duration = args.duration if args.duration is not None else scenario.duration_s
     if duration <= 0:
@@ -332,11 +341,12 @@ def run(args: argparse.Namespace) -> int:
         vehicle = _start("sim-vehicle", [*_script("sim-vehicle"), "--scenario", scenario.path,
                                          "--out", f"udpout:127.0.0.1:{a_port}",
                                          "--seed", str(args.seed),
-                                         *side_logs["sim-vehicle"]])
+                                         *side_logs["sim-vehicle"], *signing])
         children.append(vehicle)
         vehicle.wait_for(r"^sim-vehicle: out=")
         cmd = [*_gcs_command(), "run", "--scenario", scenario.path, "--gains", str(gains),
-               "--master", f"udpout:127.0.0.1:{b_port}", "--duration", str(duration)]
+               "--master", f"udpout:127.0.0.1:{b_port}", "--duration", str(duration),
+               *signing]
         if args.log:
             cmd += ["--log", args.log]
         if args.headless:

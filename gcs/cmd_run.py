@@ -1,7 +1,8 @@
 """``gcs run``: close the loop over MAVLink/UDP with one or more vehicles.
 
 ``gcs run --scenario F --gains G.json --master udpin:HOST:PORT [--master ...]
-[--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]``
+[--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]
+[--signing-key-file KEY]``
 
 Each ``--master`` is one vehicle (``udpin`` listens, port 0 lets the OS choose; the bound
 address is printed as ``gcs run: v1 master=udpin:HOST:PORT ...``). The run ends on Ctrl-C,
@@ -20,6 +21,7 @@ from gcs.argtypes import positive_float
 from gcs.errors import UsageError
 from gcs.runtime import parse_master, run_station
 from gcs.scenario import Scenario, load_scenario
+from gcs.signing import KEY_FILE_HELP, load_key
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--controller", choices=("ftc", "conventional"), default="ftc",
                         help="ftc: the designed gain schedule; conventional: LQR + observer")
+    parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
 def make_controllers(scenario: Scenario, kind: str, gains: str | None, count: int
@@ -59,6 +62,7 @@ def make_controllers(scenario: Scenario, kind: str, gains: str | None, count: in
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     masters = [parse_master(m) for m in args.master]
+    key = None if args.signing_key_file is None else load_key(args.signing_key_file)
     controllers, certified = make_controllers(scenario, args.controller, args.gains,
                                               len(masters))
 
@@ -69,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         scenario, controllers, masters, log_path=args.log, duration_s=args.duration,
         display=not args.headless and sys.stdout.isatty(), kind=args.controller,
         certified_arrival=certified, announce=announce,
-        metadata={"gains": args.gains or ""}))
+        metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
+        signing_key=key))
     print(summary.line(), flush=True)
     return 0

@@ -184,6 +184,29 @@ class TimingSnapshot:
 
 
 @dataclass(frozen=True)
+class CodecSnapshot:
+    """What the MAVLink codec of one vehicle's link received and refused before any handler
+    saw it. With signing on, a duplicate made by the link counts as ``replayed`` (it cannot
+    be told from a replay)."""
+
+    signing: bool  #: frames are signed and checked (see docs/signing.md)
+    datagrams: int
+    messages: int  #: handed to the station
+    garbage: int  #: not MAVLink, truncated, bad header
+    bad_crc: int
+    unknown: int  #: message id not in the dialect
+    other_system: int  #: addressed to someone else
+    unsigned: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+
+    @property
+    def rejected(self) -> int:
+        """Refused by signing: unsigned + bad signature + replayed."""
+        return self.unsigned + self.bad_signature + self.replayed
+
+
+@dataclass(frozen=True)
 class VehicleSnapshot:
     """Everything shown for one vehicle."""
 
@@ -200,6 +223,7 @@ class VehicleSnapshot:
     supervisor: SupervisorSnapshot
     timesync: TimeSyncSnapshot
     timing: TimingSnapshot
+    codec: CodecSnapshot | None = None  #: the link's codec (filled in by the runtime)
 
 
 @dataclass(frozen=True)

@@ -386,8 +386,20 @@ def timing_panel(v: VehicleSnapshot) -> Panel:
         f"TIMESYNC accepted {ts.accepted} rejected {ts.rejected}",
         f"heartbeat {fmt(v.heartbeat_age_s, '.1f', 's')} ago  from {v.address or DASH}",
     ]
+    if v.codec is not None:
+        rows.append(rejected_line(v))
     return Panel(Group(*rows), title="loop timing and clock", title_align="left",
                  box=box.ROUNDED, padding=(0, 1))
+
+
+def rejected_line(v: VehicleSnapshot) -> str:
+    """What signing refused: ``rejected 12 (unsigned 10, bad sig 1, replay 1)`` (duplicates
+    made by the link count as replays), or ``signing off``."""
+    c = v.codec
+    if c is None or not c.signing:
+        return "signing off"
+    return (f"rejected {c.rejected} (unsigned {c.unsigned}, bad sig {c.bad_signature}, "
+            f"replay {c.replayed})")
 
 
 def vehicles_table(snapshot: StationSnapshot, selected: int) -> Table:
@@ -454,6 +466,14 @@ def render(snapshots: SnapshotInput, width: int | None = None, height: int | Non
         # the header may be cut at 80 columns: say it where it cannot be missed
         history = [*history[:-1], replace(last, messages=(
             *last.messages, f"log writer dropped {last.log_dropped} records"))]
+    refused = tuple(f"{v.name} rejected {c.rejected}: unsigned {c.unsigned}, bad sig "
+                    f"{c.bad_signature}, replay {c.replayed}" for v in last.vehicles
+                    if (c := v.codec) is not None and c.signing and c.rejected)
+    if refused:
+        # frames refused by signing: an attack, a wrong key, or link duplicates (the total
+        # comes first: a compact screen cuts the line)
+        last = history[-1]
+        history = [*history[:-1], replace(last, messages=(*last.messages, *refused))]
     if width is None or height is None:
         return _Deferred(history, width, height, selected)
     return _screen(history, width, height, selected)

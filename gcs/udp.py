@@ -69,9 +69,14 @@ class UdpEndpoint:
     timestamp a busy loop does not make a packet look younger than it is.
     """
 
-    def __init__(self, spec: ConnectionSpec, on_datagram: OnDatagram) -> None:
+    def __init__(self, spec: ConnectionSpec, on_datagram: OnDatagram,
+                 learn_peer: bool = True) -> None:
+        """``learn_peer`` False: a ``udpin`` endpoint does not answer whoever sent last, but
+        whom the caller names with :meth:`adopt_peer` (e.g. after a frame's signature was
+        checked, so that forged datagrams cannot redirect our traffic)."""
         self.spec = spec
         self.on_datagram = on_datagram
+        self.learn_peer = learn_peer
         self.sock: socket.socket | None = None
         self.peer: Address | None = None
         self.send_errors = 0
@@ -155,10 +160,15 @@ class UdpEndpoint:
             arrival_ns = self._arrival_ns(ancdata, time.monotonic_ns(), shift_ns)
             self.received += 1
             address = (str(addr[0]), int(addr[1]))
-            if self.spec.mode == "udpin":
+            if self.spec.mode == "udpin" and self.learn_peer:
                 self.peer = address
             # the loop's clock is time.monotonic(), in seconds
             self.on_datagram(data, address, arrival_ns / 1e9)
+
+    def adopt_peer(self, address: Address) -> None:
+        """Answer ``address`` from now on (``udpin`` only; ``udpout`` keeps its target)."""
+        if self.spec.mode == "udpin":
+            self.peer = address
 
     def send(self, data: bytes) -> bool:
         """Send to the peer; False when no peer is known yet or the send failed."""
