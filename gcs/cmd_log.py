@@ -1,4 +1,5 @@
-"""``gcs log check RUN.mcap``: validate a run log and print a summary.
+"""``gcs log check RUN.mcap``: validate a run log and print a summary;
+``gcs log recover BROKEN.mcap -o FIXED.mcap``: make a finished file of a killed run's log.
 
 Checks every message against the JSON schema stored with its channel (and that ground
 station topics use the schema they are documented with, see :mod:`gcs.mcaplog`), that log
@@ -7,12 +8,19 @@ count (``/log/stats``) matches what is in the file. An unfinished file (a killed
 read up to its last finished chunk and reported as such; it passes unless
 ``--require-finished``. Exit status 0 when the log is valid, 1 when it is not, 2 when the
 file cannot be read at all.
+
+``recover`` reads the file front to back without its summary (a killed run has none),
+keeps every record up to the first one that is not whole (a chunk cut short, or whose CRC
+does not match), and writes them to a finished file (summary, footer, indexes) with a
+``recovery`` metadata record saying what was kept; ``gcs log check`` then passes on it. It
+prints how many messages and what time span were recovered.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +30,9 @@ import jsonschema
 
 from gcs.errors import UsageError
 from gcs.mcaplog import LOG_STATS_TOPIC, LogContents, read_log, schema_for_topic
+
+#: Name of the metadata record a recovered file carries.
+RECOVERY_METADATA = "recovery"
 
 #: At most this many problems are printed (all are counted).
 MAX_PRINTED = 20
@@ -34,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check.add_argument("--require-finished", action="store_true",
                        help="fail when the file has no footer (the run did not end cleanly)")
     check.add_argument("--quiet", action="store_true", help="print only problems and verdict")
+    recover = sub.add_parser("recover", help="write a finished file with every whole record "
+                                             "of an unfinished one (a killed run)")
+    recover.add_argument("path", help="the unfinished (or damaged) MCAP file")
+    recover.add_argument("-o", "--output", required=True, help="the finished file to write")
 
 
 @dataclass
@@ -119,7 +134,9 @@ def check_log(path: str | Path) -> CheckResult:
             result.transitions.append({"topic": m.topic, "log_time_ns": m.log_time_ns, **data})
     if contents.finished:
         stats = result.writer_stats
-        if stats is None:
+        if stats is None and RECOVERY_METADATA in contents.metadata:
+            pass  # recovered from a killed run: the writer never wrote its statistics
+        elif stats is None:
             problems.append(f"{LOG_STATS_TOPIC}: missing in a finished file")
         elif stats.get("written") != len(contents.messages):
             problems.append(f"{LOG_STATS_TOPIC}: writer wrote {stats.get('written')} messages, "
@@ -142,6 +159,9 @@ def _summary_lines(result: CheckResult) -> list[str]:
     meta = c.metadata.get("run")
     if meta:
         lines.append("run: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items()) if v))
+    recovery = c.metadata.get(RECOVERY_METADATA)
+    if recovery:
+        lines.append("recovered: " + ", ".join(f"{k}={v}" for k, v in sorted(recovery.items())))
     if result.writer_stats is not None:
         lines.append(f"writer: written={result.writer_stats.get('written')} "
                      f"dropped={result.writer_stats.get('dropped')}")
@@ -181,7 +201,126 @@ def _summary_lines(result: CheckResult) -> list[str]:
     return lines
 
 
+@dataclass
+class Recovery:
+    """What :func:`recover_log` kept."""
+
+    messages: int = 0
+    chunks: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+    finished: bool = False  #: the source had its footer (nothing was lost)
+    stopped: str = ""  #: why reading stopped before the end, if it did
+    skipped: int = 0  #: messages of a channel never declared (cannot be kept)
+
+    @property
+    def span_s(self) -> float:
+        if self.first_ns is None or self.last_ns is None:
+            return 0.0
+        return (self.last_ns - self.first_ns) / 1e9
+
+
+def recover_log(source: str | Path, output: str | Path) -> Recovery:
+    """Copy every whole record of ``source`` (read sequentially, CRCs checked) into the
+    finished file ``output``; see the module docstring."""
+    from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.writer import CompressionType, Writer
+
+    src, dst = Path(source), Path(output)
+    if not src.exists():
+        raise UsageError(f"{src}: file: no such file")
+    if src.resolve() == dst.resolve():
+        raise UsageError(f"{dst}: --output: must differ from the file recovered")
+    out = Recovery()
+    schemas: dict[int, int] = {}  # source schema id -> output id
+    channels: dict[int, int] = {}
+    metadata: list[tuple[str, dict[str, str]]] = []
+    with open(src, "rb") as fh, open(dst, "wb") as sink:
+        try:
+            writer = Writer(sink, compression=CompressionType.ZSTD)
+        except Exception:  # zstandard missing
+            writer = Writer(sink, compression=CompressionType.NONE)
+        started = False
+
+        def start(profile: str = "", library: str = "gimbal-ftc (recovered)") -> None:
+            nonlocal started
+            if not started:
+                writer.start(profile=profile, library=library)
+                started = True
+
+        def take(record: object) -> None:
+            if isinstance(record, Header):
+                start(record.profile, record.library)
+            elif isinstance(record, Schema):
+                start()
+                schemas[record.id] = writer.register_schema(record.name, record.encoding,
+                                                            record.data)
+            elif isinstance(record, Channel):
+                start()
+                channels[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, schemas.get(record.schema_id, 0),
+                    dict(record.metadata))
+            elif isinstance(record, Message):
+                start()
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    out.skipped += 1
+                    return
+                writer.add_message(channel, record.log_time, record.data, record.publish_time,
+                                   record.sequence)
+                out.messages += 1
+                out.first_ns = (record.log_time if out.first_ns is None
+                                else min(out.first_ns, record.log_time))
+                out.last_ns = (record.log_time if out.last_ns is None
+                               else max(out.last_ns, record.log_time))
+            elif isinstance(record, Metadata) and record.name != RECOVERY_METADATA:
+                metadata.append((record.name, dict(record.metadata)))
+            elif isinstance(record, Footer):
+                out.finished = True
+
+        try:
+            for record in StreamReader(fh, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    inner = breakup_chunk(record, validate_crc=True)  # whole, or none of it
+                    out.chunks += 1
+                    for r in inner:
+                        take(r)
+                else:
+                    take(record)
+        except Exception as exc:  # a truncated tail, a bad CRC: keep what came before
+            where = fh.tell()
+            out.stopped = f"at byte {where}: {type(exc).__name__}: {exc}".strip().rstrip(":")
+        if not started and out.messages == 0 and not schemas:
+            sink.close()
+            dst.unlink(missing_ok=True)
+            raise UsageError(f"{src}: not a readable MCAP file ({out.stopped or 'empty'})")
+        start()
+        for name, data in metadata:
+            writer.add_metadata(name, data)
+        writer.add_metadata(RECOVERY_METADATA, {
+            "source": os.path.basename(src), "messages": str(out.messages),
+            "chunks": str(out.chunks), "first_log_time_ns": str(out.first_ns or 0),
+            "last_log_time_ns": str(out.last_ns or 0),
+            "stopped": out.stopped or ("footer (finished)" if out.finished else "end of file")})
+        writer.finish()  # type: ignore[no-untyped-call]
+    return out
+
+
+def run_recover(args: argparse.Namespace) -> int:
+    r = recover_log(args.path, args.output)
+    state = "finished already" if r.finished else "unfinished"
+    print(f"gcs log recover: {args.path} ({state}) -> {args.output}: {r.messages} messages "
+          f"in {r.chunks} whole chunks, {r.span_s:.3f} s of log time"
+          + (f"; {r.skipped} messages of undeclared channels left out" if r.skipped else ""))
+    if r.stopped:
+        print(f"  reading stopped {r.stopped}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.log_command == "recover":
+        return run_recover(args)
     result = check_log(args.path)
     if not args.quiet:
         print(f"{args.path}:")

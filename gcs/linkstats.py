@@ -22,9 +22,15 @@ in the set the gains were certified for (:class:`LinkDesign`):
 - delays: more than ``late_tolerance`` of the window's packets (and at least ``min_late``)
   later than ``tau_max`` take the link out of the set (a few late from scheduling jitter
   at either end do not);
-- transitions: for every row with enough counts, each *known* entry of the designed
-  partly unknown matrix must lie in the Wilson interval of its empirical frequency (widened
-  by ``transition_slack``); unknown entries can take any value, so they are not tested.
+- transitions: each *known* entry of the designed partly unknown matrix is watched by a
+  sequential test (:class:`TransitionTest`, two one-sided CUSUMs of the transitions out of
+  its row) that says the entry has changed once the evidence for a shift of
+  ``transition_shift`` reaches ``transition_evidence``; unknown entries can take any value,
+  so they are not tested. (A test of the recent window, asked ten times a second of every
+  entry, raised a false alarm on a designed link in 6 of 40 simulated one-minute runs; the
+  sequential test raised none in 40 ten-minute runs, at the designed arrival and with no
+  losses, and finds a lasting shift of 0.15 to 0.2 in one entry in about 14 s, a large
+  change in about 1 s.)
 
 Commands (C/A) are seen only through the echo, i.e. only when the vehicle *uses* them. A
 command that arrived but was overtaken by a newer one before its first use looks lost, and
@@ -44,6 +50,7 @@ from enum import Enum
 
 from gcs.linkmodel import LinkConfig
 from gcs.markov import PartialTransitionMatrix
+from gcs.receipts import ReceiptCounts
 from gcs.snapshot import LinkSnapshot
 
 #: Resolution of the stored tail probabilities (overtaking mode).
@@ -113,15 +120,19 @@ class LinkStatsConfig:
     interval_z: float = 1.96  #: confidence of the displayed loss interval (95 %)
     test_z: float = 3.0  #: confidence of the certified-set test (few false alarms)
     min_window_packets: int = 100  #: below this many expected stamps the test says None
-    #: transition rows with fewer counts are not tested: the Wilson bounds at test_z are
-    #: too loose a guide below this, and the first second after sync is still settling
-    min_row_count: int = 60
-    transition_slack: float = 0.03
     late_tolerance: float = 0.05  #: fraction of packets allowed beyond tau_max
     #: ... and never fewer than this many (a single packet late from scheduling jitter at
     #: either end must not take the link out of the set).
     min_late: int = 3
     check_transitions: bool = True
+    #: The shift of a known transition probability the sequential test is tuned to find
+    #: (smaller shifts take longer, larger ones less; see :class:`TransitionTest`).
+    transition_shift: float = 0.15
+    #: Evidence (log-likelihood ratio, nats) at which an entry counts as changed.
+    transition_evidence: float = 13.0
+    #: Evidence is capped this much above the threshold, so that a link that comes back to
+    #: the design tests inside again within a few seconds.
+    transition_evidence_margin: float = 3.0
     #: C/A: an unused stamp may have been delivered and overtaken (see module docstring).
     overtaking: bool = False
     #: Overtaking mode: weight (pseudo-counts per row) of the designed matrix as the prior
@@ -144,6 +155,61 @@ class Assessment:
 
     inside: bool | None
     violations: tuple[str, ...]
+
+
+class TransitionTest:
+    """Sequential test of the known entries of a designed transition matrix (sans-IO).
+
+    Each transition ``i -> k`` observed is a Bernoulli trial for every known entry
+    ``p0 = P[i][j]`` of row ``i`` (success when ``k == j``). Per entry two one-sided CUSUMs
+    accumulate the log-likelihood ratio of ``p0 + shift`` (and ``p0 - shift``) against
+    ``p0``, floored at 0: under the design each drifts down, after a lasting change of about
+    ``shift`` or more one climbs at about the Kullback-Leibler divergence per trial (a few
+    hundredths of a nat for 0.15). An entry counts as changed while its evidence is at least
+    ``threshold``. Unlike a test of a sliding window repeated on every entry at every look,
+    the false-alarm rate does not grow with how often it is asked: the evidence of a chance
+    run decays again. Capping the evidence at ``threshold + margin`` bounds the time a link
+    back to the design takes to test inside.
+    """
+
+    def __init__(self, modes: PartialTransitionMatrix, shift: float, threshold: float,
+                 margin: float) -> None:
+        self.threshold = threshold
+        self._cap = threshold + margin
+        #: per row: [j, log-ratio when the trial hits j, when it misses, evidence]
+        self._rows: list[list[list[float]]] = []
+        for row in modes.entries:
+            sides: list[list[float]] = []
+            for j, p in enumerate(row):
+                if p is None:
+                    continue
+                # a designed 0 or 1 would make one observation conclusive: keep it finite
+                p0 = min(max(p, 0.005), 0.995)
+                for p1 in (p0 + shift, p0 - shift):
+                    if 0.0 < p1 < 1.0:
+                        sides.append([float(j), math.log(p1 / p0),
+                                      math.log((1.0 - p1) / (1.0 - p0)), 0.0])
+            self._rows.append(sides)
+
+    def observe(self, source: int, target: int) -> None:
+        """One transition of the delay mode, ``source -> target``."""
+        if not 0 <= source < len(self._rows):
+            return
+        cap = self._cap
+        for side in self._rows[source]:
+            step = side[1] if side[0] == target else side[2]
+            side[3] = min(cap, max(0.0, side[3] + step))
+
+    def changed(self) -> list[tuple[int, int, float]]:
+        """``(row, column, evidence)`` of every entry whose evidence reached the threshold
+        (the larger side, once per entry)."""
+        out: dict[tuple[int, int], float] = {}
+        for i, sides in enumerate(self._rows):
+            for side in sides:
+                if side[3] >= self.threshold:
+                    key = (i, int(side[0]))
+                    out[key] = max(out.get(key, 0.0), side[3])
+        return [(i, j, e) for (i, j), e in sorted(out.items())]
 
 
 class OvertakingFilter:
@@ -272,9 +338,17 @@ class LinkStats:
         self._lost_sum = 0.0
         self._tails: dict[int, float] = {}  # overtaking mode: unused stamp -> P(d >= k)
         self._tail_hist = [0] * (TAIL_BINS + 1)
+        #: The receiver's own counts (:mod:`gcs.receipts`): when given, they replace the
+        #: loss inferred from which packets were used.
+        self._receipts_total: ReceiptCounts | None = None
+        self._receipts_window: ReceiptCounts | None = None
         self._filter = OvertakingFilter(
             self.design.modes, self.design.arrival, self.config.prior_transition_weight,
             self.config.prior_arrival_weight) if self.config.overtaking else None
+        cfg = self.config
+        self._transition_test = TransitionTest(
+            self.design.modes, cfg.transition_shift, cfg.transition_evidence,
+            cfg.transition_evidence_margin) if cfg.check_transitions else None
 
     # ------------------------------------------------------------------ input
 
@@ -312,12 +386,17 @@ class LinkStats:
             self._lost_post[stamp] = 0.0
         n = self._n_modes
         if 0 <= delay_samples < n:
+            test = self._transition_test
             before = self._delays.get(stamp - 1)
             if before is not None and 0 <= before < n:
                 self.transition_counts[before][delay_samples] += 1
+                if test is not None:
+                    test.observe(before, delay_samples)
             after = self._delays.get(stamp + 1)
             if after is not None and 0 <= after < n:
                 self.transition_counts[delay_samples][after] += 1
+                if test is not None:
+                    test.observe(delay_samples, after)
         if len(self._delays) > 2 * self._keep:
             self._prune()
         return kind_on_reset or kind
@@ -345,6 +424,12 @@ class LinkStats:
         self.unobserved += 1
         if self._filter is not None:
             self._filter.step("unobserved", None)
+
+    def use_receipts(self, total: ReceiptCounts | None, window: ReceiptCounts | None) -> None:
+        """The receiver's counts of what it got, overall and on the recent window; they
+        replace the inferred loss (overtaking mode) wherever they cover enough packets."""
+        self._receipts_total = total if total is not None and total.sent > 0 else None
+        self._receipts_window = window if window is not None and window.sent > 0 else None
 
     def _extend(self, stamp: int) -> None:
         if self._max_stamp is None or self._min_stamp is None:
@@ -401,6 +486,8 @@ class LinkStats:
 
         Overtaking mode: the mean posterior probability that an observed stamp was lost.
         """
+        if self._receipts_total is not None:
+            return self._receipts_total.loss_rate
         if self.expected == 0:
             return None
         if self.config.overtaking:
@@ -436,7 +523,7 @@ class LinkStats:
         rate = self.loss_rate()
         if rate is None:
             return None
-        n = self.expected
+        n = self.expected if self._receipts_total is None else self._receipts_total.sent
         return wilson_interval(round(rate * n), n, self.config.interval_z)
 
     def estimated_transition_counts(self) -> list[list[float]]:
@@ -491,6 +578,9 @@ class LinkStats:
             prev = d
         if expected == 0:
             loss: float | None = None
+        elif self.config.overtaking and self._receipts_window is not None:
+            expected = self._receipts_window.sent
+            loss = self._receipts_window.loss_rate
         elif self.config.overtaking:
             loss = self._mle_loss(received, tail_hist)
         else:
@@ -519,19 +609,13 @@ class LinkStats:
         if received and late > cfg.late_tolerance * received and late >= cfg.min_late:
             violations.append(f"{late} of {received} packets later than tau_max "
                               f"{self.design.tau_max}")
-        if cfg.check_transitions:
+        if self._transition_test is not None:
             entries = self.design.modes.entries
-            for i, row in enumerate(counts):
-                n_i = sum(row)
-                if n_i < cfg.min_row_count:
-                    continue
-                for j, p in enumerate(entries[i]):
-                    if p is None:
-                        continue
-                    a, b = wilson_interval(row[j], n_i, cfg.test_z)
-                    if p < a - cfg.transition_slack or p > b + cfg.transition_slack:
-                        violations.append(f"transition {i}->{j}: {row[j] / n_i:.2f} "
-                                          f"({row[j]}/{n_i}) vs designed {p:.2f}")
+            for i, j, evidence in self._transition_test.changed():
+                n_i = sum(counts[i])
+                seen = f"{counts[i][j] / n_i:.2f} ({counts[i][j]}/{n_i})" if n_i else "-"
+                violations.append(f"transition {i}->{j}: {seen} vs designed "
+                                  f"{entries[i][j]:.2f} (evidence {evidence:.1f})")
         return Assessment(not violations, tuple(violations))
 
     # ------------------------------------------------------------------ snapshot
@@ -540,6 +624,7 @@ class LinkStats:
         """Everything the screen and the log show for this link (scans the window once)."""
         expected, received, late, counts, window_loss = self.window_counts()
         assessment = self._assess(expected, received, late, counts, window_loss)
+        receipts = self._receipts_total
         dt_ms = self.design.dt_s * 1e3
         # C/A: the filter's expected counts (downward transitions are hidden from the echoes)
         total = [[round(c) for c in row] for row in self.estimated_transition_counts()]
@@ -550,8 +635,10 @@ class LinkStats:
             delay_now_samples=self.last_delay,
             delay_now_ms=None if self.last_delay is None else self.last_delay * dt_ms,
             delay_histogram=tuple(self.histogram), received=self.received,
-            duplicates=self.duplicates, reordered=self.reordered, expected=self.expected,
-            lost=self.lost, loss_rate=self.loss_rate(), loss_ci=self.loss_interval(),
+            duplicates=self.duplicates, reordered=self.reordered,
+            expected=self.expected if receipts is None else receipts.sent,
+            lost=self.lost if receipts is None else receipts.lost,
+            loss_rate=self.loss_rate(), loss_ci=self.loss_interval(),
             window_loss_rate=window_loss, window_samples=expected,
             transition_counts=tuple(tuple(r) for r in total), transition_matrix=matrix,
             designed_arrival=self.design.arrival, designed_matrix=self.design.modes.entries,
@@ -567,17 +654,24 @@ class CommandUseTracker:
     echo at sample ``t`` with age ``a`` (fresh mode) says command ``t - a`` was in use at
     ``t``; its first use is the smallest such ``t``. Between two commands seen in use,
     ``s_a`` and the next one ``s_b`` (first used at ``f_b``), every stamp ``s`` in between was
-    never used. A stamp is *observed* only when the echoes of every sample from ``s`` to
-    ``f_b - 1`` arrived (otherwise its use may have fallen in a lost echo); only observed
-    stamps are counted, so lost echoes do not look like lost commands. Stamps are settled
-    (reported in stamp order) once every echo that could still change them must have come.
+    never used. A stamp is *observed* only when the echoes of every sample at which it could
+    have been used arrived (otherwise its use may have fallen in a lost echo): ``s`` to
+    ``min(s + n_ages, f_b) - 1``, as the actuator uses a packet at ages ``0 .. n_ages - 1``
+    only and never once a newer one is in use. Only observed stamps are counted, so lost
+    echoes do not look like lost commands; and a long gap (a blackout of the command link,
+    whose samples in the safe state echo no history) still has its stamps counted, as each
+    needs only its own few samples. Stamps are settled (reported in stamp order) once every
+    echo that could still change them must have come.
     """
 
-    #: Give up on intervals longer than this (a blackout): their stamps are unobserved.
+    #: Stamps of a gap longer than this before the next use are not classified at all.
     MAX_SPAN = 2000
 
-    def __init__(self, ca_tau_max: int, sc_tau_max: int) -> None:
+    def __init__(self, ca_tau_max: int, sc_tau_max: int, n_ages: int = 4) -> None:
+        """``n_ages``: rows of a command packet (the wire carries 4), i.e. the ages at which
+        the actuator can use it."""
         self._settle = ca_tau_max + sc_tau_max + 3
+        self._n_ages = n_ages
         self._best: dict[int, int] = {}
         self._seen: set[int] = set()
         self._prev: tuple[int, int] | None = None  # last used stamp and its delay
@@ -615,13 +709,13 @@ class CommandUseTracker:
             f_b = s_b + d_b
             if self._prev is not None:
                 s_a, d_a = self._prev
-                if self._covered(s_a, f_b):
+                if self._covered(s_a, min(s_a + self._n_ages, f_b)):
                     stats.on_packet(s_a, d_a)
                     used.append((s_a, d_a))
                 else:
                     stats.on_unobserved(s_a)
                 for s in range(max(s_a + 1, s_b - self.MAX_SPAN), s_b):
-                    if self._covered(s, f_b):
+                    if self._covered(s, min(s + self._n_ages, f_b)):
                         stats.on_unused(s, f_b - s)
                     else:
                         stats.on_unobserved(s)

@@ -4,10 +4,12 @@ Foxglove (or any MCAP reader) opens the file and plots any field. The control lo
 builds plain dicts and hands them to :meth:`McapLog.write`, which puts them on a bounded
 queue and returns at once; a writer thread encodes JSON and writes chunks (closing a chunk
 takes milliseconds and must never stall the loop). When the queue is full the record is
-dropped and counted (:attr:`McapLog.dropped`, also logged on ``/log/stats``). Chunks are
-small and the file is flushed after each burst of writes, so a run that is killed leaves a
-file whose finished chunks can be read; :meth:`McapLog.close` writes the summary and the
-footer (a finished file).
+dropped and counted (:attr:`McapLog.dropped`, also logged on ``/log/stats``). A chunk is
+closed and handed to the OS when it reaches ``chunk_size`` bytes or holds
+``chunk_interval_s`` (0.5 s) of log time, or has been open that long, whichever comes
+first; so a run that is killed leaves a file whose finished chunks can be read, and loses at
+most the last half second (``gcs log recover`` turns it into a finished file).
+:meth:`McapLog.close` writes the summary and the footer (a finished file).
 
 Topics
 ------
@@ -43,6 +45,11 @@ topic                        schema              one message per
                                                  (packets in to command out: receive + tick)
 ``/V/timesync``              gcs.TimeSync        TIMESYNC reply (round trip, offset, used?)
 ``/V/reference``             gcs.Reference       tick: reference and tracking error
+``/V/codec``                 gcs.Codec           once a second and at the end: datagrams,
+                                                 garbage, bad CRC, and with signing the
+                                                 frames refused (unsigned, bad signature,
+                                                 replayed); then what the station's input
+                                                 checks refused, by reason
 ``/log/stats``               gcs.LogStats        end of run: records written and dropped
 ===========================  ==================  ==========================================
 
@@ -152,6 +159,12 @@ SCHEMAS: dict[str, JsonSchema] = {
     "gcs.Reference": _obj("Reference and tracking error at a tick", {
         "tick_sample": _INT, "reference_rad": _NUM, "output_rad": _OPT_NUM,
         "output_stamp": _OPT_INT, "error_rad": _OPT_NUM}),
+    "gcs.Codec": _obj("MAVLink codec counters of one vehicle's link (cumulative)", {
+        "signing": _BOOL, "datagrams": _INT, "messages": _INT, "garbage": _INT,
+        "bad_crc": _INT, "unknown": _INT, "other_system": _INT, "sent": _INT,
+        "unsigned": _INT, "bad_signature": _INT, "replayed": _INT, "rejected": _INT,
+        "station_rejected": {"type": "object", "additionalProperties": _INT}},
+        optional=("station_rejected",)),
     "gcs.LogStats": _obj("Log writer statistics", {
         "written": _INT, "dropped": _INT, "queue_capacity": _INT}),
 }
@@ -172,6 +185,7 @@ TOPIC_SCHEMAS: dict[str, str] = {
     "timing": "gcs.LoopTiming",
     "timesync": "gcs.TimeSync",
     "reference": "gcs.Reference",
+    "codec": "gcs.Codec",
 }
 
 LOG_STATS_TOPIC = "/log/stats"
@@ -219,7 +233,10 @@ class McapLog:
     path
         File to create (overwritten).
     chunk_size
-        Bytes per chunk; small, so a killed run loses at most a fraction of a second.
+        Bytes per chunk (uncompressed); small, so a killed run loses little.
+    chunk_interval_s
+        A chunk is closed once it spans this much log time, or has been open this long,
+        even when it is smaller: a killed run loses at most about this much.
     queue_size
         Records that can wait for the writer; beyond that :meth:`write` drops and counts.
     metadata
@@ -228,8 +245,11 @@ class McapLog:
 
     def __init__(self, path: str | Path, *, chunk_size: int = 32 * 1024,
                  queue_size: int = 20_000, metadata: Mapping[str, str] | None = None,
-                 flush_interval_s: float = 0.25) -> None:
+                 flush_interval_s: float = 0.25, chunk_interval_s: float = 0.5) -> None:
         self.path = str(path)
+        self._chunk_interval_s = chunk_interval_s
+        #: Chunks closed by time (as opposed to by size), for tests and statistics.
+        self.chunks_by_time = 0
         self.queue_size = queue_size
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
         self._chunk_size = chunk_size
@@ -312,13 +332,31 @@ class McapLog:
                                  sequence=seq)
         self.written += 1
 
+    def _close_chunk(self) -> None:
+        """Finish the open chunk and hand it to the OS (readable after a kill)."""
+        flush = getattr(self._writer, "flush", None)  # mcap >= 1.2
+        if callable(flush):
+            flush()
+        else:
+            self._fh.flush()
+        self.chunks_by_time += 1
+
     def _run(self) -> None:
         last_flush = time.monotonic()
+        interval_s = self._chunk_interval_s
+        interval_ns = round(interval_s * 1e9)
+        opened: float | None = None  # monotonic time the open chunk got its first message
+        first_log_ns = 0  # log time of that message
         try:
             while True:
+                wait = (self._flush_interval_s if opened is None
+                        else max(0.0, opened + interval_s - time.monotonic()))
                 try:
-                    item = self._queue.get(timeout=self._flush_interval_s)
+                    item = self._queue.get(timeout=wait)
                 except queue.Empty:
+                    if opened is not None and time.monotonic() - opened >= interval_s:
+                        self._close_chunk()
+                        opened = None
                     self._fh.flush()
                     last_flush = time.monotonic()
                     continue
@@ -330,8 +368,14 @@ class McapLog:
                     break
                 self._add(topic, log_time_ns, data)
                 now = time.monotonic()
+                if opened is None:
+                    opened, first_log_ns = now, log_time_ns
+                elif log_time_ns - first_log_ns >= interval_ns or now - opened >= interval_s:
+                    self._close_chunk()
+                    opened = None
+                    last_flush = now
                 if self._queue.empty() or now - last_flush > self._flush_interval_s:
-                    # Hand finished chunks to the OS so a killed process leaves them.
+                    # Hand chunks closed by size to the OS so a killed process leaves them.
                     self._fh.flush()
                     last_flush = now
             self._writer.finish()  # type: ignore[no-untyped-call]

@@ -8,7 +8,9 @@ are set at absolute times with ``loop.call_at``, so they do not drift; a tick th
 sample or more late skips to the current sample and counts the skipped ones. Log records go
 to :class:`gcs.mcaplog.McapLog` (a writer thread); the display, if any, renders immutable
 snapshots in its own thread. SIGINT/SIGTERM and ``duration_s`` stop the loop cleanly and the
-log is finished.
+log is finished (exit status 0; the handlers are in place before the first line is printed).
+A station without a trusted clock (LINK_LOST, or a vehicle clock measured anew) has no
+ticks: its timer stops and starts again on the new clock (``Station.synced``).
 """
 
 from __future__ import annotations
@@ -20,19 +22,27 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
 from gcs import protocol
 from gcs.mcaplog import McapLog
 from gcs.scenario import Scenario
-from gcs.snapshot import StationSnapshot
+from gcs.signing import GCS_FIRST_LINK_ID, SigningConfig, key_id
+from gcs.snapshot import CodecSnapshot, StationSnapshot
 from gcs.station import ControllerLike, Station, StationConfig
 from gcs.udp import ConnectionSpec, UdpEndpoint, parse_connection
 
 NS = 1_000_000_000
 #: Housekeeping period (heartbeat, TIMESYNC, timeouts) of every station.
 POLL_INTERVAL_S = 0.02
+#: Housekeeping period while a vehicle is not synchronised: TIMESYNC requests go out this
+#: often (``StationConfig.sync_interval_s``), so that the few exchanges that cross both
+#: directions at the smallest delay come soon (at 50 Hz one start in ten took over 2 s
+#: on the paper's links; at 200 Hz none in 300 simulated starts).
+SYNC_POLL_INTERVAL_S = 0.005
+#: Period of the codec counters in the log.
+CODEC_LOG_INTERVAL_S = 1.0
 #: Display refresh rate.
 DISPLAY_HZ = 10.0
 
@@ -62,6 +72,23 @@ class _Vehicle:
     receive_ns: int = 0  #: spent on this vehicle's datagrams since the last tick
 
 
+def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
+    c = codec.counters
+    return CodecSnapshot(
+        signing=codec.signing is not None, datagrams=c.datagrams, messages=c.messages,
+        garbage=c.garbage, bad_crc=c.bad_crc, unknown=c.unknown, other_system=c.other_system,
+        unsigned=c.unsigned, bad_signature=c.bad_signature, replayed=c.replayed)
+
+
+def codec_record(codec: protocol.MavlinkCodec,
+                 station_rejected: dict[str, int] | None = None) -> dict[str, Any]:
+    """The ``/V/codec`` log record (schema ``gcs.Codec``), with what the station's input
+    checks refused after the codec (``Station.rejected``)."""
+    return {"signing": codec.signing is not None, **codec.counters.as_dict(),
+            "rejected": codec.counters.rejected,
+            "station_rejected": dict(station_rejected or {})}
+
+
 @dataclass
 class RunSummary:
     """What a run did, for the closing line and for tests."""
@@ -80,7 +107,11 @@ class RunSummary:
                 f"{v['name']}: state={v['state']} ticks={v['ticks']} skipped={v['skipped']} "
                 f"sc_loss={_fmt(v['sc_loss'])} ca_loss={_fmt(v['ca_loss'])} "
                 f"proc_ms_median={_fmt(v['proc_ms_median'], 3)} "
-                f"proc_ms_p99={_fmt(v['proc_ms_p99'], 3)};")
+                f"proc_ms_p99={_fmt(v['proc_ms_p99'], 3)}"
+                + ("" if "rejected" not in v else
+                   f" rejected={v['rejected']} (unsigned={v['unsigned']} "
+                   f"bad_signature={v['bad_signature']} replayed={v['replayed']})")
+                + ";")
         if self.log_path:
             parts.append(f"log={self.log_path} written={self.log_written} "
                          f"dropped={self.log_dropped}")
@@ -195,10 +226,18 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
                       certified_arrival: tuple[float, float] | None = None,
                       announce: Callable[[str], None] = print,
                       stop: asyncio.Event | None = None, handle_signals: bool = True,
-                      metadata: dict[str, str] | None = None) -> RunSummary:
-    """Serve every vehicle until stopped; returns the run's summary."""
+                      metadata: dict[str, str] | None = None,
+                      signing_key: bytes | None = None) -> RunSummary:
+    """Serve every vehicle until stopped; returns the run's summary.
+
+    With ``signing_key`` every link is signed (each vehicle its own link id): only authentic
+    frames reach the stations, and a listening master answers only an authentic sender.
+    """
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
+    if handle_signals:  # before anything is announced: from then on a signal stops cleanly
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
     clock_shift_ns = time.time_ns() - time.monotonic_ns()
     log = McapLog(log_path, metadata={
         "scenario": scenario.name, "fingerprint": scenario.fingerprint,
@@ -209,8 +248,10 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
 
     def flush(v: _Vehicle) -> None:
         out, records = v.station.drain()
-        for msg in out:
-            v.endpoint.send(v.codec.encode(msg))
+        if out:
+            now_unix_ns = time.time_ns()
+            for msg in out:
+                v.endpoint.send(v.codec.encode(msg, now_unix_ns))
         if log is not None:
             for topic, t_ns, data in records:
                 log.write(topic, t_ns + clock_shift_ns, data)
@@ -220,7 +261,10 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
             v = v_ref[0]
             begin = time.monotonic_ns()
             where = f"{addr[0]}:{addr[1]}"
-            for msg in v.codec.decode(data):
+            messages = v.codec.decode(data, time.time_ns())
+            if messages and signing_key is not None:
+                v.endpoint.adopt_peer(addr)
+            for msg in messages:
                 v.station.on_message(msg, recv_ns, where)
             flush(v)
             v.receive_ns += time.monotonic_ns() - begin
@@ -244,6 +288,12 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
 
     def on_tick(v: _Vehicle, due_ns: int) -> None:
         assert v.next_sample is not None
+        if not v.station.synced:
+            # LINK_LOST or a new vehicle clock: no commands; the ticks start again (on the
+            # clock then in use) once the station trusts it again
+            v.next_sample = None
+            v.timer = None
+            return
         begin = time.monotonic_ns()
         sample = v.next_sample
         skipped = 0
@@ -266,27 +316,46 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
     for i, master in enumerate(masters):
         name = f"v{i + 1}"
         ref: list[_Vehicle] = []
-        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)))
+        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)),
+                               learn_peer=signing_key is None)
         await endpoint.open()
         station = Station(scenario, controllers[i],
-                          StationConfig(name=name, kind=kind), now_ns=start_ns,
+                          StationConfig(name=name, kind=kind, vehicle_ids=(
+                              protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)),
+                          now_ns=start_ns,
                           certified_arrival=certified_arrival)
+        signing = (None if signing_key is None
+                   else SigningConfig(signing_key, GCS_FIRST_LINK_ID + i))
         v = _Vehicle(station, endpoint,
-                     protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID))
+                     protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID,
+                                           signing=signing))
         ref.append(v)
         vehicles.append(v)
+        signed = "" if signing_key is None else f" signing=on key={key_id(signing_key)}"
         announce(f"gcs run: {name} master={endpoint.describe()} scenario={scenario.name} "
-                 f"controller={kind}")
+                 f"controller={kind}{signed}")
+
+    def log_codecs() -> None:
+        if log is not None:
+            t_ns = time.time_ns()
+            for v in vehicles:
+                log.write(f"/{v.station.config.name}/codec", t_ns,
+                          codec_record(v.codec, v.station.rejected))
 
     async def poller() -> None:
+        next_codec_log = time.monotonic_ns()
         while not stop.is_set():
             now = time.monotonic_ns()
+            if now >= next_codec_log:
+                log_codecs()
+                next_codec_log = now + round(CODEC_LOG_INTERVAL_S * NS)
             for v in vehicles:
                 v.station.poll(now)
                 flush(v)
                 if v.next_sample is None and v.station.synced:
                     start_ticks(v)
-            await asyncio.sleep(POLL_INTERVAL_S)
+            syncing = any(not v.station.synced for v in vehicles)
+            await asyncio.sleep(SYNC_POLL_INTERVAL_S if syncing else POLL_INTERVAL_S)
 
     def quit_from_screen() -> None:
         # q on the screen stops the run like Ctrl-C (called from the key thread)
@@ -301,9 +370,6 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
             screen.offer(snapshot_of(scenario, vehicles, log))
             await asyncio.sleep(1.0 / DISPLAY_HZ)
 
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
     deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
     tasks = [asyncio.create_task(poller())]
     if screen is not None:
@@ -321,17 +387,18 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
         for t in tasks:
             with contextlib.suppress(asyncio.CancelledError):
                 await t
-        if handle_signals:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
         if screen is not None:
             screen.offer(snapshot_of(scenario, vehicles, log))
             screen.stop()
         for v in vehicles:
             flush(v)
             v.endpoint.close()
+        log_codecs()
         if log is not None:
             log.close()
+        if handle_signals:  # after the log is finished: a second signal changes nothing
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
     summary = RunSummary(duration_s=(time.monotonic_ns() - start_ns) / NS, log_path=log_path)
     for v in vehicles:
         snap = v.station.snapshot(time.monotonic_ns())
@@ -340,7 +407,11 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
             "skipped": snap.timing.skipped_ticks, "sc_loss": snap.sc.loss_rate,
             "ca_loss": v.station.ca.loss_rate(),
             "proc_ms_median": snap.timing.processing_ms_median,
-            "proc_ms_p99": snap.timing.processing_ms_p99})
+            "proc_ms_p99": snap.timing.processing_ms_p99,
+            **({} if signing_key is None else {
+                "rejected": v.codec.counters.rejected, "unsigned": v.codec.counters.unsigned,
+                "bad_signature": v.codec.counters.bad_signature,
+                "replayed": v.codec.counters.replayed})})
     if log is not None:
         summary.log_written = log.written
         summary.log_dropped = log.dropped
@@ -353,6 +424,7 @@ def snapshot_of(scenario: Scenario, vehicles: Sequence[_Vehicle], log: McapLog |
     now = time.monotonic_ns()
     return StationSnapshot(
         now_s=now / NS, scenario=scenario.name, rate_hz=scenario.rate_hz,
-        vehicles=tuple(v.station.snapshot(now) for v in vehicles),
+        vehicles=tuple(replace(v.station.snapshot(now), codec=codec_snapshot(v.codec))
+                       for v in vehicles),
         log_path=None if log is None else log.path,
         log_dropped=0 if log is None else log.dropped)

@@ -10,11 +10,18 @@ States
 ``LINK_LOST`` no telemetry for ``telemetry_timeout_s`` (or no sync in ``sync_timeout_s``)
 
 Inputs are frozen event dataclasses (:class:`Telemetry`, :class:`Synced`,
-:class:`LinkAssessed`, :class:`Clock`), each carrying its time; :meth:`Supervisor.handle`
+:class:`ClockLost`, :class:`LinkAssessed`, :class:`Clock`), each carrying its time;
+:meth:`Supervisor.handle`
 returns the :class:`Transition` values it caused. The rules are the table
 :data:`RULES`: the first rule matching (state, event type) whose guard holds fires.
 Leaving DEGRADED needs the link inside for ``recover_s`` without a break (hysteresis), so a
 link at the edge of the set does not make the state flicker.
+
+The clock is trusted again only after it was checked: entering LINK_LOST clears the sync
+flag, so telemetry that resumes leads to SYNCING, and ACTIVE needs a new :class:`Synced`
+(the station sends it once the vehicle's stamps agree with the clock, or after a new
+TIMESYNC when they do not). :class:`ClockLost` (the vehicle's clock jumped or restarted)
+takes a closed loop back to SYNCING with the reason.
 """
 
 from __future__ import annotations
@@ -55,6 +62,15 @@ class Synced:
 
 
 @dataclass(frozen=True)
+class ClockLost:
+    """The vehicle's clock no longer agrees with ours (it jumped, or the vehicle restarted):
+    the offset must be measured again."""
+
+    now_s: float
+    reason: str = "vehicle clock changed"
+
+
+@dataclass(frozen=True)
 class LinkAssessed:
     """Result of the certified-set test of both links (None: not enough data yet)."""
 
@@ -70,7 +86,7 @@ class Clock:
     now_s: float
 
 
-Event = Telemetry | Synced | LinkAssessed | Clock
+Event = Telemetry | Synced | ClockLost | LinkAssessed | Clock
 
 
 @dataclass(frozen=True)
@@ -146,6 +162,10 @@ def _link_reasons(_s: Supervisor, e: Event) -> str:
     return "link outside certified set: " + ("; ".join(reasons) or "unspecified")
 
 
+def _clock_lost_text(_s: Supervisor, e: Event) -> str:
+    return e.reason if isinstance(e, ClockLost) else "vehicle clock changed"
+
+
 def _recovered_text(s: Supervisor, _e: Event) -> str:
     return f"link inside certified set for {s.config.recover_s:g} s"
 
@@ -160,8 +180,10 @@ RULES: tuple[Rule, ...] = (
     Rule(S.SYNCING, Telemetry, _is_synced, S.ACTIVE, _text("clock synchronised")),
     Rule(S.SYNCING, Clock, _telemetry_stale, S.WAITING, _no_telemetry),
     Rule(S.SYNCING, Clock, _sync_overdue, S.LINK_LOST, _no_sync),
+    Rule(S.ACTIVE, ClockLost, _always, S.SYNCING, _clock_lost_text),
     Rule(S.ACTIVE, LinkAssessed, _outside, S.DEGRADED, _link_reasons),
     Rule(S.ACTIVE, Clock, _telemetry_stale, S.LINK_LOST, _no_telemetry),
+    Rule(S.DEGRADED, ClockLost, _always, S.SYNCING, _clock_lost_text),
     Rule(S.DEGRADED, LinkAssessed, _recovered, S.ACTIVE, _recovered_text),
     Rule(S.DEGRADED, Clock, _telemetry_stale, S.LINK_LOST, _no_telemetry),
     Rule(S.LINK_LOST, Telemetry, _is_synced, S.ACTIVE, _text("telemetry resumed")),
@@ -199,6 +221,8 @@ class Supervisor:
             self.last_telemetry_s = event.now_s
         elif isinstance(event, Synced):
             self.synced = True
+        elif isinstance(event, ClockLost):
+            self.synced = False
         elif isinstance(event, LinkAssessed):
             self.last_assessment = event
             if event.inside is True:
@@ -217,5 +241,8 @@ class Supervisor:
                                         rule.reason(self, event))
                 self.state = rule.target
                 self.since_s = event.now_s
+                if rule.target is State.LINK_LOST:
+                    # after a silence the clock is checked again before the loop closes
+                    self.synced = False
                 return [transition]
         return []

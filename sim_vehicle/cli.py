@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import math
 import os
 import selectors
 import sys
@@ -18,6 +19,7 @@ from typing import Any, TypeVar
 from gcs.argtypes import positive_float
 from gcs.errors import UsageError
 from gcs.scenario import load_scenario
+from gcs.signing import KEY_FILE_HELP, load_key
 from gcs.udp import parse_connection
 
 
@@ -75,8 +77,31 @@ def vehicle_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=positive_float, default=None,
                    help="stop after this many seconds of vehicle time (default: run on)")
     p.add_argument("--log", default=None, help="write the ground truth to this MCAP file")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
+    p.add_argument("--failsafe", choices=("zero", "hold"), default="hold",
+                   help="safe state when no usable command came within the scenario's "
+                        "vehicle.command_timeout_s: hold the attitude with the gimbal's "
+                        "own encoder loop (default), or zero torque (the open-loop "
+                        "unstable gimbal then falls)")
+    p.add_argument("--clock-jump", type=clock_jump, action="append", default=[],
+                   metavar="AT_S:JUMP_MS",
+                   help="at true time AT_S step the vehicle's clock (time_boot_ms, stamps, "
+                        "TIMESYNC) by JUMP_MS (negative: back; whole samples); repeatable. "
+                        "For testing how a ground station copes")
     _add_realtime(p)
     return p
+
+
+def clock_jump(text: str) -> tuple[float, float]:
+    """``AT_S:JUMP_MS`` for ``--clock-jump``."""
+    at, sep, jump = text.partition(":")
+    try:
+        at_s, jump_ms = float(at), float(jump)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected AT_S:JUMP_MS, got {text!r}") from None
+    if not sep or not (math.isfinite(at_s) and math.isfinite(jump_ms)) or at_s < 0:
+        raise argparse.ArgumentTypeError(f"expected AT_S:JUMP_MS with AT_S >= 0, got {text!r}")
+    return at_s, jump_ms
 
 
 def link_parser() -> argparse.ArgumentParser:
@@ -141,14 +166,19 @@ def _main(prog: str, argv: Sequence[str] | None, body: Callable[[argparse.Namesp
 
 
 def _vehicle(args: argparse.Namespace) -> str:
+    from sim_vehicle.vehicle import ClockJump
     from sim_vehicle.vehicle_shell import run_vehicle
 
     scenario = load_scenario(args.scenario)
     spec = parse_connection(args.out, "--out")
+    key = None if args.signing_key_file is None else load_key(args.signing_key_file)
+    jumps = tuple(ClockJump(at_s, round(jump_ms / (scenario.dt_s * 1e3)))
+                  for at_s, jump_ms in args.clock_jump)
     with realtime_priority("sim-vehicle", args.realtime):
         run = run_precise(run_vehicle(scenario, spec, seed=args.seed,
                                       duration_s=args.duration, log_path=args.log,
-                                      announce=_announce))
+                                      announce=_announce, signing_key=key,
+                                      failsafe=args.failsafe, clock_jumps=jumps))
     return run.stats_line()
 
 

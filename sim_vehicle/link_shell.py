@@ -128,6 +128,9 @@ async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: Connectio
     """Proxy datagrams between sides a (vehicle) and b (ground station) until stopped."""
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
+    if handle_signals:  # before anything is announced: from then on a signal stops cleanly
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
     core = EmulatorCore(scenario.sc, scenario.ca, seed)
     t_start = loop.time()
     timer: list[asyncio.TimerHandle | None] = [None]
@@ -204,9 +207,6 @@ async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: Connectio
     announce(f"sim-link: a={sides['a'].describe()} b={sides['b'].describe()} "
              f"a_local={a_local} b_local={b_local} scenario={scenario.name} seed={seed} "
              f"(a->b: links.sc, b->a: links.ca)")
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
     deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
     try:
         await stop.wait()
@@ -215,12 +215,12 @@ async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: Connectio
             deadline.cancel()
         if timer[0] is not None:
             timer[0].cancel()
-        if handle_signals:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
         for side in sides.values():
             side.close()
         if log:
             log.write("/link/info", time.time_ns(), {**info, "final": True, "stats": run.stats()})
             log.close()
+        if handle_signals:  # after the log is finished: a second signal changes nothing
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
     return run

@@ -2,6 +2,9 @@
 
 Sample ``k`` runs at ``t0 + k * dt`` on the event loop's monotonic clock (``loop.call_at``
 at absolute times, so there is no drift; a late sample is run at once and the grid kept).
+
+SIGINT and SIGTERM (handlers installed before the start-up line is printed) stop the run
+cleanly: the socket is closed, the log finished, the stats line printed, exit status 0.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from typing import Any
 
 from gcs import protocol
 from gcs.scenario import Scenario
+from gcs.signing import VEHICLE_LINK_ID, SigningConfig, key_id
 from gcs.udp import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.jsonlog import (
     BOOLEAN,
@@ -27,7 +31,7 @@ from sim_vehicle.jsonlog import (
     array_of,
     object_schema,
 )
-from sim_vehicle.vehicle import TruthSample, VehicleCore
+from sim_vehicle.vehicle import ClockJump, TruthSample, VehicleCore
 
 #: Boot a little after start-up so the first samples are not late.
 START_DELAY_S = 0.05
@@ -44,6 +48,9 @@ TRUTH_SCHEMAS: dict[str, dict[str, Any]] = {
         "stamp_usec": NULLABLE_INTEGER, "age": NULLABLE_INTEGER,
         "u": array_of(NULLABLE_NUMBER), "torque": array_of(NULLABLE_NUMBER),
         "failure_flags": INTEGER}),
+    "/truth/clock": object_schema("truth.ClockJump", {
+        "sample": INTEGER, "time_s": NUMBER, "jump_samples": INTEGER, "jump_ms": NUMBER,
+        "clock_sample": INTEGER}),
     "/truth/faults": object_schema("truth.Faults", {
         "sample": INTEGER, "time_s": NUMBER, "theta": array_of(NUMBER),
         "omega": array_of(NUMBER)}),
@@ -54,11 +61,17 @@ TRUTH_SCHEMAS: dict[str, dict[str, Any]] = {
 
 
 def truth_records(t: TruthSample, dt_s: float) -> dict[str, dict[str, Any]]:
-    """The log records of one sample, by topic."""
-    state = {"sample": t.sample, "time_boot_ms": protocol.sample_to_ms(t.sample, dt_s),
+    """The log records of one sample, by topic.
+
+    ``sample`` and ``time_s`` are the simulation's true time; ``time_boot_ms``,
+    ``time_usec`` and the stamps are the vehicle's clock as sent (they differ after a clock
+    jump).
+    """
+    clock = t.sample if t.clock_sample < 0 else t.clock_sample
+    state = {"sample": t.sample, "time_boot_ms": protocol.sample_to_ms(clock, dt_s),
              "time_s": t.time_s, "angle1_rad": t.x[0], "rate1_rad_s": t.x[1],
              "angle2_rad": t.x[2], "rate2_rad_s": t.x[3], "y": list(t.y)}
-    applied = {"sample": t.sample, "time_usec": protocol.sample_to_usec(t.sample, dt_s),
+    applied = {"sample": t.sample, "time_usec": protocol.sample_to_usec(clock, dt_s),
                "mode": t.mode, "stamp": t.stamp,
                "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp,
                                                                                   dt_s),
@@ -98,6 +111,8 @@ class VehicleRun:
                 f"onboard={c.onboard} timesync={c.timesync_answered} "
                 f"command_long={c.command_long} garbage={k.garbage} bad_crc={k.bad_crc} "
                 f"unknown={k.unknown} other_system={k.other_system} ignored={c.ignored} "
+                f"signing={'on' if self.codec.signing else 'off'} unsigned={k.unsigned} "
+                f"bad_signature={k.bad_signature} replayed={k.replayed} "
                 f"handler_errors={self.handler_errors} "
                 "late_ms median={:.2f} p99={:.2f} max={:.1f}".format(*self.lateness_ms())
                 + (f" log_dropped={self.log.dropped}" if self.log else ""))
@@ -107,28 +122,42 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
                       duration_s: float | None = None, log_path: str | None = None,
                       announce: Callable[[str], None] = print,
                       stop: asyncio.Event | None = None,
-                      handle_signals: bool = True) -> VehicleRun:
-    """Run the vehicle until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``."""
+                      handle_signals: bool = True,
+                      signing_key: bytes | None = None, failsafe: str = "zero",
+                      clock_jumps: tuple[ClockJump, ...] = ()) -> VehicleRun:
+    """Run the vehicle until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``.
+
+    With ``signing_key`` everything sent is signed, only authentic frames are handled, and
+    a listening (``udpin``) vehicle answers only a sender whose frames were authentic.
+    """
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
-    core = VehicleCore(scenario)
-    codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
+    if handle_signals:  # before anything is announced: a signal from then on stops cleanly
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+    core = VehicleCore(scenario, failsafe=failsafe, clock_jumps=clock_jumps)
+    signing = None if signing_key is None else SigningConfig(signing_key, VEHICLE_LINK_ID)
+    codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
+                                  signing=signing)
     run: VehicleRun
 
     def on_datagram(data: bytes, addr: Address, arrival: float) -> None:
         # before boot (a request right after start-up) the vehicle clock reads 0
         now_s = max(0.0, arrival - run.t0)
-        for msg in codec.decode(data):
+        messages = codec.decode(data, time.time_ns())
+        if messages and signing is not None:
+            endpoint.adopt_peer(addr)
+        for msg in messages:
             try:
                 replies = core.on_message(msg, now_s)
             except Exception:  # a message we did not foresee must not stop the gimbal
                 run.handler_errors += 1
                 continue
             for reply in replies:
-                if not endpoint.send(codec.encode(reply)):
+                if not endpoint.send(codec.encode(reply, time.time_ns())):
                     run.not_sent += 1
 
-    endpoint = UdpEndpoint(spec, on_datagram)
+    endpoint = UdpEndpoint(spec, on_datagram, learn_peer=signing is None)
     await endpoint.open()
     log = TopicSchemaLog(log_path, TRUTH_SCHEMAS) if log_path else None
     run = VehicleRun(core, endpoint, codec, log)
@@ -139,8 +168,10 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
             "final": False}
     if log:
         log.write("/vehicle/info", time.time_ns(), info)
+    signed = "off" if signing_key is None else f"on key={key_id(signing_key)}"
     announce(f"sim-vehicle: out={endpoint.describe()} scenario={scenario.name} "
-             f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set}")
+             f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set} signing={signed} "
+             f"failsafe={failsafe}")
     last_sample = None if duration_s is None else max(1, round(duration_s / dt))
 
     def tick() -> None:
@@ -149,13 +180,18 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
         if len(run.late_s) < 1_000_000:
             run.late_s.append(late)
         out = core.tick(k)
+        now_ns = time.time_ns()
         for msg in out.messages:
-            if not endpoint.send(codec.encode(msg)):
+            if not endpoint.send(codec.encode(msg, now_ns)):
                 run.not_sent += 1
         if log:
             now_ns = time.time_ns()
             for topic, record in truth_records(out.truth, dt).items():
                 log.write(topic, now_ns, record)
+            if out.clock_jump:
+                log.write("/truth/clock", now_ns, {
+                    "sample": k, "time_s": out.truth.time_s, "jump_samples": out.clock_jump,
+                    "jump_ms": out.clock_jump * dt * 1e3, "clock_sample": core.clock_sample})
             if out.faults_changed:
                 log.write("/truth/faults", now_ns, {"sample": k, "time_s": out.truth.time_s,
                                                     "theta": list(out.truth.theta),
@@ -165,19 +201,16 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
             return
         run_handle[0] = loop.call_at(run.t0 + core.next_sample * dt, tick)
 
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
     run_handle = [loop.call_at(run.t0, tick)]
     try:
         await stop.wait()
     finally:
         run_handle[0].cancel()
-        if handle_signals:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
         endpoint.close()
         if log:
             log.write("/vehicle/info", time.time_ns(), {**info, "final": True})
             log.close()
+        if handle_signals:  # after the log is finished: a second signal changes nothing
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
     return run

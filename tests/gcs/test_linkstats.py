@@ -337,3 +337,64 @@ def test_use_tracker_classifies_each_stamp_once_in_order(rnd: random.Random,
     assert stats.received + stats.unused + stats.unobserved == len(seen)
     if seen:
         assert seen == list(range(seen[0], seen[-1] + 1))
+
+
+def test_command_blackout_is_counted_lost_not_unobserved() -> None:
+    """A 2 s blackout of the command link with 30 % of echoes lost: each stamp needs only
+    the echoes of the samples at which it could have been used (ages 0..3), so the
+    blackout's stamps are counted (lost) and take the link out of the set as soon as the
+    first command after it is used; they are not all hidden as unobserved."""
+    from gcs.linkmodel import Blackout
+
+    for seed in range(3):
+        config = LinkConfig("ca", DT, LinkSettings(0.7, PAPER_SC), blackouts=(Blackout(6.0, 2.0),))
+        echoes, _ = simulate_command_link(config, 900, seed)
+        tracker = CommandUseTracker(3, 3)
+        stats = LinkStats(LinkDesign("ca", 3, 0.7, PAPER_SC, DT),
+                          LinkStatsConfig(overtaking=True, check_transitions=False))
+        rng = random.Random(seed)
+        outside_at = None
+        for e in echoes:
+            if rng.random() < 0.7:
+                tracker.on_echo(e.sample, e.age, e.fresh)
+            tracker.settle_into(e.sample, stats)
+            if outside_at is None and e.sample % 10 == 0 and stats.assess().inside is False:
+                outside_at = e.sample
+        assert outside_at is not None and 800 <= outside_at <= 850, (seed, outside_at)
+        assert stats.unused > 100, stats.unused
+
+
+def first_transition_alarm(cfg_link: LinkConfig, n: int, seed: int) -> int | None:
+    """The first sample at which the S/C test (asked every 10 samples, as the station does)
+    says a transition entry changed; packets are taken when they arrive."""
+    arrivals, _ = simulate_sensor_link(cfg_link, n, seed)
+    stats = LinkStats(design())
+    i = 0
+    for t in range(n):
+        while i < len(arrivals) and sum(arrivals[i]) <= t:
+            stats.on_packet(*arrivals[i])
+            i += 1
+        if t % 10 == 0 and any("transition" in v for v in stats.assess().violations):
+            return t
+    return None
+
+
+@pytest.mark.parametrize("arrival", [0.7, 1.0])
+def test_sequential_transition_test_has_no_false_alarm_in_ten_minutes(arrival: float) -> None:
+    """Asked ten times a second for ten minutes of a designed link, the transition test
+    never says the matrix changed (a window test at z = 3 did so in about one minute of
+    seven)."""
+    assert first_transition_alarm(link(arrival), 60_000, 11) is None
+
+
+def test_sequential_transition_test_finds_a_lasting_shift() -> None:
+    """One known entry moved by 0.15 (row 1: 0.3 -> 0.15) is found within 40 s; a wholly
+    different matrix within 2 s."""
+    shifted = PartialTransitionMatrix(((0.15, 0.55, 0.0, 0.3), (0.1, 0.5, 0.3, 0.1),
+                                       (0.5, 0.1, 0.2, 0.2), (0.4, 0.05, 0.5, 0.05)))
+    other = PartialTransitionMatrix(((0.9, 0.1, 0.0, 0.0),) * 4)
+    for seed in range(3):
+        found = first_transition_alarm(link(0.7, shifted), 4000, seed)
+        assert found is not None and found < 4000, (seed, found)
+        found = first_transition_alarm(link(0.7, other), 400, seed)
+        assert found is not None and found < 200, (seed, found)

@@ -211,3 +211,110 @@ def test_log_check_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[st
     junk.write_bytes(b"not an mcap file at all")
     assert main(["log", "check", str(junk)]) == 1
     assert "not a readable MCAP file" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ chunks by time, recovery
+
+def test_chunks_close_by_log_time_even_when_small(tmp_path: Path) -> None:
+    """A slow topic (10 Hz of small records) never fills a 32 KB chunk: chunks are closed
+    every 0.5 s of log time anyway, so a kill loses at most that much."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "slow.mcap"
+    log = McapLog(path, chunk_interval_s=0.5)
+    rec = sample_record("gcs.LoopTiming")
+    for i in range(50):  # 5 s of log time at 10 Hz
+        log.write("/v1/timing", 10**9 + i * 100_000_000, {**rec, "tick_sample": i})
+    log.close()
+    with open(path, "rb") as fh:
+        chunks = [r for r in StreamReader(fh, emit_chunks=True).records if isinstance(r, Chunk)]
+    # (the last chunk also holds /log/stats, stamped with the wall clock at close)
+    spans = [(c.message_end_time - c.message_start_time) / 1e9 for c in chunks[:-1]]
+    assert len(chunks) >= 9 and max(spans) <= 0.5, spans
+
+
+def test_chunks_close_by_wall_time_when_the_writes_stop(tmp_path: Path) -> None:
+    path = tmp_path / "idle.mcap"
+    log = McapLog(path, chunk_interval_s=0.2)
+    log.write("/v1/timing", 1, sample_record("gcs.LoopTiming"))
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and not read_log(path).messages:
+        time.sleep(0.05)
+    contents = read_log(path)  # not finished, but the one message is readable
+    assert not contents.finished and len(contents.messages) == 1
+    log.close()
+
+
+def _cut_log(tmp_path: Path, n: int = 3000) -> tuple[Path, Path]:
+    path = tmp_path / "full.mcap"
+    log = McapLog(path, metadata={"scenario": "paper"}, chunk_size=4096)
+    for i in range(n):
+        log.write("/v1/timing", 10**9 + i * 10_000_000,
+                  {**sample_record("gcs.LoopTiming"), "tick_sample": i})
+    log.close()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2 + 77])  # a killed run: mid-chunk, no summary
+    return path, cut
+
+
+def test_recover_keeps_every_whole_chunk_and_finishes_the_file(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs.cli import main
+    from gcs.cmd_log import check_log
+
+    _, cut = _cut_log(tmp_path)
+    partial = read_log(cut)
+    assert not partial.finished and partial.messages
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["log", "recover", str(cut), "-o", str(fixed)]) == 0
+    out = capsys.readouterr().out
+    n = len(partial.messages)
+    assert f"{n} messages" in out and "unfinished" in out and "reading stopped" in out
+    result = check_log(fixed)
+    assert result.ok, result.problems
+    assert result.contents.finished
+    got = [json.loads(m.data)["tick_sample"] for m in result.contents.messages]
+    assert got == list(range(n))
+    assert result.contents.metadata["run"] == {"scenario": "paper"}
+    recovery = result.contents.metadata["recovery"]
+    assert recovery["messages"] == str(n) and recovery["source"] == "cut.mcap"
+    span = (int(recovery["last_log_time_ns"]) - int(recovery["first_log_time_ns"])) / 1e9
+    assert span == pytest.approx((n - 1) * 0.01)
+    assert main(["log", "check", "--require-finished", str(fixed)]) == 0
+
+
+def test_recover_stops_at_a_chunk_whose_crc_fails(tmp_path: Path) -> None:
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from gcs.cmd_log import recover_log
+
+    full, _ = _cut_log(tmp_path, n=2000)
+    data = bytearray(full.read_bytes())
+    with open(full, "rb") as fh:
+        chunks = [r for r in StreamReader(fh, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) > 4
+    # flip a byte in the middle of the file: the chunk holding it fails its CRC
+    data[len(data) // 2] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    r = recover_log(bad, tmp_path / "fixed.mcap")
+    assert 0 < r.messages < 2000 and r.stopped
+    got = [json.loads(m.data)["tick_sample"] for m in read_log(tmp_path / "fixed.mcap").messages]
+    assert got == list(range(r.messages))
+
+
+def test_recover_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs.cli import main
+
+    assert main(["log", "recover", str(tmp_path / "none.mcap"), "-o", "x.mcap"]) == 2
+    assert "none.mcap" in capsys.readouterr().err
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file")
+    assert main(["log", "recover", str(junk), "-o", str(tmp_path / "out.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "junk.mcap" in err
+    assert not (tmp_path / "out.mcap").exists()
+    assert main(["log", "recover", str(junk), "-o", str(junk)]) == 2

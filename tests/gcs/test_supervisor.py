@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 from gcs.supervisor import (
     RULES,
     Clock,
+    ClockLost,
     LinkAssessed,
     State,
     Supervisor,
@@ -60,8 +61,43 @@ def test_telemetry_timeout_and_resume() -> None:
     assert sup.handle(Clock(0.29)) == []
     [t] = sup.handle(Clock(0.31))
     assert t.target is State.LINK_LOST and "0.3 s" in t.reason
+    assert not sup.synced and not sup.loop_closed
+    # the clock is checked again before the loop closes
     [t] = sup.handle(Telemetry(1.0))
-    assert t.target is State.ACTIVE
+    assert t.target is State.SYNCING and "resumed" in t.reason
+    [t] = sup.handle(Synced(1.05))
+    assert t.target is State.ACTIVE and sup.loop_closed
+
+
+def test_link_lost_within_one_clock_event_of_the_timeout() -> None:
+    """Timeouts fire on the first Clock event past the timeout, whatever else stopped: with
+    Clock every 20 ms (the runtime's poll period) the lag is under 20 ms."""
+    sup = active()
+    sup.handle(Telemetry(5.0))
+    now = 5.0
+    while sup.state is State.ACTIVE:
+        now = round(now + 0.02, 9)
+        sup.handle(Clock(now))
+    assert sup.state is State.LINK_LOST
+    assert 0.3 < now - 5.0 <= 0.3 + 0.02 + 1e-9
+
+
+def test_clock_lost_takes_a_closed_loop_back_to_syncing() -> None:
+    for degraded in (False, True):
+        sup = active()
+        if degraded:
+            sup.handle(LinkAssessed(0.1, False))
+        sup.handle(Telemetry(0.2))
+        [t] = sup.handle(ClockLost(0.25, "vehicle clock jumped by +500 ms"))
+        assert t.target is State.SYNCING and t.reason == "vehicle clock jumped by +500 ms"
+        assert not sup.synced and not sup.loop_closed
+        assert sup.handle(Telemetry(0.3)) == []
+        [t] = sup.handle(Synced(0.4))
+        assert t.target is State.ACTIVE
+    # outside a closed loop it only clears the sync flag
+    sup = Supervisor(CFG)
+    sup.handle(Telemetry(0.0))
+    assert sup.handle(ClockLost(0.1)) == [] and sup.state is State.SYNCING
 
 
 def test_degraded_and_back_with_hysteresis() -> None:
@@ -108,6 +144,7 @@ def test_every_state_has_rules_and_targets_are_states() -> None:
 
 events = st.one_of(
     st.builds(Telemetry, st.just(0.0)), st.builds(Synced, st.just(0.0)),
+    st.builds(ClockLost, st.just(0.0)),
     st.builds(Clock, st.just(0.0)),
     st.builds(LinkAssessed, st.just(0.0), st.sampled_from([True, False, None])))
 
