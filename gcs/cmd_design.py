@@ -54,6 +54,16 @@ def run(args: argparse.Namespace) -> int:
           f"f(y)/y in [{c.f_sector[0]:.3f}, {c.f_sector[1]:.3f}] of requested "
           f"[{req.f_sector[0]:.3f}, {req.f_sector[1]:.3f}] for |y| <= {bounds.output_bound_rad} rad"
           f"  (sectors x{c.sector_scale:.3f})")
+    g_amp = scenario.faults.actuator_nonlinearity.sector_amplitude(*c.g_sector)
+    f_amp = scenario.faults.sensor_nonlinearity.sector_amplitude(*c.f_sector)
+    if g_amp is not None and f_amp is not None:
+        # the sectors are widened to contain 0, so they hold well beyond the amplitude
+        # they were taken at: this is the amplitude the certificate really covers
+        print(f"  the certified sectors hold for |u| <= {_amplitude(g_amp)} and "
+              f"|y| <= {_amplitude(f_amp)} rad")
+    else:
+        print("  the certified sectors are narrower than the nonlinearities' own: the "
+              "certificate covers a weaker nonlinearity than the scenario's")
     print(f"  net actuator gain {_box(c.actuator_min, c.actuator_max)}, net camera "
           f"sensor gain [{c.sensor_min:.3f}, {c.sensor_max:.3f}]")
     print(f"  every completion of the C/A delay matrix ({bounds.ca_completions} vertices), "
@@ -62,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"  loop radius at the box vertices: {loop.get('radius_max', float('nan')):.4f} "
           f"(run gcs verify for the exact test on every completion and the Monte Carlo)")
     return 0
+
+
+def _amplitude(value: float) -> str:
+    return "any" if value == float("inf") else f"{value:.3f}"
 
 
 def _box(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:

@@ -28,6 +28,8 @@ from gcs.gains import GainSchedule
 from gcs.plant import CAMERA_STATE_INDEX
 
 Vector = NDArray[np.float64]
+#: The estimator predicts across at most this many samples between two steps.
+MAX_CATCH_UP = 10_000
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,10 @@ class RemoteController:
         self._sample = -1
         self._estimate = np.zeros(self.n_x)
         self._reference = 0.0
+        self._restarting = False  # see reset()
+        self._last_fused_y: Vector | None = None
+        #: What the estimate added to the measurement before a reset (see _restart_filter).
+        self._correction: Vector | None = None
         # the equilibrium is linear in the reference: solve it once for 1 rad
         self._x_ss_per_rad, self._u_ss_per_rad = steady_state(self.a, self.b, 1.0)
 
@@ -147,6 +153,12 @@ class RemoteController:
         tau = sample - self.lag
         if self._xf_stamp is None:
             self._xf_stamp = tau - 1
+            if self._restarting:
+                self._restart_filter(tau)
+        if tau - self._xf_stamp > MAX_CATCH_UP:
+            # a jump of the tick sample this large is a moved clock, not a gap to predict
+            # across (and predicting across it would stall the loop); reset() is the cure
+            self._xf_stamp = tau - 1
         while self._xf_stamp < tau:
             t = self._xf_stamp + 1
             xp = self.a @ self._xf + self.b @ self._applied(t - 1)
@@ -154,6 +166,7 @@ class RemoteController:
             if y is not None:
                 xp = xp + self.gain_l @ (y - self.c @ xp)
                 self._fused_stamp = t
+                self._last_fused_y = y
             self._xf = xp
             self._xf_stamp = t
         x = self._xf
@@ -179,6 +192,46 @@ class RemoteController:
         self._sample = sample
         self._prune(sample)
         return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
+
+    def reset(self) -> None:
+        """Start the estimator again from the next measurements.
+
+        After a silence of the link, or when the vehicle's clock changed, the estimate, the
+        plans and the record of applied commands are stale (or stamped in a clock that no
+        longer holds). The next :meth:`step` starts the filter at the oldest measurement it
+        then has and filters forward with the applied commands the echoes report. The state
+        is read from that measurement by least squares plus the correction the estimate
+        made to the last measurement before the reset: a sensor fault biases a single
+        measurement, and the filter had learnt by how much. The integral of the tracking
+        error is kept: it holds the compensation of the faults, which a gap does not change.
+        """
+        y = self._last_fused_y
+        finite = y is not None and bool(np.all(np.isfinite(y)) and np.all(np.isfinite(self._xf)))
+        self._correction = (self._xf - np.linalg.lstsq(self.c, y, rcond=None)[0]
+                            if finite and y is not None else None)
+        for store in (self._meas, self._applied_age, self._applied_u, self._plans):
+            store.clear()
+        self._held.clear()
+        self._xf_stamp = None
+        self._fused_stamp = None
+        self._newest_meas = None
+        self._restarting = True
+
+    def _restart_filter(self, tau: int) -> None:
+        """Place the filter at the oldest measurement within the history (after reset)."""
+        self._restarting = False
+        stamps = [k for k in self._meas if tau - self.history < k <= tau
+                  and bool(np.all(np.isfinite(self._meas[k])))]
+        if not stamps:
+            self._xf = np.zeros(self.n_x)
+            return
+        first = min(stamps)
+        y = self._meas.pop(first)
+        self._xf = np.asarray(np.linalg.lstsq(self.c, y, rcond=None)[0], dtype=float)
+        if self._correction is not None:
+            self._xf = self._xf + self._correction
+        self._xf_stamp = first
+        self._fused_stamp = first
 
     def _prune(self, sample: int) -> None:
         floor = sample - self.history

@@ -74,6 +74,14 @@ def estimator_lag(scenario: Scenario) -> int:
     return scenario.sc.settings.tau_max + extra
 
 
+def design_weights(scenario: Scenario) -> Weights:
+    """The scenario's guaranteed-cost weights, the synthesis defaults where it has none."""
+    default = Weights()
+    d = scenario.design
+    return Weights(state=d.state_weights or default.state,
+                   input=d.input_weights or default.input)
+
+
 def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
     aggregated = [c.aggregated() for c in chains]
     return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
@@ -98,7 +106,7 @@ def _estimator(scenario: Scenario, sensor_gain: float, box: NetGainBox
 def design(scenario: Scenario, progress: Progress | None = None,
            weights: Weights | None = None) -> DesignReport:
     say = progress or (lambda _msg: None)
-    weights = weights or Weights()
+    weights = weights or design_weights(scenario)
     started = time.perf_counter()
     timings: dict[str, float] = {}
     ad, bd = scenario.plant.discrete()
@@ -241,7 +249,7 @@ def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None
     """
     import scipy.linalg
 
-    weights = weights or Weights()
+    weights = weights or design_weights(scenario)
     ad, bd = scenario.plant.discrete()
     theta = np.ones(bd.shape[1]) if actuator_gain is None else np.array(actuator_gain)
     model = DesignModel(ad, bd, scenario.dt_s, N_AGES)

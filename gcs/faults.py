@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -27,15 +28,32 @@ class Nonlinearity:
     #: Indices of the channels it acts on; None means every channel.
     channels: tuple[int, ...] | None = None
 
+    @property
+    def active(self) -> bool:
+        """False when it is identically zero."""
+        return not (self.kind == "none" or self.gain == 0.0)
+
     def apply(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self.kind == "none" or self.gain == 0.0:
+        if not self.active:
             return np.zeros_like(v)
         out = self.gain * v * np.cos(v)
         if self.channels is not None:
-            mask = np.zeros(v.shape, dtype=bool)
-            mask[list(self.channels)] = True
-            out = np.where(mask, out, 0.0)
+            out = np.where(self._mask(v.shape), out, 0.0)
         return out
+
+    def _mask(self, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """Channels it acts on, as a mask (built once per shape: this runs every sample)."""
+        masks = self._masks
+        mask = masks.get(shape)
+        if mask is None:
+            mask = np.zeros(shape, dtype=bool)
+            mask[list(self.channels or ())] = True
+            masks[shape] = mask
+        return mask
+
+    @cached_property
+    def _masks(self) -> dict[tuple[int, ...], NDArray[np.bool_]]:
+        return {}
 
     def sector(self, amplitude_bound: float | None) -> tuple[float, float]:
         """Bounds ``(lo, hi)`` of ``n(v)/v`` for ``|v| <= amplitude_bound`` (None: for all v)."""
@@ -47,6 +65,27 @@ class Nonlinearity:
         c = math.cos(amplitude_bound)
         lo, hi = sorted((self.gain * c, self.gain))
         return (lo, hi)
+
+
+    def sector_amplitude(self, lo: float, hi: float) -> float | None:
+        """Largest ``A`` with ``n(v)/v`` in ``[lo, hi]`` for every ``|v| <= A``.
+
+        For ``gain * v * cos(v)`` the ratio is ``gain * cos(v)``, which falls from ``gain``
+        at 0 to ``-gain`` at ``pi``: the sector holds up to ``arccos(lo / gain)`` (``inf``
+        when ``lo <= -gain``). None when it fails even for small ``v`` (``hi`` below the
+        small-signal gain), as a scaled-down sector does.
+        """
+        if self.kind == "none" or self.gain == 0.0:
+            return math.inf if lo <= 0.0 <= hi else None
+        g = self.gain
+        top, bottom = (g, -g) if g > 0 else (-g, g)  # the ratio's range over all v
+        if g > 0:
+            if hi < g:
+                return None
+            return math.inf if lo <= bottom else math.acos(max(-1.0, min(1.0, lo / g)))
+        if lo > g:
+            return None
+        return math.inf if hi >= top else math.acos(max(-1.0, min(1.0, hi / g)))
 
 
 @dataclass(frozen=True)
@@ -86,10 +125,32 @@ class FaultModel:
 
     def actuator_output(self, u: NDArray[np.float64], now_s: float) -> NDArray[np.float64]:
         """Torque the plant receives for the applied command ``u``: ``Theta u + g(u)``."""
-        theta = np.asarray(self.at(now_s).theta)
-        return theta * u + self.actuator_nonlinearity.apply(u)
+        theta = self._arrays(now_s)[0]
+        g = self.actuator_nonlinearity
+        # ``+ 0.0`` where g is zero: the same numbers as adding ``g(u)`` (zeros), cheaper
+        return theta * u + (g.apply(u) if g.active else 0.0)
 
     def sensor_output(self, y: NDArray[np.float64], now_s: float) -> NDArray[np.float64]:
         """Measurement the sensor reports for true output ``y``: ``Omega y + f(y)``."""
-        omega = np.asarray(self.at(now_s).omega)
-        return omega * y + self.sensor_nonlinearity.apply(y)
+        omega = self._arrays(now_s)[1]
+        f = self.sensor_nonlinearity
+        return omega * y + (f.apply(y) if f.active else 0.0)
+
+    def _arrays(self, now_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(theta, omega)`` in force at ``now_s`` as arrays (built once per state)."""
+        states = self._state_arrays
+        if not self.timeline:
+            return states[0]
+        index = 0
+        for i, event in enumerate(self.timeline):
+            if event.at_s <= now_s:
+                index = i + 1
+            else:
+                break
+        return states[index]
+
+    @cached_property
+    def _state_arrays(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Index 0: the initial state; index i + 1: the state of timeline event i."""
+        states = [self.initial, *(e.state for e in self.timeline)]
+        return [(np.asarray(s.theta), np.asarray(s.omega)) for s in states]

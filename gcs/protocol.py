@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.signing import SigningConfig, SigningState, Verdict
+
 MAVLinkMessage: TypeAlias = mavlink2.MAVLink_message
 
 VEHICLE_SYSTEM_ID = 1
@@ -39,6 +41,11 @@ MSG_ID_ACTUATOR_CONTROL_TARGET = mavlink2.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET
 MSG_ID_GIMBAL_DEVICE_INFORMATION = mavlink2.MAVLINK_MSG_ID_GIMBAL_DEVICE_INFORMATION
 MSG_ID_GIMBAL_DEVICE_SET_ATTITUDE = mavlink2.MAVLINK_MSG_ID_GIMBAL_DEVICE_SET_ATTITUDE
 MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS = mavlink2.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS
+MSG_ID_NAMED_VALUE_INT = mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_INT
+#: NAMED_VALUE_INT name of the vehicle's count of distinct command packets received.
+RECEIPTS_NAME = "CMD_RX"
+#: The vehicle reports its receipts every this many samples.
+RECEIPTS_EVERY = 10
 
 #: Apply-mode codes carried in the echo's controls[3].
 APPLY_MODE_CODES: dict[str, int] = {"fresh": 0, "hold": 1, "safe": 2, "onboard": 3}
@@ -346,6 +353,27 @@ def parse_echo(msg: Any, full_scale: Sequence[float], dt_s: float) -> Echo | Non
                 u=denormalise(np.array(controls[:2]), full_scale), history=tuple(history))
 
 
+# --------------------------------------------------------------------------- receipts
+
+def build_receipts(sample: int, dt_s: float, received: int
+                   ) -> mavlink2.MAVLink_named_value_int_message:
+    """NAMED_VALUE_INT ``CMD_RX`` sent at vehicle sample ``sample`` (``time_boot_ms``): how
+    many distinct command stamps up to ``sample - N_AGES`` (those that can no longer come
+    in time) were received in time to be used, since boot (see :mod:`gcs.receipts`)."""
+    return mavlink2.MAVLink_named_value_int_message(
+        sample_to_ms(sample, dt_s), RECEIPTS_NAME.encode(), received & 0x7FFFFFFF)
+
+
+def parse_receipts(msg: Any, dt_s: float) -> tuple[int, int] | None:
+    """``(sample, received)`` of a ``CMD_RX`` report; None for any other named value."""
+    name = msg.name
+    if isinstance(name, bytes):
+        name = name.decode("ascii", "replace")
+    if str(name).rstrip("\x00") != RECEIPTS_NAME or int(msg.value) < 0:
+        return None
+    return ms_to_sample(int(msg.time_boot_ms), dt_s), int(msg.value)
+
+
 # --------------------------------------------------------------------------- others
 
 def build_heartbeat(mav_type: int) -> mavlink2.MAVLink_heartbeat_message:
@@ -400,9 +428,18 @@ class CodecCounters:
     unknown: int = 0  # valid frame, message id not in the dialect
     other_system: int = 0  # addressed to another system or component
     sent: int = 0
+    # with signing on (see gcs.signing): frames refused before any handler sees them
+    unsigned: int = 0  # no signature
+    bad_signature: int = 0  # another key, or altered on the way
+    replayed: int = 0  # good signature, timestamp seen before: link duplicates and replays
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
+
+    @property
+    def rejected(self) -> int:
+        """Frames refused by signing (unsigned, bad signature, replayed)."""
+        return self.unsigned + self.bad_signature + self.replayed
 
 
 @dataclass
@@ -412,11 +449,18 @@ class MavlinkCodec:
     ``encode`` packs a message with our ids and advances ``seq`` (pymavlink's ``pack`` does
     not). ``decode`` parses one datagram on its own (no state carries over between
     datagrams), keeps what is addressed to us (or broadcast) and counts the rest.
+
+    With ``signing`` (:class:`gcs.signing.SigningConfig`) every frame sent is signed and
+    only frames with a good signature and a timestamp not seen before are returned; the
+    others are counted (``unsigned``, ``bad_signature``, ``replayed``). The codec reads no
+    clock: ``encode`` needs the wall time (Unix ns) to sign with, ``parse`` and ``decode``
+    take it to judge a new stream's first timestamp (without it, by our own last one).
     """
 
     system_id: int
     component_id: int
     counters: CodecCounters = field(default_factory=CodecCounters)
+    signing: SigningConfig | None = None
 
     def __post_init__(self) -> None:
         self._tx = mavlink2.MAVLink(None, srcSystem=self.system_id,
@@ -424,19 +468,31 @@ class MavlinkCodec:
         self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id,
                                     srcComponent=self.component_id)
         self._rx.robust_parsing = True
+        self.signing_state = None if self.signing is None else SigningState(self.signing)
+        if self.signing is not None:
+            # pymavlink signs while packing (mavgen's sign_packet); we set its timestamp
+            self._tx.signing.secret_key = self.signing.key
+            self._tx.signing.link_id = self.signing.link_id
+            self._tx.signing.sign_outgoing = True
 
     @property
     def seq(self) -> int:
         return int(self._tx.seq)
 
-    def encode(self, msg: MAVLinkMessage) -> bytes:
+    def encode(self, msg: MAVLinkMessage, now_unix_ns: int | None = None) -> bytes:
+        """The datagram of ``msg``; with signing, signed at ``now_unix_ns`` (required)."""
+        if self.signing_state is not None:
+            if now_unix_ns is None:
+                raise ValueError("a signing codec needs the time to sign with (now_unix_ns)")
+            self._tx.signing.timestamp = self.signing_state.next_timestamp(now_unix_ns)
         buf = bytes(msg.pack(self._tx))
         self._tx.seq = (self._tx.seq + 1) % 256
         self.counters.sent += 1
         return buf
 
-    def parse(self, datagram: bytes) -> list[MAVLinkMessage]:
-        """Every well-formed message in ``datagram`` (whoever it is for); counts the rest."""
+    def parse(self, datagram: bytes, now_unix_ns: int | None = None) -> list[MAVLinkMessage]:
+        """Every well-formed (and, with signing, authentic) message in ``datagram``, whoever
+        it is for; counts the rest."""
         self.counters.datagrams += 1
         rx = self._rx
         rx.buf = bytearray()
@@ -458,16 +514,32 @@ class MavlinkCodec:
                     self.counters.garbage += 1
             elif isinstance(m, mavlink2.MAVLink_unknown):
                 self.counters.unknown += 1
+            elif self.signing_state is not None and not self._authentic(m, now_unix_ns):
+                continue
             else:
                 out.append(m)
         if rx.buf_len() > 0:  # a truncated frame at the end of the datagram
             self.counters.garbage += 1
         return out
 
-    def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
+    def _authentic(self, msg: MAVLinkMessage, now_unix_ns: int | None) -> bool:
+        assert self.signing_state is not None
+        verdict = self.signing_state.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(),
+                                           msg.get_srcComponent(), now_unix_ns)
+        if verdict is Verdict.ACCEPTED:
+            return True
+        if verdict is Verdict.UNSIGNED:
+            self.counters.unsigned += 1
+        elif verdict is Verdict.BAD_SIGNATURE:
+            self.counters.bad_signature += 1
+        else:
+            self.counters.replayed += 1
+        return False
+
+    def decode(self, datagram: bytes, now_unix_ns: int | None = None) -> list[MAVLinkMessage]:
         """Messages in ``datagram`` addressed to us or broadcast; others are counted."""
         out = []
-        for m in self.parse(datagram):
+        for m in self.parse(datagram, now_unix_ns):
             target = target_of(m)
             if target is not None and (target[0] not in (0, self.system_id)
                                        or target[1] not in (0, self.component_id)):

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, cast
 
-from gcs.errors import UsageError
+from gcs.errors import UsageError, short_repr
 from gcs.faults import FaultEvent, FaultModel, FaultState, Nonlinearity
 from gcs.linkmodel import Blackout, GilbertElliott, LinkChange, LinkConfig, LinkSettings
 from gcs.markov import PartialTransitionMatrix, TransitionMatrixError, parse_entries
@@ -93,6 +93,10 @@ class DesignSet:
     #: Samples the estimator waits before fusing a measurement (None: the design's default,
     #: the S/C delay bound, plus 2 with a single sensor so that late echoes are in).
     estimator_lag_samples: int | None = None
+    #: Guaranteed-cost weights on the design state ``[x, u_prev, q]`` and on the input
+    #: (None: the synthesis defaults, :class:`gcs.synthesis.Weights`).
+    state_weights: tuple[float, ...] | None = None
+    input_weights: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -174,8 +178,11 @@ class _Reader:
             return default
         value = data[key]
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(name, f"expected a number, got {value!r}")
-        x = float(value)
+            raise self.fail(name, f"expected a number, got {short_repr(value)}")
+        try:
+            x = float(value)
+        except OverflowError:  # a TOML integer beyond any float
+            raise self.fail(name, "must be finite, got an integer too large") from None
         if not math.isfinite(x):
             raise self.fail(name, f"must be finite, got {x}")
         if lo is not None and (x < lo or (lo_open and x == lo)):
@@ -183,6 +190,16 @@ class _Reader:
         if hi is not None and x > hi:
             raise self.fail(name, f"must be <= {hi:g}, got {x:g}")
         return x
+
+    def integer(self, data: Mapping[str, Any], key: str, prefix: str, *,
+                default: int | None = None, lo: int | None = None, hi: int | None = None
+                ) -> int:
+        """A whole number (an integer, or a float with no fraction such as ``2.0``)."""
+        x = self.number(data, key, prefix, default=None if default is None else float(default),
+                        lo=None if lo is None else float(lo), hi=None if hi is None else float(hi))
+        if x != int(x):
+            raise self.fail(f"{prefix}{key}", f"must be a whole number, got {x:g}")
+        return int(x)
 
     def vector(self, data: Mapping[str, Any], key: str, prefix: str, length: int, *,
                lo: float | None = None, hi: float | None = None) -> tuple[float, ...]:
@@ -223,9 +240,9 @@ class _Reader:
             return default
         value = data[key]
         if not isinstance(value, str):
-            raise self.fail(name, f"expected a string, got {value!r}")
+            raise self.fail(name, f"expected a string, got {short_repr(value)}")
         if choices is not None and value not in choices:
-            raise self.fail(name, f"must be one of {', '.join(choices)}, got {value!r}")
+            raise self.fail(name, f"must be one of {', '.join(choices)}, got {short_repr(value)}")
         return value
 
     def array_of_tables(self, data: Mapping[str, Any], key: str, prefix: str
@@ -265,13 +282,18 @@ def _link_settings(r: _Reader, data: Mapping[str, Any], prefix: str,
     arrival = r.number(data, "arrival", prefix, default=base.arrival if base else None,
                        lo=0.0, hi=1.0)
     if "delay_modes" in data:
+        raw = data["delay_modes"]
+        if not isinstance(raw, list) or not all(isinstance(row, list) for row in raw):
+            raise r.fail(f"{prefix}delay_modes", "expected a matrix (list of rows)")
         try:
-            entries = parse_entries(data["delay_modes"])
+            entries = parse_entries(raw)
             modes = PartialTransitionMatrix(entries)
         except TransitionMatrixError as exc:
             raise r.fail(f"{prefix}delay_modes", str(exc)) from None
         except TypeError:
             raise r.fail(f"{prefix}delay_modes", "expected a matrix (list of rows)") from None
+        except OverflowError:  # a TOML integer beyond any float
+            raise r.fail(f"{prefix}delay_modes", "an entry is an integer too large") from None
     elif base is not None:
         modes = base.delay_modes
     else:
@@ -300,8 +322,7 @@ def _link(r: _Reader, data: Mapping[str, Any], name: str, dt_s: float) -> LinkCo
     prefix = f"links.{name}."
     r.keys(data, _LINK_KEYS | {"initial_mode", "timeline", "blackouts"}, prefix)
     settings = _link_settings(r, data, prefix, None)
-    initial = int(r.number(data, "initial_mode", prefix, default=0.0, lo=0.0,
-                           hi=float(settings.tau_max)))
+    initial = r.integer(data, "initial_mode", prefix, default=0, lo=0, hi=settings.tau_max)
     timeline: list[LinkChange] = []
     current = settings
     for i, item in enumerate(r.array_of_tables(data, "timeline", prefix)):
@@ -333,6 +354,10 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     r = _Reader(path)
     r.keys(data, _TOP_KEYS, "")
     name = r.string(data, "name", "", default=Path(path).stem)
+    if not name or not name.isprintable() or any(c in name for c in "/\\"):
+        # it names log records and the cached gains' file
+        raise r.fail("name", f"must be a non-empty printable name without / or \\, "
+                             f"got {short_repr(name)}")
     description = r.string(data, "description", "", default="")
     duration_s = r.number(data, "duration_s", "", default=20.0, lo=0.0, lo_open=True)
 
@@ -348,6 +373,14 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     sensor_set = cast(SensorSet, r.string(p, "sensors", "plant.", default="camera",
                                           choices=("camera", "full")))
     plant = PlantModel(a_cont=a, b_cont=b, sensor_rows=SENSOR_ROWS[sensor_set], dt_s=dt_s)
+    # |exp(M)| <= exp(|M|) for the zero-order-hold exponent M = [[A, B], [0, 0]] dt: a
+    # bound past 700 (exp(709) is the largest float) could make the sampled plant infinite
+    norm = dt_s * max(sum(abs(v) for v in (*ra, *rb)) for ra, rb in zip(a, b, strict=True))
+    if norm > 700.0:
+        big_a = max(abs(v) for row in a for v in row) >= max(abs(v) for row in b for v in row)
+        raise r.fail("plant.a" if big_a else "plant.b",
+                     f"too large for dt_s = {dt_s:g} (the sampled plant would grow by up to "
+                     f"exp({norm:.3g}) in one sample)")
     n_in, n_out = plant.n_inputs, plant.n_outputs
     camera = plant.camera_output_index
 
@@ -404,7 +437,8 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     d = r.table(data, "design", "", required=False)
     pre = "design."
     r.keys(d, {"theta_min", "theta_max", "omega_min", "omega_max", "input_bound",
-               "output_bound_rad", "estimator_lag_samples"}, pre)
+               "output_bound_rad", "estimator_lag_samples", "state_weights",
+               "input_weights"}, pre)
     theta_min = r.vector(d, "theta_min", pre, n_in, lo=0.0, hi=1.0) if "theta_min" in d \
         else tuple([1.0] * n_in)
     theta_max = r.vector(d, "theta_max", pre, n_in, lo=0.0, hi=1.0) if "theta_max" in d \
@@ -422,8 +456,12 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         if "input_bound" in d else None,
         output_bound_rad=r.number(d, "output_bound_rad", pre, lo=0.0, lo_open=True)
         if "output_bound_rad" in d else None,
-        estimator_lag_samples=int(r.number(d, "estimator_lag_samples", pre, lo=0.0, hi=50.0))
+        estimator_lag_samples=r.integer(d, "estimator_lag_samples", pre, lo=0, hi=50)
         if "estimator_lag_samples" in d else None,
+        state_weights=r.vector(d, "state_weights", pre, plant.n_states + n_in + 1, lo=1e-9)
+        if "state_weights" in d else None,
+        input_weights=r.vector(d, "input_weights", pre, n_in, lo=1e-9)
+        if "input_weights" in d else None,
     )
 
     v = r.table(data, "vehicle", "", required=False)
@@ -456,6 +494,9 @@ def _design_relevant(data: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "plant": data.get("plant"),
         "design": data.get("design"),
+        # the sectors of the nonlinearities shape the certified box
+        "nonlinearities": {k: data.get("faults", {}).get(k)
+                           for k in ("actuator_nonlinearity", "sensor_nonlinearity")},
         "vehicle": data.get("vehicle"),
         "links": {k: {kk: links.get(k, {}).get(kk) for kk in ("arrival", "delay_modes")}
                   for k in ("sc", "ca")},
@@ -474,4 +515,8 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(p, "file", exc.strerror or str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(p, "toml", str(exc)) from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes first
+        raise ScenarioError(p, "toml", f"not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise ScenarioError(p, "toml", "nested too deeply") from None
     return parse_scenario(data, p)

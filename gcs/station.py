@@ -11,6 +11,15 @@ offset; the sample instants are then placed by the sensor packets' earliest arri
 delay by different whole samples is off by half their difference (5 ms at 100 Hz, enough to
 miscount every delay). Ticks start once both agree to run (:attr:`Station.synced`).
 
+Silences and moved clocks (see docs/reliability.md): LINK_LOST (no telemetry, sensor
+packet, echo or heartbeat, for ``gcs.telemetry_timeout_s``) stops the ticks, so nothing is
+commanded and the vehicle reaches its safe state on its own timeout. When telemetry
+resumes, the clock is trusted again once enough sensor packets agree with it
+(:class:`gcs.clockwatch.ClockWatch`); a run of packets that agree with each other but not
+with the clock (the vehicle restarted, or its clock jumped) starts a new clock, measured as
+at the start of a run. Either way the controller's estimator is restarted
+(``controller.reset()``, when it has one) at the first tick after.
+
 At the tick for vehicle sample ``s`` (due ``tick_guard_ms`` after the vehicle's instant
 ``s * dt`` on that clock) the station
 
@@ -42,7 +51,11 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs import protocol
+from gcs.clockwatch import ClockChange, ClockVerdict, ClockWatch, ClockWatchConfig
+from gcs.faultbox import requested_box
 from gcs.linkstats import CommandUseTracker, LinkDesign, LinkStats, LinkStatsConfig
+from gcs.plant import CAMERA_STATE_INDEX
+from gcs.receipts import CommandReceipts
 from gcs.scenario import Scenario
 from gcs.snapshot import (
     ControllerSnapshot,
@@ -57,6 +70,7 @@ from gcs.snapshot import (
 )
 from gcs.supervisor import (
     Clock,
+    ClockLost,
     Event,
     LinkAssessed,
     State,
@@ -71,6 +85,13 @@ from gcs.timesync import SamplePhase, TimeSync, TimeSyncConfig
 NS = 1_000_000_000
 #: Packets kept from before the clock is synchronised, for the first tick.
 PRESYNC_BUFFER = 1000
+#: Before the clock is trusted (afterwards :mod:`gcs.clockwatch` judges every packet), a
+#: sensor packet or echo stamped ahead of the vehicle's clock (TIMESYNC's estimate) by more
+#: than a sample and the fastest round trip (at most this) cannot have been sent yet, and
+#: one older than the past limit is of no use; one such packet would otherwise skew the
+#: sample phase (see :meth:`Station.placeable`).
+FUTURE_LIMIT_S = 0.5
+PAST_LIMIT_S = 1.0
 
 _FLAG_NAMES: tuple[tuple[int, str], ...] = tuple(
     (int(value), entry.name.removeprefix("GIMBAL_DEVICE_ERROR_FLAGS_"))
@@ -78,9 +99,23 @@ _FLAG_NAMES: tuple[tuple[int, str], ...] = tuple(
     if not entry.name.endswith("ENUM_END"))
 
 
+#: A packet waiting for the clock: the parsed sensor packet or echo, and its receive time.
+_Unplaced = tuple["protocol.StatusReport | protocol.Echo", int]
+
+
 def flag_names(flags: int) -> tuple[str, ...]:
     """Names of the GIMBAL_DEVICE_ERROR_FLAGS bits set in ``flags``."""
     return tuple(name for bit, name in _FLAG_NAMES if bit and flags & bit)
+
+
+def camera_bound_rad(scenario: Scenario) -> float | None:
+    """The camera-angle amplitude the design's sensor sector holds for (the scenario's
+    ``design.output_bound_rad`` when the sector holds everywhere; None: no bound)."""
+    box = requested_box(scenario)
+    amplitude = scenario.faults.sensor_nonlinearity.sector_amplitude(*box.f_sector)
+    if amplitude is None or not math.isfinite(amplitude):
+        return scenario.design.output_bound_rad
+    return amplitude
 
 
 class CommandLike(Protocol):
@@ -117,7 +152,11 @@ class StationConfig:
     #: tick either way; its estimator waits tau_max samples, so a few ms do not matter.)
     delay_tolerance_ms: float = 7.0
     stats_every: int = 10  #: link statistics, assessment and log every N samples
-    sync_interval_s: float = 0.02  #: TIMESYNC request period before sync
+    #: Only messages from this (system, component) are taken, e.g. the vehicle's
+    #: ``(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)`` as ``gcs run`` sets;
+    #: others on the link are counted (``rejected["other_source"]``). None: from anyone.
+    vehicle_ids: tuple[int, int] | None = None
+    sync_interval_s: float = 0.005  #: TIMESYNC request period before sync
     resync_interval_s: float = 0.1  #: TIMESYNC request period once synced (keeps refining)
     heartbeat_interval_s: float = 1.0
     recent_events: int = 30
@@ -154,32 +193,28 @@ class Station:
         self.dt_ns = round(scenario.dt_s * NS)
         self.full_scale = tuple(scenario.vehicle.input_full_scale)
         self.prefix = f"/{cfg.name}"
+        self._camera_bound_rad = camera_bound_rad(scenario)
         margin = scenario.gcs.loss_margin
         sc_design = LinkDesign.from_config(scenario.sc, margin)
         ca_design = LinkDesign.from_config(scenario.ca, margin)
         if certified_arrival is not None:
             sc_design = replace(sc_design, arrival=certified_arrival[0])
             ca_design = replace(ca_design, arrival=certified_arrival[1])
-        self.sc = LinkStats(sc_design, cfg.link_stats)
-        ca_cfg = replace(cfg.link_stats, overtaking=True, check_transitions=False)
-        self.ca = LinkStats(ca_design, ca_cfg)
-        self.uses = CommandUseTracker(scenario.ca.settings.tau_max, scenario.sc.settings.tau_max)
-        self.sync = TimeSync(timesync)
-        self.phase = SamplePhase(self.dt_ns)
+        self._designs = (sc_design, ca_design)
+        self._timesync_config = timesync
+        self._watch_config = ClockWatchConfig.for_link(scenario.sc.settings.tau_max)
+        #: Vehicle clocks seen (a restart or a clock jump starts a new one).
+        self.clock_epoch = 0
+        self.clock_changes = 0
+        self._start_clock(now_ns)
         self.supervisor = Supervisor(SupervisorConfig(
             telemetry_timeout_s=scenario.gcs.telemetry_timeout_s,
             sync_timeout_s=scenario.gcs.sync_timeout_s), now_s=now_ns / NS)
         self.outbox: list[Any] = []
         self.records: list[tuple[str, int, dict[str, Any]]] = []
         self.events: deque[TimedEvent] = deque(maxlen=cfg.recent_events)
-        self._status: list[tuple[protocol.StatusReport, int]] = []
-        self._echoes: list[tuple[protocol.Echo, tuple[int | None, ...], int]] = []
-        self._echo_samples: set[int] = set()
-        self._age_known: set[int] = set()
-        self._gain_tables: dict[int, tuple[int, ...]] = {}
         self._gain_in_use: int | None = None
         self._gain_sample = -1
-        self._echo_floor = -1
         self._next_sync_ns = now_ns
         self._next_heartbeat_ns = now_ns
         self._last_state_log_ns = now_ns
@@ -189,24 +224,71 @@ class Station:
         self.last_tick_sample: int | None = None
         self.commands_sent = 0
         self.ignored = 0
+        #: Messages refused by the input checks, by reason (``other_source``,
+        #: ``future_stamp``, ``past_stamp``, ``bad_age``).
+        self.rejected: dict[str, int] = {}
+        #: Sensor packets and echoes received before TIMESYNC's first answer (see
+        #: :meth:`placeable`).
+        self._unplaced: list[_Unplaced] = []
         self._last_gain_modes: tuple[int, ...] | None = None
         self._last_command: Any = None
-        self._newest_status: protocol.StatusReport | None = None
-        self._newest_echo: protocol.Echo | None = None
-        self._newest_y: NDArray[np.float64] | None = None
         self._reference_now: float | None = None
         self._errors: deque[float] = deque(maxlen=cfg.error_window)
         self._processing_ms: deque[float] = deque(maxlen=cfg.timing_window)
         self._last_lateness_ms: float | None = None
         self.skipped_ticks = 0
-        self._sc_snap = self.sc.snapshot()
-        self._ca_snap = self.ca.snapshot()
         self._guard_ns = round(cfg.tick_guard_ms * 1e6)
         self._tolerance_ns = round(cfg.delay_tolerance_ms * 1e6)
         self._tick_counts = (0, 0)
-        self._announced_offset: float | None = None
-        self._synced = False
+        #: The controller starts again from the measurements at the next tick (after a
+        #: silence or a new vehicle clock its estimate is stale).
+        self._restart_controller = False
         self._log_state(now_ns)  # the log starts with the state
+
+    def _start_clock(self, now_ns: int) -> None:
+        """Everything that counts in the vehicle's samples, for a new vehicle clock (at start,
+        after a restart of the vehicle or a jump of its clock): TIMESYNC and the sample
+        phase are measured anew, link statistics and echo records start over."""
+        cfg = self.config
+        sc_design, ca_design = self._designs
+        self.sc = LinkStats(sc_design, cfg.link_stats)
+        ca_cfg = replace(cfg.link_stats, overtaking=True, check_transitions=False)
+        self.ca = LinkStats(ca_design, ca_cfg)
+        self.uses = CommandUseTracker(self.scenario.ca.settings.tau_max,
+                                      self.scenario.sc.settings.tau_max)
+        self.receipts = CommandReceipts(cfg.link_stats.window_samples,
+                                        report_every=protocol.RECEIPTS_EVERY,
+                                        settle_samples=protocol.N_AGES)
+        self.sync = TimeSync(self._timesync_config)
+        self.phase = SamplePhase(self.dt_ns)
+        #: Stamps the sample phase has seen (it takes each stamp's first arrival only).
+        self._phase_stamps: deque[int] = deque(maxlen=2 * self.phase.window)
+        self._phase_seen: set[int] = set()
+        #: MAVLink sequence number of each stamp's first sensor packet (tells copies).
+        self._first_seq: dict[int, int | None] = {}
+        self.watch: ClockWatch[tuple[protocol.StatusReport, int]] = ClockWatch(
+            self._watch_config)
+        self._status: list[tuple[protocol.StatusReport, int]] = []
+        self._echoes: list[tuple[protocol.Echo, tuple[int | None, ...], int]] = []
+        #: Echoes outside the clock's window, held while the sensor packets decide.
+        self._suspect_echoes: list[tuple[protocol.Echo, tuple[int | None, ...], int]] = []
+        self._echo_samples: set[int] = set()
+        self._age_known: set[int] = set()
+        self._gain_tables: dict[int, tuple[int, ...]] = {}
+        self._echo_floor = -1
+        self._newest_status: protocol.StatusReport | None = None
+        self._newest_echo: protocol.Echo | None = None
+        self._newest_y: NDArray[np.float64] | None = None
+        self._announced_offset: float | None = None
+        #: The clock is trusted and ticks run (see :attr:`synced`).
+        self._synced = False
+        #: This clock was trusted once: packets are checked against it (:mod:`gcs.clockwatch`).
+        self._established = False
+        #: After a silence: trusted again once enough packets agree with it.
+        self._verifying = False
+        self._next_sync_ns = now_ns
+        self._sc_snap = self.sc.snapshot()
+        self._ca_snap = self.ca.snapshot()
         #: Newest stamp seen before sync: older stamps arriving later are not counted (the
         #: ones between were not counted either, so their loss cannot be told).
         self._presync_floor = -1
@@ -225,6 +307,13 @@ class Station:
         self._log("supervisor/events", now_ns, {
             "at_s": t.at_s, "kind": "transition", "source": t.source.value,
             "target": t.target.value, "reason": t.reason})
+        if t.target is State.LINK_LOST and self._synced:
+            # Stop commanding (the vehicle goes to its safe state on its own timeout) and
+            # trust the clock again only once the vehicle's stamps agree with it.
+            self._synced = False
+            self._verifying = True
+            self.watch.restart_run()
+            self._restart_controller = True
         self._log_state(now_ns)
 
     def _notice(self, now_ns: int, kind: str, reason: str) -> None:
@@ -237,7 +326,7 @@ class Station:
         self._last_state_log_ns = now_ns
         self._log("supervisor/state", now_ns, {"state": self.supervisor.state.value,
                                                "since_s": self.supervisor.since_s,
-                                               "synced": self.sync.synced})
+                                               "synced": self._synced})
 
     def drain(self) -> tuple[list[Any], list[tuple[str, int, dict[str, Any]]]]:
         """Take the messages to send and the log records produced so far."""
@@ -249,9 +338,18 @@ class Station:
 
     @property
     def synced(self) -> bool:
-        """TIMESYNC agrees on the offset and the sample instants are placed (see
-        :attr:`clock_offset_ns`): ticks can run."""
-        return self.sync.synced and self.phase.offset_ns is not None
+        """The clock is trusted and ticks run: TIMESYNC agreed on the offset and the sample
+        instants are placed (see :attr:`clock_offset_ns`), and, after a silence, the
+        vehicle's stamps agreed with it again (false from LINK_LOST until then)."""
+        return self._synced
+
+    def apparent_delay(self, stamp: int, recv_ns: int) -> int | None:
+        """:meth:`delay_of` without the bound by a tick: where on the current clock a packet
+        of sample ``stamp`` received at ``recv_ns`` falls (None before sync)."""
+        offset = self.clock_offset_ns
+        if offset is None:
+            return None
+        return math.floor((recv_ns + offset - self._tolerance_ns) / self.dt_ns) + 1 - stamp
 
     @property
     def clock_offset_ns(self) -> float | None:
@@ -291,33 +389,35 @@ class Station:
     def on_message(self, msg: Any, now_ns: int, address: str | None = None) -> None:
         """One message from the vehicle, received at ``now_ns`` (local clock)."""
         mid = msg.get_msgId()
+        ids = self.config.vehicle_ids
+        if ids is not None and (msg.get_srcSystem(), msg.get_srcComponent()) != ids:
+            self._reject("other_source")  # another system on this vehicle's link
+            return
         if address is not None:
             self.address = address
         if mid == protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS:
             self.system_id = msg.get_srcSystem()
             report = protocol.parse_status(msg, self.dt_s)
-            self.phase.on_status(report.sample, now_ns)
-            self._check_synced(now_ns)
-            self._status.append((report, now_ns))
-            if not self._synced:
-                # kept for the first tick (their delays are known once the clock is);
-                # beyond the buffer the oldest are dropped and not counted
-                if len(self._status) > PRESYNC_BUFFER:
-                    old, _ = self._status.pop(0)
-                    self._presync_floor = max(self._presync_floor, old.sample)
-                self._newest_status = report
-                self._newest_y = report.measurement(self.scenario.sensor_set)
+            self._on_status(report, now_ns, msg.get_seq())
             self._feed(Telemetry(now_ns / NS), now_ns)
         elif mid == protocol.MSG_ID_ACTUATOR_CONTROL_TARGET:
             echo = protocol.parse_echo(msg, self.full_scale, self.dt_s)
             if echo is None:
                 self.ignored += 1
                 return
-            self._echoes.append((echo, tuple(echo.history), now_ns))
-            if not self._synced:
-                if len(self._echoes) > PRESYNC_BUFFER:
-                    self._echoes.pop(0)
-                self._newest_echo = echo
+            # the link is alive: an echo counts as telemetry as a sensor packet does (with
+            # 30 % loss per packet the two together keep the timeout honest)
+            self._feed(Telemetry(now_ns / NS), now_ns)
+            if not _ages_possible(echo):
+                self._reject("bad_age")
+                return
+            self._on_echo(echo, now_ns)
+        elif mid == protocol.MSG_ID_NAMED_VALUE_INT:
+            receipt = protocol.parse_receipts(msg, self.dt_s)
+            if receipt is None:
+                self.ignored += 1
+            else:
+                self.receipts.on_report(*receipt)
         elif mid == protocol.MSG_ID_TIMESYNC:
             self._on_timesync(msg, now_ns)
         elif mid == protocol.MSG_ID_HEARTBEAT:
@@ -326,6 +426,167 @@ class Station:
             self._feed(Telemetry(now_ns / NS), now_ns)
         else:
             self.ignored += 1
+
+    def _on_echo(self, echo: protocol.Echo, now_ns: int) -> None:
+        """An echo: checked against the clock once it was trusted, then taken."""
+        if not self.placeable(echo.sample, now_ns, (echo, now_ns)):
+            return
+        entry = (echo, tuple(echo.history), now_ns)
+        if self._established:
+            delay = self.apparent_delay(echo.sample, now_ns)
+            cfg = self.watch.config
+            if delay is not None and not cfg.low_samples <= delay <= cfg.high_samples:
+                # held with the sensor packets of its sample until they are decided
+                self._suspect_echoes.append(entry)
+                del self._suspect_echoes[:-PRESYNC_BUFFER]
+                return
+        self._accept_echo(entry)
+
+    def _on_status(self, report: protocol.StatusReport, now_ns: int,
+                   seq: int | None = None) -> None:
+        """A sensor packet: checked against the clock once it was trusted, then taken.
+
+        ``seq`` is its MAVLink sequence number: a copy (link duplicate, replay) repeats the
+        first one's, while a restarted vehicle or one whose clock went back sends new packets
+        with stamps seen before, which the clock watch must see."""
+        if not self.placeable(report.sample, now_ns, (report, now_ns)):
+            return
+        first_seq = self._first_seq.setdefault(report.sample, seq)
+        if len(self._first_seq) > 2 * self.phase.window:
+            self._first_seq = {k: v for k, v in self._first_seq.items()
+                               if k in self._phase_seen or k == report.sample}
+        copy = report.sample in self._phase_seen and (seq is None or first_seq in (None, seq))
+        if not self._established or copy:
+            # (a copy of a packet already taken, a link duplicate or a replay, is counted by
+            # the tick; it tells the clock watch nothing: a run of copies is no moved clock)
+            self._accept_status(report, now_ns)
+            return
+        delay = self.apparent_delay(report.sample, now_ns)
+        if delay is None:  # cannot happen once established; taken as is
+            self._accept_status(report, now_ns)
+            return
+        seen = self.watch.observe(report.sample, delay, (report, now_ns))
+        for old, recv_ns in seen.released:  # late packets, not a moved clock
+            if not self._early(old.sample, recv_ns):
+                self._accept_status(old, recv_ns)
+        if seen.verdict is ClockVerdict.CHANGED and seen.change is not None:
+            self._clock_changed(seen.change, now_ns)
+        elif seen.verdict is ClockVerdict.INSIDE:
+            # the echoes held meanwhile were late ones too
+            echoes, self._suspect_echoes = self._suspect_echoes, []
+            for entry in echoes:
+                if not self._early(entry[0].sample, entry[2]):
+                    self._accept_echo(entry)
+            self._accept_status(report, now_ns)
+            if self._verifying and self.watch.verified:
+                self._clock_verified(now_ns)
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def placeable(self, stamp: int, now_ns: int, item: _Unplaced | None = None) -> bool:
+        """Whether a packet of sample ``stamp`` received at ``now_ns`` can be taken before the
+        clock is trusted: the stamp is not from the vehicle's future (see
+        :data:`FUTURE_LIMIT_S`) nor older than :data:`PAST_LIMIT_S` on TIMESYNC's clock.
+        Refused packets are counted in :attr:`rejected`. Before TIMESYNC's first answer a
+        packet cannot be placed: ``item`` is held and judged once it can. Once the clock was
+        trusted, the clock watch decides (a run of packets off the clock is a restart or a
+        jump of it)."""
+        if self._established:
+            return True
+        offset = self.sync.offset_ns
+        if offset is None:
+            if item is not None:
+                self._unplaced.append(item)
+                del self._unplaced[:-PRESYNC_BUFFER]
+            return False
+        if self._unplaced:  # older than this one: judged first
+            held, self._unplaced = self._unplaced, []
+            for packet, recv_ns in held:
+                if isinstance(packet, protocol.Echo):
+                    self._on_echo(packet, recv_ns)
+                else:
+                    self._on_status(packet, recv_ns)
+        vehicle_ns = now_ns + offset
+        # TIMESYNC's offset is good to about half the fastest round trip
+        future_ns = min(FUTURE_LIMIT_S * NS, self.dt_ns + (self.sync.min_rtt_ns or 0))
+        if stamp * self.dt_ns > vehicle_ns + future_ns:
+            self._reject("future_stamp")
+            return False
+        if stamp * self.dt_ns < vehicle_ns - PAST_LIMIT_S * NS:
+            self._reject("past_stamp")
+            return False
+        return True
+
+    def _early(self, stamp: int, recv_ns: int) -> bool:
+        """A suspect handed back is used as a late packet; one from the clock's future cannot
+        be late (nor a moved clock, alone): refused and counted (``future_stamp``)."""
+        delay = self.apparent_delay(stamp, recv_ns)
+        if delay is not None and delay < self.watch.config.low_samples:
+            self._reject("future_stamp")
+            return True
+        return False
+
+    def _accept_status(self, report: protocol.StatusReport, now_ns: int) -> None:
+        if report.sample not in self._phase_seen:
+            # a duplicate arrives later than the first copy and tells the phase nothing; a
+            # flood of them would only shorten its window (counted in packets)
+            if len(self._phase_stamps) == self._phase_stamps.maxlen:
+                self._phase_seen.discard(self._phase_stamps[0])
+            self._phase_stamps.append(report.sample)
+            self._phase_seen.add(report.sample)
+            self.phase.on_status(report.sample, now_ns)
+        self._check_synced(now_ns)
+        self._status.append((report, now_ns))
+        if not self._synced:
+            # kept for the first tick (their delays are known once the clock is);
+            # beyond the buffer the oldest are dropped and not counted
+            if len(self._status) > PRESYNC_BUFFER:
+                old, _ = self._status.pop(0)
+                self._presync_floor = max(self._presync_floor, old.sample)
+            newest = self._newest_status
+            if newest is None or report.sample >= newest.sample:
+                self._newest_status = report
+                self._newest_y = report.measurement(self.scenario.sensor_set)
+
+    def _accept_echo(self, entry: tuple[protocol.Echo, tuple[int | None, ...], int]) -> None:
+        self._echoes.append(entry)
+        if not self._synced:
+            if len(self._echoes) > PRESYNC_BUFFER:
+                self._echoes.pop(0)
+            newest = self._newest_echo
+            if newest is None or entry[0].sample >= newest.sample:
+                self._newest_echo = entry[0]
+
+    def _clock_verified(self, now_ns: int) -> None:
+        """After a silence, the vehicle's stamps agree with the clock again: close the loop."""
+        self._verifying = False
+        self._synced = True
+        self._notice(now_ns, "sync", (
+            f"clock checked after the silence: {self.watch.inside_run} sensor packets agree "
+            f"with the offset {(self.clock_offset_ns or 0.0) / 1e6:.3f} ms"))
+        self._feed(Synced(now_ns / NS), now_ns)
+
+    def _clock_changed(self, change: ClockChange[tuple[protocol.StatusReport, int]],
+                       now_ns: int) -> None:
+        """The vehicle's clock moved (restart or jump): measure it anew, as at the start of a
+        run. The packets that showed it are not used: they came before the new clock could
+        place them, as the first packets of a run do (their stamps would otherwise open the
+        new link statistics with a gap that looks like loss)."""
+        shift_ms = change.shift_samples * self.dt_s * 1e3
+        before = "-" if change.newest_before is None else str(change.newest_before)
+        if change.restarted:
+            reason = (f"vehicle restarted: its stamps began again at {change.first_stamp} "
+                      f"(after {before})")
+        else:
+            reason = (f"vehicle clock jumped by {shift_ms:+.0f} ms (stamps {before} -> "
+                      f"{change.first_stamp})")
+        self.clock_epoch += 1
+        self.clock_changes += 1
+        self._notice(now_ns, "clock", reason + "; measuring the clock again")
+        self._start_clock(now_ns)
+        self._restart_controller = True
+        self._feed(ClockLost(now_ns / NS, reason), now_ns)
 
     def _on_timesync(self, msg: Any, now_ns: int) -> None:
         if int(msg.tc1) == 0:  # the vehicle asks us
@@ -346,10 +607,13 @@ class Station:
         self._check_synced(now_ns)
 
     def _check_synced(self, now_ns: int) -> None:
-        """Announce (once) that ticks can run: TIMESYNC agreed and sample instants placed."""
-        if self._synced or not self.synced:
+        """Announce (once per clock) that ticks can run: TIMESYNC agreed and sample instants
+        placed."""
+        if (self._synced or self._verifying or not self.sync.synced
+                or self.phase.offset_ns is None):
             return
         self._synced = True
+        self._established = True
         offset = self.sync.offset_ns
         self._announced_offset = offset
         placed = self.clock_offset_ns
@@ -368,7 +632,7 @@ class Station:
         if now_ns >= self._next_sync_ns:
             ts1 = self.sync.request(now_ns)
             self.outbox.append(protocol.build_timesync_request(ts1))
-            period = (self.config.resync_interval_s if self.sync.synced
+            period = (self.config.resync_interval_s if self._synced
                       else self.config.sync_interval_s)
             self._next_sync_ns = now_ns + round(period * NS)
         self._feed(Clock(now_ns / NS), now_ns)
@@ -379,7 +643,19 @@ class Station:
 
     def tick(self, sample: int, now_ns: int) -> Any:
         """Run the loop for vehicle sample ``sample``; queues the command stamped
-        ``sample + 1`` and returns it (the controller's CommandSet)."""
+        ``sample + 1`` and returns it (the controller's CommandSet).
+
+        Without a trusted clock (:attr:`synced` false: from LINK_LOST until the clock is
+        checked or measured again) nothing is commanded and None is returned.
+        """
+        if not self._synced:
+            return None
+        if self._restart_controller:
+            self._restart_controller = False
+            reset = getattr(self.controller, "reset", None)
+            if callable(reset):
+                reset()
+                self._notice(now_ns, "controller", "estimator restarted from the measurements")
         self.last_tick_sample = sample
         sc_delays: list[int] = []
         status, self._status = self._status, []
@@ -452,6 +728,7 @@ class Station:
         msg = protocol.build_command(cmd.stamp, cmd.u_by_age, self.full_scale, self.dt_s)
         self.outbox.append(msg)
         self.commands_sent += 1
+        self.receipts.on_sent(int(cmd.stamp))
         self._last_command = cmd
         gain_modes = tuple(int(g) for g in cmd.gain_modes)
         self._gain_tables[int(cmd.stamp)] = gain_modes
@@ -513,8 +790,25 @@ class Station:
             self._errors.append(error)
         return cam, report.sample, error
 
+    def _loop_violation(self) -> str | None:
+        """Why the loop itself is outside what the gains were certified for, if it is: the
+        estimated camera angle beyond the amplitude the sensor's sector holds for."""
+        bound = self._camera_bound_rad
+        state = getattr(self.controller, "state", None)
+        estimate = getattr(state, "estimate", None)
+        if bound is None or estimate is None or self._newest_status is None:
+            return None
+        values = np.asarray(estimate, dtype=float)
+        if values.size <= CAMERA_STATE_INDEX:
+            return None
+        cam = float(values[CAMERA_STATE_INDEX])
+        if math.isfinite(cam) and abs(cam) <= bound:
+            return None
+        return f"camera angle {cam:.3g} rad beyond the certified {bound:.2f} rad"
+
     def _assess(self, sample: int, now_ns: int) -> None:
         self._sc_snap = self.sc.snapshot()
+        self.ca.use_receipts(self.receipts.total(), self.receipts.window())
         self._ca_snap = self.ca.snapshot()
         verdicts = []
         reasons: list[str] = []
@@ -522,6 +816,11 @@ class Station:
             self._log(f"link/{snap.name}", now_ns, _link_record(snap, sample))
             verdicts.append(snap.inside_certified_set)
             reasons.extend(f"{snap.name.upper()}: {v}" for v in snap.violations)
+        loop = self._loop_violation()
+        if loop is not None:
+            # a link inside the set does not make a loop that has left it safe
+            verdicts.append(False)
+            reasons.append(f"LOOP: {loop}")
         inside: bool | None
         if False in verdicts:
             inside = False
@@ -622,6 +921,16 @@ class Station:
             heartbeat_age_s=None if hb is None else (now_ns - hb) / NS,
             sc=self._sc_snap, ca=self._ca_snap, controller=controller, gimbal=gimbal,
             faults=faults, supervisor=supervisor, timesync=timesync, timing=timing)
+
+
+def _ages_possible(echo: protocol.Echo) -> bool:
+    """A fresh row is one of the packet's table, so its age is 0..N_AGES-1, and so is each
+    age the echo repeats for earlier samples (or HELD, or unknown). A held command may show
+    any age, even a negative one while a newer packet waits for its sample."""
+    if echo.mode == "fresh" and (echo.age is None or not 0 <= echo.age < protocol.N_AGES):
+        return False
+    return all(a is None or a == protocol.HELD or 0 <= a < protocol.N_AGES
+               for a in echo.history)
 
 
 def _link_record(snap: LinkSnapshot, sample: int) -> dict[str, Any]:

@@ -165,6 +165,7 @@ class SamplePhase:
         if self._last_stamp is not None and stamp < self._last_stamp - 10 * self.window:
             self._mins.clear()  # the vehicle restarted: its clock began again
             self.count = 0
+            self._last_stamp = None  # its new stamps are the ones to compare with
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
         r = recv_ns - stamp * self.dt_ns
         self._index += 1

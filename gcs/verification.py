@@ -61,7 +61,8 @@ def _perfect(link: LinkConfig) -> LinkConfig:
                    timeline=(), blackouts=(), initial_mode=0)
 
 
-def _setup(scenario: Scenario, n_ages: int, ideal: bool) -> LoopSetup:
+def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> LoopSetup:
+    """The virtual-clock loop of ``scenario`` (``ideal``: no faults, perfect links)."""
     faults = scenario.faults
     sc, ca = scenario.sc, scenario.ca
     if ideal:
@@ -93,7 +94,7 @@ def _run_job(job: _Job) -> tuple[str, int, bool, float | None, float, float]:
     scenario: Scenario = _WORKER["scenario"]
     schedule: GainSchedule = _WORKER["schedule"]
     ideal = job.controller == "ideal"
-    setup = _setup(scenario, schedule.n_ages, ideal)
+    setup = loop_setup(scenario, schedule.n_ages, ideal)
     if job.controller == "conventional":
         controller: Any = ConventionalController(scenario.plant, schedule.n_ages)
     else:

@@ -8,6 +8,22 @@ clock or a socket: the shell calls :meth:`VehicleCore.tick` once per sample, in 
 At sample ``k`` the vehicle (1) measures ``y(k)``, (2) chooses the command for ``k``, (3)
 emits GIMBAL_DEVICE_ATTITUDE_STATUS (``time_boot_ms = k dt``) and the echo
 ACTUATOR_CONTROL_TARGET, (4) advances the physics one sample (exact zero-order hold).
+
+Failsafe: when no usable command came within the command timeout the actuator is in its
+safe state (apply mode ``safe``, COMMS_ERROR set). ``failsafe="zero"`` applies zero torque
+(the gimbal is open-loop unstable: it falls within a second or two; the core's default,
+as the virtual-clock loop models it); ``failsafe="hold"`` (``sim-vehicle``'s default, as a
+device would)
+brings the camera angle (angle 2) back to where it was at the last sample a command was
+used, levels angle 1, and holds that with the device's own encoder loop
+(:class:`sim_vehicle.onboard.OnboardLoop`) until a command is usable again. (The held last
+command lets the unstable plant drift for the whole timeout; holding angle 1 anywhere but
+level costs a torque beyond what the remote design expects.)
+
+Clock faults for tests: ``clock_jumps`` shift the vehicle's clock (``time_boot_ms``, the
+echo's ``time_usec``, TIMESYNC, command ages) by whole samples at given true times, as a
+device whose clock is reset or stepped would; the physics keeps its own time. Commands
+held from before a jump are forgotten (their stamps belong to the old clock).
 """
 
 from __future__ import annotations
@@ -29,6 +45,8 @@ from sim_vehicle.onboard import OnboardLoop, Setpoint
 
 #: A command stamped further ahead than this is refused: it would block newer ones.
 MAX_FUTURE_S = 1.0
+#: What the actuator does in its safe state (see the module docstring).
+FAILSAFES = ("zero", "hold")
 
 VENDOR_NAME = b"gimbal-ftc"
 MODEL_NAME = b"sim-gimbal"
@@ -58,10 +76,18 @@ class VehicleCounters:
 
 
 @dataclass(frozen=True)
+class ClockJump:
+    """At true time ``at_s`` the vehicle's clock steps by ``jump_samples`` samples."""
+
+    at_s: float
+    jump_samples: int
+
+
+@dataclass(frozen=True)
 class TruthSample:
     """Ground truth of one sample (what the log records)."""
 
-    sample: int
+    sample: int  # true sample index (the physics' time)
     time_s: float
     x: tuple[float, ...]  # true state before the step
     y: tuple[float, ...]  # what the sensors reported
@@ -73,6 +99,7 @@ class TruthSample:
     theta: tuple[float, ...]
     omega: tuple[float, ...]
     failure_flags: int
+    clock_sample: int = -1  # the sample on the vehicle's clock (as sent); -1: same as sample
 
 
 @dataclass(frozen=True)
@@ -80,6 +107,7 @@ class TickOutput:
     messages: list[Any]
     truth: TruthSample
     faults_changed: bool
+    clock_jump: int = 0  # samples the clock stepped by just before this sample
 
 
 @dataclass
@@ -89,8 +117,12 @@ class VehicleCore:
     scenario: Scenario
     x0: NDArray[np.float64] | None = None
     counters: VehicleCounters = field(default_factory=VehicleCounters)
+    failsafe: str = "zero"
+    clock_jumps: tuple[ClockJump, ...] = ()
 
     def __post_init__(self) -> None:
+        if self.failsafe not in FAILSAFES:
+            raise ValueError(f"failsafe must be one of {FAILSAFES}, got {self.failsafe!r}")
         sc = self.scenario
         self.dt_s = sc.dt_s
         self.full_scale = tuple(sc.vehicle.input_full_scale)
@@ -102,21 +134,54 @@ class VehicleCore:
         self.heartbeat_every = max(1, round(1.0 / self.dt_s))
         self._last_faults: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._recent_use: deque[int | None] = deque(maxlen=protocol.ECHO_HISTORY)
+        self._hold_loop = OnboardLoop(sc.plant, limit)  # the "hold" failsafe's loop
+        self._holding = False
+        #: Camera angle at the last sample a command was used (None: none used yet).
+        self._last_used_pitch: float | None = None
+        self._pending_jumps = sorted(self.clock_jumps, key=lambda j: j.at_s)
+        #: Vehicle clock minus true time, in samples (changed by clock jumps).
+        self.clock_shift = 0
+        #: Distinct command stamps received in time to be used, since boot, among those
+        #: whose time to arrive has passed (``CMD_RX``; see :mod:`gcs.receipts`).
+        self.commands_received = 0
+        self._rx_stamps: set[int] = set()
+        self._unsettled: set[int] = set()
 
     @property
     def next_sample(self) -> int:
-        """The sample the next :meth:`tick` must be given."""
+        """The sample the next :meth:`tick` must be given (true time)."""
         return self.physics.sample
+
+    @property
+    def clock_sample(self) -> int:
+        """The current sample on the vehicle's clock (what its messages are stamped with)."""
+        return self.physics.sample + self.clock_shift
+
+    def _apply_clock_jumps(self, sample: int) -> int:
+        jumped = 0
+        while self._pending_jumps and self._pending_jumps[0].at_s <= sample * self.dt_s + 1e-9:
+            jumped += self._pending_jumps.pop(0).jump_samples
+        if jumped:
+            self.clock_shift += jumped
+            # packets held are stamped in the old clock: their ages no longer mean anything
+            self.selector = AgeSelector(self.scenario.plant.n_inputs, protocol.N_AGES,
+                                        self.timeout_samples)
+            self._recent_use.clear()
+            self._rx_stamps.clear()
+            self._unsettled.clear()
+        return jumped
 
     # ------------------------------------------------------------------ per sample
     def tick(self, sample: int) -> TickOutput:
         """Run sample ``sample`` (must be :attr:`next_sample`); returns what to send."""
         if sample != self.physics.sample:
             raise ValueError(f"tick({sample}) out of order; expected {self.physics.sample}")
+        jumped = self._apply_clock_jumps(sample)
+        clock = sample + self.clock_shift
         now_s = sample * self.dt_s
         x = self.physics.x.copy()
         y = self.physics.measure()
-        applied = self.selector.apply(sample)
+        applied = self.selector.apply(clock)
         mode = applied.mode.value
         age = applied.age
         u = applied.u
@@ -126,6 +191,12 @@ class VehicleCore:
             u = self.onboard.command(x)
         elif applied.mode is ApplyMode.SAFE:
             age = None
+            if self.failsafe == "hold":
+                u = self._hold(x)
+        if applied.mode is not ApplyMode.SAFE:
+            self._holding = False
+        if applied.mode is ApplyMode.FRESH and np.isfinite(x[2]):
+            self._last_used_pitch = float(x[2])
         setattr(self.counters, mode, getattr(self.counters, mode) + 1)
         faults = self.scenario.faults.at(now_s)
         flags = protocol.failure_flags_for(faults.theta, faults.omega, mode == "safe")
@@ -133,10 +204,19 @@ class VehicleCore:
         messages: list[Any] = []
         if sample % self.heartbeat_every == 0:
             messages.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL))
-        messages.append(protocol.build_status(sample, self.dt_s, y, self.scenario.sensor_set,
+        messages.append(protocol.build_status(clock, self.dt_s, y, self.scenario.sensor_set,
                                               flags))
-        messages.append(protocol.build_echo(sample, age, mode, u, self.full_scale, self.dt_s,
+        messages.append(protocol.build_echo(clock, age, mode, u, self.full_scale, self.dt_s,
                                             tuple(self._recent_use)))
+        if sample % protocol.RECEIPTS_EVERY == 0:
+            # stamps up to clock - N_AGES can no longer arrive in time: settled, exact
+            settled = {t for t in self._unsettled if t <= clock - protocol.N_AGES}
+            self._unsettled -= settled
+            self.commands_received += len(settled)
+            messages.append(protocol.build_receipts(clock, self.dt_s, self.commands_received))
+            # a stamp further back than the selector's reach is not coming again as new
+            floor = clock - 100 * protocol.RECEIPTS_EVERY
+            self._rx_stamps = {t for t in self._rx_stamps if t >= floor}
         self._recent_use.appendleft(age if mode == "fresh" else
                                     protocol.HELD if mode == "hold" else None)
         self.physics.step(u)
@@ -148,8 +228,18 @@ class VehicleCore:
             y=tuple(float(v) for v in y), mode=mode,
             stamp=applied.stamp if age is not None else None, age=age,
             u=tuple(float(v) for v in u), torque=tuple(float(v) for v in torque),
-            theta=faults.theta, omega=faults.omega, failure_flags=flags)
-        return TickOutput(messages, truth, changed)
+            theta=faults.theta, omega=faults.omega, failure_flags=flags, clock_sample=clock)
+        return TickOutput(messages, truth, changed, jumped)
+
+    def _hold(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The "hold" failsafe's torque: the camera angle of the last used command, level."""
+        if not self._holding:
+            self._holding = True
+            pitch = self._last_used_pitch
+            if pitch is None:  # no command used yet: where it is
+                pitch = float(x[2]) if np.isfinite(x[2]) else 0.0
+            self._hold_loop.set(Setpoint(0.0, pitch))
+        return self._hold_loop.command(x)
 
     # ------------------------------------------------------------------ incoming
     def on_message(self, msg: Any, now_s: float) -> list[Any]:
@@ -164,7 +254,8 @@ class VehicleCore:
         if mid == protocol.MSG_ID_TIMESYNC:
             if int(msg.tc1) == 0:
                 self.counters.timesync_answered += 1
-                return [protocol.build_timesync_reply(msg, round(now_s * 1e9))]
+                clock_s = now_s + self.clock_shift * self.dt_s
+                return [protocol.build_timesync_reply(msg, round(clock_s * 1e9))]
             return []  # a reply to someone else's request
         if mid in (mavlink2.MAVLINK_MSG_ID_COMMAND_LONG, mavlink2.MAVLINK_MSG_ID_COMMAND_INT):
             return self._on_command_long(msg, now_s)
@@ -182,9 +273,15 @@ class VehicleCore:
         if command is None:
             self.counters.commands_invalid += 1
             return
-        if command.stamp > self.physics.sample + round(MAX_FUTURE_S / self.dt_s):
+        if command.stamp > self.clock_sample + round(MAX_FUTURE_S / self.dt_s):
             self.counters.commands_future += 1
             return
+        if (command.stamp not in self._rx_stamps
+                and self.clock_sample - command.stamp < protocol.N_AGES):
+            # what the receipts report counts: distinct stamps that came in time to be used
+            # at some age (overtaken ones included); later ones are as good as lost
+            self._rx_stamps.add(command.stamp)
+            self._unsettled.add(command.stamp)
         if self.selector.receive(command.stamp, command.u_by_age):
             self.counters.commands += 1
             self.onboard.engaged = False  # a remote loop takes over from the onboard one

@@ -243,12 +243,13 @@ class VirtualResult:
 def run_virtual(scenario: object, controller: object, duration_s: float, *, seed: int = 0,
                 offset_ns: int = 123_456_789, processing_ns: int = 200_000,
                 station_config: object = None, log: object = None,
-                echo_history: int = 4) -> VirtualResult:
+                echo_history: int = 4, receipts: bool = False) -> VirtualResult:
     """Run one :class:`gcs.station.Station` against a simulated vehicle on a virtual clock.
 
     Local clock = vehicle clock - ``offset_ns``. Packets cross the link models with their
     whole-sample delays plus ``processing_ns``. ``log`` (a McapLog) receives the records.
     Each echo carries the ages of the ``echo_history`` samples before it in controls[4..].
+    With ``receipts`` the vehicle also reports the command stamps it received (``CMD_RX``).
     """
     from gcs import protocol
     from gcs.physics import GimbalPhysics
@@ -273,6 +274,7 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
     applied: list[tuple[int, int | None, str]] = []
     records: list[tuple[str, int, dict]] = []
     sent: list[object] = []
+    received_stamps: set[int] = set()
 
     def push(at: int, where: str, data: bytes) -> None:
         seq[0] += 1
@@ -349,6 +351,9 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
             echo = protocol.build_echo(k, age, a.mode.value, a.u, full_scale, sc.dt_s,  # type: ignore[attr-defined]
                                        history)
             to_gcs(at, echo)
+            if receipts and k % protocol.RECEIPTS_EVERY == 0:
+                settled = sum(1 for t in received_stamps if t <= k - protocol.N_AGES)
+                to_gcs(at, protocol.build_receipts(k, sc.dt_s, settled))  # type: ignore[attr-defined]
             physics.step(a.u)
         elif where == "vehicle":
             for m in veh_codec.decode(data):
@@ -356,6 +361,8 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
                 if mid == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
                     cmd = protocol.parse_command(m, full_scale, sc.dt_s)  # type: ignore[attr-defined]
                     if cmd is not None:
+                        if physics.sample - cmd.stamp < protocol.N_AGES:
+                            received_stamps.add(cmd.stamp)
                         selector.receive(cmd.stamp, cmd.u_by_age)
                 elif mid == protocol.MSG_ID_TIMESYNC and int(m.tc1) == 0:
                     to_gcs(at, protocol.build_timesync_reply(m, at + offset_ns))
@@ -443,3 +450,254 @@ def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[Any, Any]:
     if lag is None:
         lag = scenario.sc.settings.tau_max
     return scenario, nominal_schedule(scenario, lag=lag)
+
+
+# --------------------------------------------------------------------------- one whole loop
+# Vehicle, emulator and ground station as processes, every exit status and stream kept, for
+# tests that check a run end to end (nothing crashed, the logs have it all).
+
+@dataclass(frozen=True)
+class ProcessResult:
+    """How one process of a run ended: exit status, stdout lines and stderr."""
+
+    name: str
+    returncode: int
+    stdout: tuple[str, ...]
+    stderr: str
+
+
+@dataclass(frozen=True)
+class LoopRun:
+    """The logs and process results of :func:`run_loop`."""
+
+    gcs_log: str
+    link_log: str
+    vehicle_log: str
+    results: tuple[ProcessResult, ...]
+
+    def result(self, name: str) -> ProcessResult:
+        return next(r for r in self.results if r.name == name)
+
+
+def run_loop(workdir: str | os.PathLike[str], gcs_scenario: str, link_scenario: str,
+             duration_s: float, *, gains: str | None = None, seed: int = 1,
+             vehicle_scenario: str | None = None, vehicle_args: Sequence[str] = ()
+             ) -> LoopRun:
+    """``gcs run`` (with ``gains``; else the zero-torque runtime) serving one ``sim-vehicle``
+    through one ``sim-link``, all on loopback with OS-chosen ports, for ``duration_s`` of
+    vehicle time (however long the processes take to start on a busy machine).
+
+    The emulator and the vehicle read ``link_scenario`` (the vehicle ``vehicle_scenario``
+    when given); ``vehicle_args`` are more options of ``sim-vehicle``. Once the vehicle has
+    ended (``--duration``) the ground station and the emulator are stopped with SIGINT;
+    every process is stopped (killed on timeout) whatever happens.
+    """
+    import contextlib
+
+    work = os.fspath(workdir)
+    os.makedirs(work, exist_ok=True)
+    gcs_log = os.path.join(work, "gcs.mcap")
+    link_log = os.path.join(work, "link.mcap")
+    vehicle_log = os.path.join(work, "vehicle.mcap")
+    procs: list[tuple[str, ManagedProcess]] = []
+    try:
+        extra = ("--gains", gains) if gains is not None else ()
+        gcs, bound = start_gcs(["--scenario", gcs_scenario, "--master", "udpin:127.0.0.1:0",
+                                "--log", gcs_log, *extra], fake=gains is None)
+        procs.append(("gcs", gcs))
+        link, a, _ = start_sim_link(link_scenario, "udpin:127.0.0.1:0",
+                                    f"udpout:127.0.0.1:{port_of(bound[0])}",
+                                    "--seed", str(seed), "--log", link_log)
+        procs.append(("sim-link", link))
+        vehicle, _ = start_sim_vehicle(vehicle_scenario or link_scenario,
+                                       f"udpout:127.0.0.1:{port_of(a)}", "--log", vehicle_log,
+                                       "--duration", str(duration_s), *vehicle_args)
+        procs.append(("sim-vehicle", vehicle))
+        with contextlib.suppress(subprocess.TimeoutExpired):  # stopped below either way
+            vehicle.proc.wait(duration_s + 60)
+    finally:
+        results = {}
+        # the vehicle first (it ends the run), then the ground station, then the emulator
+        order = {"sim-vehicle": 0, "gcs": 1, "sim-link": 2}
+        for name, p in sorted(procs, key=lambda item: order[item[0]]):
+            code = p.stop()
+            results[name] = ProcessResult(name, code, tuple(p.seen), p.stderr())
+    return LoopRun(gcs_log, link_log, vehicle_log,
+                   tuple(results[name] for name, _ in procs))
+
+
+def crash_signs(result: ProcessResult) -> list[str]:
+    """What says a process did not end cleanly: exit status, a traceback on stderr, errors
+    counted in its closing summary line (``handler_errors=N``, ``log_error=...``)."""
+    signs = []
+    if result.returncode != 0:
+        signs.append(f"{result.name}: exit status {result.returncode}")
+    if "Traceback" in result.stderr:
+        signs.append(f"{result.name}: traceback on stderr: {result.stderr[-2000:]}")
+    for line in result.stdout:
+        for m in re.finditer(r"\b(\w*errors?)=(\S+)", line):
+            if m.group(2).rstrip(";") not in ("0", "-"):
+                signs.append(f"{result.name}: {m.group(0)} in {line!r}")
+    return signs
+
+
+# --------------------------------------------------------------------------- station + vehicle
+# The ground-station core and the vehicle core (sim_vehicle.vehicle) on one virtual clock,
+# through two link models (the scenario's, blackouts included): for failsafe, restart and
+# clock-jump tests that need the vehicle's own behaviour (safe state, clock) exactly.
+
+@dataclass
+class StationVehicleRun:
+    """What :func:`run_station_vehicle` saw: the station, every log record, the vehicle's
+    truth per sample with its local time, and the local times of the vehicle's boots."""
+
+    station: Any
+    records: list[tuple[str, int, dict[str, Any]]]
+    truth: list[tuple[int, Any]]  # (local ns, TruthSample)
+    boots_ns: list[int]
+    commands_received: list[tuple[int, int]]  # (local ns, stamp) of each command received
+
+    def transitions(self) -> list[tuple[float, str, str, str]]:
+        """(at_s, source, target, reason) of every supervisor transition."""
+        return [(d["at_s"], d["source"], d["target"], d["reason"]) for t, _, d in self.records
+                if t.endswith("/supervisor/events") and d["kind"] == "transition"]
+
+    def notices(self, kind: str) -> list[tuple[float, str]]:
+        return [(d["at_s"], d["reason"]) for t, _, d in self.records
+                if t.endswith("/supervisor/events") and d["kind"] == kind]
+
+    def topic(self, suffix: str) -> list[tuple[int, dict[str, Any]]]:
+        return [(t_ns, d) for t, t_ns, d in self.records if t.endswith("/" + suffix)]
+
+
+def run_station_vehicle(scenario: Any, controller: Any, duration_s: float, *, seed: int = 0,
+                        boot_ns: int = 50_000_000, processing_ns: int = 200_000,
+                        failsafe: str = "zero", clock_jumps: Sequence[Any] = (),
+                        restart_at_s: float | None = None, restart_gap_s: float = 1.0,
+                        gcs_stop_s: float | None = None, poll_ns: int = 20_000_000,
+                        station_config: Any = None) -> StationVehicleRun:
+    """One :class:`gcs.station.Station` and one :class:`sim_vehicle.vehicle.VehicleCore` on
+    a virtual clock (local ns from 0), run for ``duration_s``.
+
+    The vehicle boots at ``boot_ns``; packets cross ``scenario.sc`` / ``scenario.ca`` link
+    models (link time = time since the first boot) with whole-sample delays plus
+    ``processing_ns``. ``restart_at_s`` (local time) kills the vehicle and boots a new one
+    ``restart_gap_s`` later (its clock from 0 again, its state at rest); ``gcs_stop_s``
+    stops the ground station (no ticks, polls or replies from then on). The station's ticks
+    follow the runtime: due at ``tick_due_ns``, only while ``station.synced``.
+    """
+    from gcs import protocol
+    from gcs.station import Station
+    from sim_vehicle.vehicle import VehicleCore
+
+    sc = scenario
+    dt_ns = round(sc.dt_s * NS)
+    station = Station(sc, controller, station_config, now_ns=0)
+    sc_link = LinkModel(sc.sc, seed)
+    ca_link = LinkModel(sc.ca, seed + 1)
+    gcs_codec = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
+    veh_codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
+    heap: list[tuple[int, int, str, Any]] = []
+    seq = [0]
+    end_ns = round(duration_s * NS)
+    first_boot = boot_ns
+    run = StationVehicleRun(station, [], [], [boot_ns], [])
+    vehicle: list[Any] = [VehicleCore(sc, failsafe=failsafe, clock_jumps=tuple(clock_jumps))]
+    alive = [True]
+    gcs_alive = [True]
+
+    def push(at: int, kind: str, payload: Any) -> None:
+        seq[0] += 1
+        heapq.heappush(heap, (at, seq[0], kind, payload))
+
+    def link_s(local_ns: int) -> float:
+        return max(0.0, (local_ns - first_boot) / NS)
+
+    def to_gcs(local_ns: int, msg: Any) -> None:
+        d = sc_link.decide(link_s(local_ns))
+        if not d.dropped:
+            data = veh_codec.encode(msg)
+            push(local_ns + d.mode * dt_ns + processing_ns, "gcs", data)
+            if d.duplicate:
+                push(local_ns + d.mode * dt_ns + processing_ns + 1, "gcs", data)
+
+    def to_vehicle(local_ns: int, msg: Any) -> None:
+        d = ca_link.decide(link_s(local_ns))
+        if not d.dropped:
+            push(local_ns + d.mode * dt_ns + processing_ns, "vehicle", gcs_codec.encode(msg))
+
+    def flush(now: int) -> None:
+        out, rec = station.drain()
+        run.records.extend(rec)
+        for m in out:
+            to_vehicle(now, m)
+
+    push(boot_ns, "sample", 0)
+    for p in range(0, end_ns // poll_ns + 1):
+        push(p * poll_ns, "poll", None)
+    if restart_at_s is not None:
+        push(round(restart_at_s * NS), "kill", None)
+        push(round((restart_at_s + restart_gap_s) * NS), "boot", None)
+    if gcs_stop_s is not None:
+        push(round(gcs_stop_s * NS), "gcs_stop", None)
+    next_tick: int | None = None
+    while heap:
+        if next_tick is not None and gcs_alive[0]:
+            due = station.tick_due_ns(next_tick)
+            if not station.synced or due is None:
+                next_tick = None
+            elif due <= heap[0][0]:
+                current = station.sample_at(due)
+                sample = next_tick if current is None or current <= next_tick else current
+                due = station.tick_due_ns(sample) or due
+                station.tick(sample, due)
+                station.record_timing(sample, due, due, due + 100_000)
+                flush(due)
+                next_tick = sample + 1
+                continue
+        at, _, kind, payload = heapq.heappop(heap)
+        if at > end_ns:
+            break
+        core = vehicle[0]
+        if kind == "sample":
+            if not alive[0] or payload != core.next_sample:
+                continue  # a sample of a vehicle that was killed
+            out = core.tick(payload)
+            run.truth.append((at, out.truth))
+            for m in out.messages:
+                to_gcs(at, m)
+            push(run.boots_ns[-1] + (payload + 1) * dt_ns, "sample", payload + 1)
+        elif kind == "vehicle":
+            if not alive[0]:
+                continue
+            now_s = max(0.0, (at - run.boots_ns[-1]) / NS)
+            for m in veh_codec.decode(payload):
+                if m.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
+                    run.commands_received.append((at, int(m.time_usec) // round(dt_ns / 1000)))
+                for reply in core.on_message(m, now_s):
+                    to_gcs(at, reply)
+        elif kind == "gcs":
+            if not gcs_alive[0]:
+                continue
+            for m in gcs_codec.decode(payload):
+                station.on_message(m, at, "127.0.0.1:1")
+            flush(at)
+        elif kind == "poll":
+            if not gcs_alive[0]:
+                continue
+            station.poll(at)
+            flush(at)
+        elif kind == "kill":
+            alive[0] = False
+        elif kind == "boot":
+            alive[0] = True
+            vehicle[0] = VehicleCore(sc, failsafe=failsafe)
+            run.boots_ns.append(at)
+            push(at, "sample", 0)
+        elif kind == "gcs_stop":
+            gcs_alive[0] = False
+            next_tick = None
+        if next_tick is None and gcs_alive[0] and station.synced:
+            s = station.sample_at(at)
+            next_tick = None if s is None else s + 1
+    return run

@@ -178,15 +178,18 @@ def test_two_vehicles_delays_losses_and_gain_switching(tmp_path: Path) -> None:
             assert m["ca_delay_match"] >= 0.95, m
             assert m["echo_age_match"] >= 0.95, m
             assert m["gain_events"] > 50 and m["gain_match"] >= 0.95, m
-        # against the loss the emulator really gave (configured 0.25 and 0.30), so that the
-        # bound is on the estimate, not on the sampling spread of a 15 s run
+        # within 0.02 of the loss the emulator really gave (that bounds the estimate) and
+        # within 0.05 of the configured rates 0.25 and 0.30 (that adds a 15 s run's spread)
         sc = final_link(run, "v1", "sc")
-        assert abs(sc["loss_rate"] - realised_loss(run.link_logs[0], "sc", 285, 10)) <= 0.05, sc
-        assert abs(sc["loss_rate"] - 0.25) <= 0.08, sc
+        truth_sc = realised_loss(run.link_logs[0], "sc", 285, 10)
+        assert abs(sc["loss_rate"] - truth_sc) <= 0.02, (sc, truth_sc)
+        assert abs(sc["loss_rate"] - 0.25) <= 0.05, sc
         ca = final_link(run, "v2", "ca")
         truth_ca = realised_loss(run.link_logs[1], "ca", 139, 10_000)
-        assert abs(ca["loss_rate"] - truth_ca) <= 0.05, (ca, truth_ca)
-        assert abs(ca["loss_rate"] - 0.30) <= 0.08, ca
+        assert abs(ca["loss_rate"] - truth_ca) <= 0.02, (ca, truth_ca)
+        assert abs(ca["loss_rate"] - 0.30) <= 0.05, ca
+        print(f"loss: S/C {sc['loss_rate']:.3f} (link {truth_sc:.3f}), "
+              f"C/A {ca['loss_rate']:.3f} (link {truth_ca:.3f})")
         assert final_link(run, "v2", "sc")["lost"] == 0
 
 
@@ -269,14 +272,12 @@ def model_tracking(scenario_path: str, gains: str, duration_s: float,
     from gcs.controller import RemoteController
     from gcs.gains import GainSchedule
     from gcs.scenario import load_scenario
-    from gcs.simloop import LoopSetup, run_loop
+    from gcs.simloop import run_loop
+    from gcs.verification import loop_setup
 
     sc = load_scenario(scenario_path)
     schedule = GainSchedule.load(gains, fingerprint=sc.fingerprint)
-    setup = LoopSetup(plant=sc.plant, faults=sc.faults, sc=sc.sc, ca=sc.ca,
-                      reference=sc.reference.at,
-                      input_limit=np.asarray(sc.vehicle.input_full_scale, dtype=float),
-                      n_ages=4, timeout_samples=round(sc.vehicle.command_timeout_s / sc.dt_s))
+    setup = loop_setup(sc)
     r = run_loop(setup, RemoteController(schedule), duration_s, 0, keep_trace=True)
     assert r.camera_rad is not None and r.reference_rad is not None and not r.diverged
     k = round(settle_s / sc.dt_s)
@@ -284,19 +285,33 @@ def model_tracking(scenario_path: str, gains: str, duration_s: float,
     return float(np.sqrt(np.mean(e * e)))
 
 
-def test_designed_loop_is_stable_and_tracks_like_the_model(
+def test_designed_loop_tracks_like_the_model_and_beats_conventional(
         tmp_path: Path, demo_gains: tuple[str, str]) -> None:
     """Real processes, designed gains: the loop stays bounded and tracks as well as the same
-    controller does in the virtual-clock model of the loop (``gcs.simloop``)."""
+    controller does in the virtual-clock model of the loop (``gcs.simloop``); the
+    conventional controller on the same link (same emulator seed) tracks measurably worse.
+
+    In the model (200 seeds, ``benchmarks/control_quality.py``) the conventional RMS is
+    about 1.5 times ours; 1.2 leaves room for one live run's spread."""
     scenario, gains = demo_gains
-    model_rms = model_tracking(scenario, gains, 15.0)
+    # From 5 s on (vehicle time): the loop is closed by then even when the clock takes a
+    # while to synchronise on a busy machine, and the steps at 6 s and 10 s and the sine
+    # from 12 s are all inside the window.
+    window_start_s = 5.0
+    model_rms = model_tracking(scenario, gains, 15.0, settle_s=window_start_s)
     with closed_loop(tmp_path / "ftc", scenario, [scenario], duration_s=15.0, fake=False,
                      gcs_args=("--gains", gains)) as run:
-        rms, biggest = tracking(run, 0, scenario)
+        rms, biggest = tracking(run, 0, scenario, settle_s=window_start_s)
         assert biggest < 0.5, biggest
         assert rms < 1.3 * model_rms + 0.01, (rms, model_rms)
         assert "ACTIVE" in [t[1] for t in transitions(run.gcs_log, "v1")]
         assert check_log(run.gcs_log).ok
+    with closed_loop(tmp_path / "conventional", scenario, [scenario], duration_s=15.0,
+                     fake=False, gcs_args=("--controller", "conventional")) as run:
+        conventional_rms, _ = tracking(run, 0, scenario, settle_s=window_start_s)
+    print(f"tracking rms from {window_start_s:g} s: ftc {rms:.4f} (model {model_rms:.4f}), "
+          f"conventional {conventional_rms:.4f}")
+    assert conventional_rms > 1.2 * rms, (conventional_rms, rms)
 
 
 def test_demo_headless_writes_a_log_that_checks(tmp_path: Path,

@@ -104,3 +104,18 @@ def test_cli_verify_refuses_gains_of_another_scenario(tmp_path: Path,
     res = run_cli("verify", "scenarios/device.toml", "--gains", str(path), "--runs", "1")
     assert res.returncode == 2
     assert "scenario_fingerprint" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_demo_scenario_certifies_its_whole_set_with_its_weights() -> None:
+    """device.toml's weights certify the whole fault box with the full sectors (the
+    design ``gcs demo`` flies; cached, as the demo caches it)."""
+    from gcs.cmd_demo import SCENARIO_DIR, gains_for
+
+    scenario = load_scenario(SCENARIO_DIR / "device.toml")
+    assert scenario.design.state_weights is not None
+    path, reason = gains_for(scenario)
+    assert path is not None, reason
+    schedule = GainSchedule.load(path, fingerprint=scenario.fingerprint)
+    box = schedule.certified.box
+    assert (box.fault_scale, box.sector_scale) == (1.0, 1.0)
+    assert schedule.certificate["loop"]["radius_max"] < 0.998

@@ -201,3 +201,31 @@ def test_log_file_from_virtual_run(tmp_path: Path, paper: Scenario) -> None:
     est = [json.loads(m.data) for m in contents.messages if m.topic == "/v1/estimator"]
     assert all(isinstance(v, float) and math.isfinite(v) for e in est for v in e["estimate"])
     assert np.all(np.isfinite([1.0]))
+
+
+def test_loop_outside_its_certified_amplitude_is_degraded_whatever_the_links() -> None:
+    """A gimbal that has fallen (the estimate far beyond the amplitude the sensor sector
+    holds for) is DEGRADED with the reason, even with links inside the set."""
+    from pathlib import Path
+
+    from gcs.scenario import load_scenario
+    from gcs.station import camera_bound_rad
+    from gcs.supervisor import State
+    from tests.helpers import FakeController, run_virtual
+
+    root = Path(__file__).resolve().parents[2]
+    scenario = load_scenario(root / "scenarios" / "device.toml")
+    bound = camera_bound_rad(scenario)
+    assert bound is not None and abs(bound - 1.5708) < 1e-3
+
+    fallen = FakeController()
+    fallen.state.estimate[2] = 2.0
+    run = run_virtual(scenario, fallen, 4.0)
+    station = run.station
+    assert station.supervisor.state is State.DEGRADED  # type: ignore[attr-defined]
+    reasons = [e.reason for e in station.events]  # type: ignore[attr-defined]
+    assert any("LOOP: camera angle 2 rad beyond the certified 1.57 rad" in r
+               for r in reasons), reasons
+
+    upright = run_virtual(scenario, FakeController(), 4.0).station
+    assert upright.supervisor.state is State.ACTIVE  # type: ignore[attr-defined]

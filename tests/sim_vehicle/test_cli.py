@@ -101,7 +101,8 @@ def test_vehicle_and_link_in_process(tmp_path: Path) -> None:
 
     statuses, delivered = run_precise(main())
     assert statuses == 100
-    assert delivered == 2 * statuses + 1  # statuses, echoes and one heartbeat
+    # statuses, echoes, one heartbeat and a command-receipts report every 10 samples
+    assert delivered == 2 * statuses + 1 + statuses // protocol.RECEIPTS_EVERY
     assert any(line.startswith("sim-link: a=udpin:127.0.0.1:") for line in lines)
 
 
@@ -124,3 +125,33 @@ def test_realtime_priority_refused_warns_only_when_asked(
     assert len(err) == 1 and err[0].startswith("sim-link: --realtime: not permitted")
     with realtime_priority("sim-link", False) as granted:
         assert granted is False
+
+
+@pytest.mark.parametrize("value", ["5", "x:500", "-1:500", "1:inf", "2:"])
+def test_clock_jump_must_be_at_and_size(value: str, capsys: pytest.CaptureFixture[str]
+                                        ) -> None:
+    with pytest.raises(SystemExit) as exc:
+        vehicle_main(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0",
+                      "--clock-jump", value])
+    assert exc.value.code == 2
+    assert "--clock-jump" in capsys.readouterr().err
+
+
+def test_clock_jump_and_failsafe_options_reach_the_vehicle(tmp_path: Path) -> None:
+    from sim_vehicle.cli import clock_jump, vehicle_parser
+
+    args = vehicle_parser().parse_args(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0",
+                                        "--clock-jump", "0.1:50", "--clock-jump", "0.2:-30",
+                                        "--failsafe", "hold"])
+    assert args.clock_jump == [(0.1, 50.0), (0.2, -30.0)] and args.failsafe == "hold"
+    assert clock_jump("3:-300") == (3.0, -300.0)
+    log = tmp_path / "v.mcap"
+    assert vehicle_main(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0", "--duration",
+                         "0.4", "--failsafe", "hold", "--clock-jump", "0.1:50",
+                         "--clock-jump", "0.2:-30", "--log", str(log)]) == 0
+    import json
+
+    from gcs.mcaplog import read_log
+    jumps = [json.loads(m.data) for m in read_log(log).messages if m.topic == "/truth/clock"]
+    assert [(j["sample"], j["jump_samples"], j["jump_ms"]) for j in jumps] == [
+        (10, 5, 50.0), (20, -3, -30.0)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -287,3 +288,116 @@ def test_a_diverged_plant_still_reports(device: Scenario) -> None:
             records = truth_records(out.truth, core.dt_s)
             assert records["/truth/state"]["sample"] == t
     assert not np.all(np.isfinite(core.physics.x))
+
+
+# ------------------------------------------------------------------ failsafe and clock faults
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.booleans(), min_size=5, max_size=60))
+def test_safe_exactly_timeout_samples_after_the_last_usable_command(
+        device: Scenario, arrivals: list[bool]) -> None:
+    """Whatever the pattern of arrivals, the first SAFE sample after a used command is the
+    last FRESH sample + the timeout (20 samples = command_timeout_s 0.2 s), never earlier."""
+    core = VehicleCore(device)
+    timeout = core.timeout_samples
+    modes: list[str] = []
+    for t in range(len(arrivals) + timeout + 5):
+        if t < len(arrivals) and arrivals[t]:
+            core.on_message(command(core, t, table_for(t)), t * core.dt_s)
+        modes.append(core.tick(t).truth.mode)
+    fresh = [t for t, m in enumerate(modes) if m == "fresh"]
+    if not fresh:
+        assert set(modes) == {"safe"}
+        return
+    last = fresh[-1]
+    assert all(m == "hold" for m in modes[last + 1:last + timeout])
+    assert modes[last + timeout] == "safe"
+    # between uses, a gap shorter than the timeout never goes safe
+    for a, b in itertools.pairwise(fresh):
+        assert ("safe" in modes[a:b]) == (b - a > timeout)
+
+
+def test_hold_failsafe_keeps_the_attitude(device: Scenario) -> None:
+    """With failsafe "hold" the camera angle stays (safe mode, COMMS flag) and angle 1 is
+    levelled, instead of falling as it does with zero torque."""
+    x0 = np.array([0.02, 0.0, -0.05, 0.0])
+    runs = {}
+    for failsafe in ("zero", "hold"):
+        core = VehicleCore(device, x0=x0, failsafe=failsafe)
+        outs = [core.tick(t) for t in range(200)]
+        assert {o.truth.mode for o in outs} == {"safe"}
+        flags = of_type(outs[-1].messages, "GIMBAL_DEVICE_ATTITUDE_STATUS")[0].failure_flags
+        assert flags & mavlink2.GIMBAL_DEVICE_ERROR_FLAGS_COMMS_ERROR
+        runs[failsafe] = np.array([o.truth.x for o in outs])
+    held = runs["hold"]
+    assert np.max(np.abs(held[:, 2] - x0[2])) < 0.02, held[-1]
+    assert np.max(np.abs(held[:, 0])) <= 0.02 + 1e-9 and abs(held[-1, 0]) < 0.002, held[-1]
+    assert abs(runs["zero"][-1, 2]) > 0.3  # zero torque: the unstable gimbal falls
+
+
+def test_hold_failsafe_returns_to_the_angle_of_the_last_used_command(device: Scenario) -> None:
+    """The held last command lets the camera drift during the timeout; the failsafe brings
+    it back to where the last used command had it."""
+    core = VehicleCore(device, x0=np.array([0.0, 0.0, 0.05, 0.0]), failsafe="hold")
+    core.on_message(command(core, 0, np.tile([0.0, 0.5], (4, 1))), 0.0)
+    outs = [core.tick(t) for t in range(150)]
+    assert [o.truth.mode for o in outs[:4]] == ["fresh"] * 4
+    pitch_at_last_use = outs[3].truth.x[2]
+    drifted = outs[23].truth.x[2]  # after 20 samples of holding the last command
+    assert outs[24].truth.mode == "safe"
+    assert abs(drifted - pitch_at_last_use) > 0.005
+    assert outs[-1].truth.x[2] == pytest.approx(pitch_at_last_use, abs=0.003)
+
+
+def test_hold_failsafe_gives_way_to_the_next_command(device: Scenario) -> None:
+    core = VehicleCore(device, x0=np.array([0.0, 0.0, 0.1, 0.0]), failsafe="hold")
+    for t in range(30):
+        assert core.tick(t).truth.mode == "safe"
+    core.on_message(command(core, 30, table_for(30)), 0.3)
+    out = core.tick(30)
+    assert out.truth.mode == "fresh"
+    np.testing.assert_allclose(out.truth.u, table_for(30)[0], atol=1e-4)
+
+
+def test_clock_jump_shifts_every_stamp_and_forgets_held_commands(device: Scenario) -> None:
+    from sim_vehicle.vehicle import ClockJump
+
+    core = VehicleCore(device, clock_jumps=(ClockJump(0.5, 30), ClockJump(1.0, -80)))
+    core.on_message(command(core, 49, table_for(49)), 0.49)
+    stamps, echo_times, jumps = [], [], {}
+    for t in range(120):
+        out = core.tick(t)
+        if out.clock_jump:
+            jumps[t] = out.clock_jump
+        stamps.append(of_type(out.messages, "GIMBAL_DEVICE_ATTITUDE_STATUS")[0].time_boot_ms)
+        echo_times.append(of_type(out.messages, "ACTUATOR_CONTROL_TARGET")[0].time_usec)
+        if t == 49:
+            assert out.truth.mode == "fresh"
+        if t == 50:  # the packet of the old clock is not used after the jump
+            assert out.truth.mode == "safe"
+    assert jumps == {50: 30, 100: -80}
+    assert stamps[49] == 490 and stamps[50] == 800 and stamps[99] == 1290
+    assert stamps[100] == 500 and stamps[119] == 690
+    assert [u // 1000 for u in echo_times] == stamps
+    assert core.clock_sample == 120 - 50 and core.next_sample == 120
+    (reply,) = core.on_message(protocol.build_timesync_request(5), 1.2)
+    assert reply.tc1 == round((1.2 - 0.5) * 1e9)
+
+
+def test_receipts_count_distinct_commands_in_time_once_settled(device: Scenario) -> None:
+    """CMD_RX at sample k: distinct stamps up to k - 4 that came in time (a duplicate, an
+    overtaken packet and one too late to use are each handled as the receipts define)."""
+    core = VehicleCore(device)
+    reports: dict[int, int] = {}
+    for k in range(31):
+        if k == 12:
+            core.on_message(command(core, 13, table_for(13)), k * core.dt_s)
+            core.on_message(command(core, 12, table_for(12)), k * core.dt_s)  # overtaken
+            core.on_message(command(core, 13, table_for(13)), k * core.dt_s)  # duplicate
+        if k == 20:
+            core.on_message(command(core, 15, table_for(15)), k * core.dt_s)  # age 5: late
+        for msg in core.tick(k).messages:
+            if msg.get_msgId() == protocol.MSG_ID_NAMED_VALUE_INT:
+                sample, count = protocol.parse_receipts(msg, core.dt_s) or (-1, -1)
+                reports[sample] = count
+    assert reports == {0: 0, 10: 0, 20: 2, 30: 2}
