@@ -106,6 +106,8 @@ class RemoteController:
         self._correction: Vector | None = None
         # the equilibrium is linear in the reference: solve it once for 1 rad
         self._x_ss_per_rad, self._u_ss_per_rad = steady_state(self.a, self.b, 1.0)
+        self._precompute()
+        self._pruned_below: int | None = None
 
     # -- inputs -------------------------------------------------------------------------
     def on_measurement(self, stamp_sample: int, y: Vector) -> None:
@@ -169,17 +171,29 @@ class RemoteController:
                 self._last_fused_y = y
             self._xf = xp
             self._xf_stamp = t
-        x = self._xf
-        for t in range(tau, sample + 1):
-            if t == sample:
-                self._estimate = x
-            x = self.a @ x + self.b @ self._assumed(t)
+        plan = [self._assumed(t) for t in range(tau, sample + 1)]
+        planned = np.concatenate(plan)
+        self._estimate = self._to_now_x @ self._xf + self._to_now_u @ planned
+        x = self._to_next_x @ self._xf + self._to_next_u @ planned
         self._q += self.dt_s * (reference_rad - float(self._estimate[CAMERA_STATE_INDEX]))
         self._reference = reference_rad
-        z_x, z_u, z_q = x, self._assumed(sample), self._q
+        if future_reference is None:
+            w = np.concatenate([x, plan[-1], [self._q, reference_rad]])
+            rows = (self._rows_map @ w).reshape(self.n_ages, self.n_u)
+        else:
+            rows = self._rows_by_age(x, plan[-1], self._q, future_reference)
+        stamp = sample + 1
+        self._plans[stamp] = rows
+        self._sample = sample
+        self._prune(sample)
+        return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
+
+    def _rows_by_age(self, z_x: Vector, z_u: Vector, z_q: float,
+                     references: list[float]) -> NDArray[np.float64]:
+        """The packet's rows, each age on the state its plan predicts (module docstring)."""
         rows = np.zeros((self.n_ages, self.n_u))
         for a in range(self.n_ages):
-            r = reference_rad if future_reference is None else future_reference[a]
+            r = references[a]
             x_ss, u_ss = r * self._x_ss_per_rad, r * self._u_ss_per_rad
             dz = np.concatenate([z_x - x_ss, z_u - u_ss, [z_q]])
             u = u_ss + self.k[a] @ dz
@@ -187,11 +201,36 @@ class RemoteController:
             z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
             z_x = self.a @ z_x + self.b @ u
             z_u = u
-        stamp = sample + 1
-        self._plans[stamp] = rows
-        self._sample = sample
-        self._prune(sample)
-        return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
+        return rows
+
+    def _precompute(self) -> None:
+        """The law's linear maps, built once: the step is then a few products.
+
+        Prediction from the filtered stamp ``k - D`` with the planned commands
+        ``u(k - D) .. u(k)``: the state at ``k`` (the estimate) and at ``k + 1``. The rows
+        of a packet with a constant reference: linear in ``[x(k + 1), u(k), q, r]``, found by
+        running :meth:`_rows_by_age` on the basis vectors (it is affine-free: ``x_ss`` and
+        ``u_ss`` are linear in ``r``).
+        """
+        n, m, lag = self.n_x, self.n_u, self.lag
+        powers = [np.eye(n)]
+        for _ in range(lag + 1):
+            powers.append(self.a @ powers[-1])
+        self._to_now_x = powers[lag]
+        self._to_next_x = powers[lag + 1]
+        self._to_now_u = np.zeros((n, (lag + 1) * m))
+        self._to_next_u = np.zeros((n, (lag + 1) * m))
+        for j in range(lag + 1):
+            cols = slice(j * m, (j + 1) * m)
+            if j < lag:
+                self._to_now_u[:, cols] = powers[lag - 1 - j] @ self.b
+            self._to_next_u[:, cols] = powers[lag - j] @ self.b
+        d = n + m + 2
+        self._rows_map = np.zeros((self.n_ages * m, d))
+        for i, e in enumerate(np.eye(d)):
+            rows = self._rows_by_age(e[:n], e[n:n + m], float(e[n + m]),
+                                     [float(e[n + m + 1])] * self.n_ages)
+            self._rows_map[:, i] = rows.reshape(-1)
 
     def reset(self) -> None:
         """Start the estimator again from the next measurements.
@@ -235,10 +274,23 @@ class RemoteController:
 
     def _prune(self, sample: int) -> None:
         floor = sample - self.history
-        for store in (self._plans, self._applied_age, self._applied_u, self._meas):
+        stores = (self._plans, self._applied_age, self._applied_u, self._meas)
+        last = self._pruned_below
+        if last is not None and 0 <= floor - last <= 4:
+            # steps come once per sample: only the keys that just fell out go (a record
+            # older than the floor can still come late, and goes at the next full pass)
+            for key in range(last, floor):
+                for store in stores:
+                    store.pop(key, None)
+                self._held.discard(key)
+            if floor % self.history:
+                self._pruned_below = floor
+                return
+        for store in stores:
             for key in [k for k in store if k < floor]:
                 del store[key]
         self._held = {t for t in self._held if t >= floor}
+        self._pruned_below = floor
 
     @property
     def state(self) -> ControllerState:
