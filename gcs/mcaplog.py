@@ -307,14 +307,18 @@ class McapLog:
 
     # ------------------------------------------------------------------ thread side
 
+    def _schema(self, topic: str) -> tuple[str, Mapping[str, Any]]:
+        """Name and jsonschema of ``topic`` (the ground station's topic table)."""
+        name = schema_for_topic(topic) or "gcs.Unknown"
+        return name, SCHEMAS.get(name, {"type": "object", "title": name})
+
     def _channel(self, topic: str) -> int:
         channel = self._channel_ids.get(topic)
         if channel is not None:
             return channel
-        name = schema_for_topic(topic) or "gcs.Unknown"
+        name, schema = self._schema(topic)
         schema_id = self._schema_ids.get(name)
         if schema_id is None:
-            schema = SCHEMAS.get(name, {"type": "object", "title": name})
             schema_id = self._writer.register_schema(
                 name=name, encoding="jsonschema", data=json.dumps(schema).encode())
             self._schema_ids[name] = schema_id

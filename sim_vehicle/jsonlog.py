@@ -7,7 +7,6 @@ their own jsonschema schemas instead of the ground station's topic table.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -23,21 +22,11 @@ class TopicSchemaLog(McapLog):
         self._topic_schemas = {topic: dict(schema) for topic, schema in schemas.items()}
         super().__init__(path, metadata=metadata)
 
-    def _channel(self, topic: str) -> int:
-        # Runs on the writer thread only (as the base class's registration does).
+    def _schema(self, topic: str) -> tuple[str, Mapping[str, Any]]:
         schema = self._topic_schemas.get(topic)
-        if schema is None or topic in self._channel_ids:
-            return super()._channel(topic)
-        name = str(schema.get("title", topic.strip("/").replace("/", ".")))
-        schema_id = self._schema_ids.get(name)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(
-                name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self._schema_ids[name] = schema_id
-        channel = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                schema_id=schema_id)
-        self._channel_ids[topic] = channel
-        return channel
+        if schema is None:
+            return super()._schema(topic)
+        return str(schema.get("title", topic.strip("/").replace("/", "."))), schema
 
 
 def object_schema(title: str, properties: Mapping[str, Any],
