@@ -54,11 +54,11 @@ def load_gains(scenario: Any, path: str | None) -> tuple[Any, str]:
     """The gain schedule for ``scenario``: from ``path``, else designed once and cached (as
     ``gcs demo`` does; about a minute the first time), else None when the design certifies
     nothing. Returns ``(schedule or None, where it came from)``."""
-    from gcs.gains import GainSchedule
+    from gcs.control.gains import GainSchedule
 
     if path is not None:
         return GainSchedule.load(path, scenario.fingerprint), path
-    from gcs.cmd_demo import gains_for
+    from gcs.cli.demo import gains_for
 
     found, why = gains_for(scenario)
     if found is None:

@@ -1,7 +1,7 @@
 """Control quality: ftc, conventional and ideal side by side on paper.toml and device.toml.
 
 For each scenario, ``--runs`` seeded Monte Carlo runs of ``--duration`` seconds per
-controller (``gcs.verification.monte_carlo``, the same loop as ``gcs verify``: the true
+controller (``gcs.verify.campaign.monte_carlo``, the same loop as ``gcs verify``: the true
 nonlinear, faulted plant over both random links, common random numbers across the three):
 
 - ``ftc``: the ground station's controller with the scenario's gain schedule;
@@ -14,7 +14,7 @@ diverge, and the ratios ftc / ideal and conventional / ideal.
 Gains: device.toml needs a designed schedule (``--gains``, from ``gcs design
 scenarios/device.toml -o FILE``; without it the design is run once and cached, as ``gcs demo``
 does). paper.toml's design certifies nothing (``gcs design`` exits 3, see docs/paper-notes.md),
-so its ftc row uses the nominal LQR schedule (``gcs.design.nominal_schedule``) unless
+so its ftc row uses the nominal LQR schedule (``gcs.design.designer.nominal_schedule``) unless
 ``--paper-gains`` is given; the table says which.
 
 Usage: ``python benchmarks/control_quality.py [--runs 200] [--gains device.json]
@@ -30,10 +30,10 @@ from typing import Any
 
 from common import SCENARIOS, load_gains, machine, table
 
-from gcs.design import nominal_schedule
-from gcs.gains import GainSchedule
-from gcs.scenario import load_scenario
-from gcs.verification import CONTROLLERS, monte_carlo
+from gcs.control.gains import GainSchedule
+from gcs.design.designer import nominal_schedule
+from gcs.model.scenario import load_scenario
+from gcs.verify.campaign import CONTROLLERS, monte_carlo
 
 
 def schedule_for(scenario: Any, path: str | None, allow_design: bool) -> tuple[Any, str]:

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs import protocol
-from gcs.mcaplog import read_log
+from gcs.log.mcaplog import read_log
+from gcs.wire import protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ def percentile(values: list[float], q: float) -> float:
 
 def fidelity(scenario_path: str, n_seeds: int, n_packets: int = 10_000) -> int:
     """Loss and transition-matrix errors of the emulator core on a virtual clock."""
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
     from sim_vehicle.emulator import EmulatorCore, empirical_transitions
 
     scenario = load_scenario(scenario_path)

@@ -10,7 +10,7 @@ loop timing the station logged every sample (``/V/timing``) and prints a table:
 - ``total``: receive + tick, i.e. packets in to command out;
 - ``lateness``: how late the tick timer fired after its due time (event-loop jitter).
 
-With ``--gains`` the designed controller runs (``gcs.controller.RemoteController``);
+With ``--gains`` the designed controller runs (``gcs.control.remote.RemoteController``);
 without, a zero-torque stand-in with the same interface, to measure the runtime alone.
 
 Usage: ``python benchmarks/gcs_loop.py [--scenario F] [--gains G.json] [--duration S]
@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from gcs.mcaplog import read_log
-from gcs.runtime import parse_master, run_station
-from gcs.scenario import load_scenario
+from gcs.log.mcaplog import read_log
+from gcs.model.scenario import load_scenario
+from gcs.shell.runtime import parse_master, run_station
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -74,8 +74,8 @@ def _percentiles(values: list[float]) -> tuple[float, float, float]:
 async def _run(args: argparse.Namespace, log_path: str) -> Any:
     scenario = load_scenario(args.scenario)
     if args.gains:
-        from gcs.controller import RemoteController
-        from gcs.gains import GainSchedule
+        from gcs.control.gains import GainSchedule
+        from gcs.control.remote import RemoteController
 
         schedule = GainSchedule.load(args.gains, fingerprint=scenario.fingerprint)
         controllers: list[Any] = [RemoteController(schedule) for _ in range(args.vehicles)]

@@ -2,12 +2,12 @@
 
 For ``ftc`` (the designed gains, kept as they are: "how much margin do these gains have")
 the threshold is found by bisection on a grid of ``--resolution`` with the exact
-mean-square test of the full linear loop (:mod:`gcs.closedloop`, :mod:`gcs.mss`): the
+mean-square test of the full linear loop (:mod:`gcs.verify.closedloop`, :mod:`gcs.verify.mss`): the
 largest second-moment radius over every vertex of the certified net gain box and every
 vertex completion of the C/A delay matrix, each on its lumped age chain. At the threshold
 found, the worst case is redone on its exact (unlumped) age chain (the grid steps up while
 that still fails), and ``--runs`` seeded Monte Carlo runs of the true nonlinear, faulted
-plant (``gcs.verification.monte_carlo``) are run there and one grid step below. The
+plant (``gcs.verify.campaign.monte_carlo``) are run there and one grid step below. The
 conventional controller (LQR + observer) has no jump-system model in the code, so its
 threshold is bisected on the Monte Carlo alone (``--bisect-runs`` per step, then
 ``--runs`` to confirm, stepping up while the confirmation sees divergences); ``--controller
@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 from common import SCENARIOS, load_gains, machine, table
 
-from gcs.agechain import build_age_chain
-from gcs.loopcheck import closed_loop_at, gain_vertices, loop_radius
-from gcs.scenario import Scenario, load_scenario
-from gcs.verification import monte_carlo
+from gcs.model.agechain import build_age_chain
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.verify.campaign import monte_carlo
+from gcs.verify.loopcheck import closed_loop_at, gain_vertices, loop_radius
 
 CASES = ("S/C", "C/A", "both")
 PAPER_ARRIVAL = 0.7
@@ -253,7 +253,7 @@ def redesign_rows(scenario: Scenario, arrivals: list[float], exact: ExactTest,
                   args: argparse.Namespace, say: Callable[[str], None]) -> list[list[str]]:
     """Both links at each arrival, gains designed for it: does the design certify, and how
     do the exact test and the Monte Carlo look there."""
-    from gcs.design import design
+    from gcs.design.designer import design
 
     rows = []
     for a in arrivals:

@@ -1,4 +1,4 @@
-"""MCAP log throughput: what the writer thread of ``gcs.mcaplog.McapLog`` sustains.
+"""MCAP log throughput: what the writer thread of ``gcs.log.mcaplog.McapLog`` sustains.
 
 1. Records a real run: ``gcs run`` with one simulated vehicle for ``--record`` seconds
    (the tooling of ``runtime_capacity.py``), and reads its log back: the record mix of the
@@ -28,8 +28,8 @@ from typing import Any
 from common import SCENARIOS, load_gains, machine, median, percentile, table
 from runtime_capacity import run_capacity
 
-from gcs.mcaplog import McapLog, read_log
-from gcs.scenario import load_scenario
+from gcs.log.mcaplog import McapLog, read_log
+from gcs.model.scenario import load_scenario
 
 
 def record_mix(scenario_path: str, gains: str, seconds: float, pin: bool, tmp: str

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.agechain import build_age_chain
-from gcs.controller import RemoteController
-from gcs.design import nominal_schedule
-from gcs.loopcheck import closed_loop_at, loop_radius
-from gcs.scenario import load_scenario
-from gcs.simloop import LoopSetup, run_loop
+from gcs.control.remote import RemoteController
+from gcs.design.designer import nominal_schedule
+from gcs.model.agechain import build_age_chain
+from gcs.model.scenario import load_scenario
+from gcs.verify.loopcheck import closed_loop_at, loop_radius
+from gcs.verify.simloop import LoopSetup, run_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 

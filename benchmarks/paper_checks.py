@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import scipy.optimize
 
-from gcs.markov import parse_entries
-from gcs.plant import continuous_poles
-from gcs.scenario import load_scenario
+from gcs.model.markov import parse_entries
+from gcs.model.plant import continuous_poles
+from gcs.model.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

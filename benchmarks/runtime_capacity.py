@@ -1,7 +1,7 @@
 """Ground-station runtime: per-sample cost, vehicles per process, and the floor beneath.
 
 1. Floor: loopback UDP round trip (a tiny echo in a second process) and the cost of one
-   MAVLink message: ``gcs.protocol.MavlinkCodec`` encode and decode, and raw pymavlink
+   MAVLink message: ``gcs.wire.protocol.MavlinkCodec`` encode and decode, and raw pymavlink
    ``pack`` and ``parse_buffer``, for the four messages of the loop.
 2. Capacity: for each N in ``--vehicles``, one ``gcs run`` process with N ``--master``
    (MCAP log on, pinned to core 0 with ``taskset``) and N simulated vehicles
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from common import SCENARIOS, load_gains, machine, median, percentile, table
 
-from gcs.scenario import load_scenario
+from gcs.model.scenario import load_scenario
 
 #: When the station's tick for sample s is due after the vehicle's instant s (StationConfig).
 TICK_GUARD_MS = 2.5
@@ -109,7 +109,7 @@ def codec_costs(scenario: Any, rounds: int) -> list[list[str]]:
     """Per-message µs: our codec's encode/decode and raw pymavlink pack/parse_buffer."""
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from gcs import protocol
+    from gcs.wire import protocol
 
     full_scale = scenario.vehicle.input_full_scale
     dt = scenario.dt_s
@@ -145,7 +145,7 @@ def codec_costs(scenario: Any, rounds: int) -> list[list[str]]:
 
 async def _vehicles(scenario_path: str, targets: list[str], duration_s: float,
                     stagger: bool) -> str:
-    from gcs.udp import parse_connection
+    from gcs.shell.udp import parse_connection
     from sim_vehicle.vehicle_shell import run_vehicle
 
     scenario = load_scenario(scenario_path)
@@ -265,10 +265,10 @@ def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log:
                  ) -> RunResult:
     """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
     is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
-    from gcs.mcaplog import read_log
+    from gcs.log.mcaplog import read_log
 
     log_path = os.path.join(tmp, f"run-{n}-{int(log)}.mcap")
-    cmd = [sys.executable, "-m", "gcs.cli", "run", "--scenario", scenario_path, "--gains",
+    cmd = [sys.executable, "-m", "gcs.cli.main", "run", "--scenario", scenario_path, "--gains",
            gains, "--headless", "--duration", f"{duration_s:g}"]
     cmd += [a for _ in range(n) for a in ("--master", "udpin:127.0.0.1:0")]
     if log:
@@ -277,9 +277,9 @@ def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log:
     t0 = time.monotonic()
     if switch_interval_s is not None:  # the interpreter's GIL switch interval, for a trial
         cmd[1:3] = ["-c", f"import sys; sys.setswitchinterval({switch_interval_s!r}); "
-                          "sys.argv[0] = 'gcs'; from gcs.cli import main; sys.exit(main())"]
+                          "sys.argv[0] = 'gcs'; from gcs.cli.main import main; sys.exit(main())"]
     if profile is not None:
-        cmd[1:3] = ["-m", "cProfile", "-o", profile, "-m", "gcs.cli"]
+        cmd[1:3] = ["-m", "cProfile", "-o", profile, "-m", "gcs.cli.main"]
     gcs = subprocess.Popen(_pinned(cmd, 0, pin), stdout=subprocess.PIPE, text=True,
                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
     started = time.monotonic()

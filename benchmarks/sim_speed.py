@@ -1,6 +1,6 @@
 """Virtual-clock simulation speed: simulated seconds per wall second of the seeded Monte Carlo.
 
-Times ``gcs.verification.monte_carlo`` (the loop of ``gcs verify``: true plant, both link
+Times ``gcs.verify.campaign.monte_carlo`` (the loop of ``gcs verify``: true plant, both link
 models, the actuator's choice by age, a controller) for each controller alone in one
 process, then all three on the default number of processes, and prints a table. With
 ``--profile`` it also runs one seed per controller under cProfile and prints the share of
@@ -32,18 +32,18 @@ from typing import Any
 
 from common import SCENARIOS, load_gains, machine, table
 
-from gcs.scenario import load_scenario
-from gcs.verification import CONTROLLERS, monte_carlo
+from gcs.model.scenario import load_scenario
+from gcs.verify.campaign import CONTROLLERS, monte_carlo
 
 
 def _schedule(args: argparse.Namespace, scenario: Any) -> tuple[Any, str]:
     if args.nominal:
-        from gcs.design import nominal_schedule
+        from gcs.design.designer import nominal_schedule
 
         return nominal_schedule(scenario), "nominal LQR"
     schedule, where = load_gains(scenario, args.gains)
     if schedule is None:
-        from gcs.design import nominal_schedule
+        from gcs.design.designer import nominal_schedule
 
         return nominal_schedule(scenario), f"nominal LQR ({where})"
     return schedule, where

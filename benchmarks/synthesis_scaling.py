@@ -1,6 +1,6 @@
 """Synthesis scaling: LMI size and solve time per formulation and solver.
 
-Formulations (:mod:`gcs.synthesis`): the synthesis LMI (mode-dependent gains, guaranteed
+Formulations (:mod:`gcs.design.synthesis`): the synthesis LMI (mode-dependent gains, guaranteed
 cost), the analysis certificate (gains fixed, over every vertex completion's age rows) and
 the estimator LMI (Bernoulli arrivals). Solvers: Clarabel (what ``gcs design`` uses, with
 its settings) and SCS when installed (``--scs-time-limit`` seconds each).
@@ -38,12 +38,12 @@ import cvxpy as cp
 import numpy as np
 from common import SCENARIOS, machine, table
 
-import gcs.synthesis as synthesis
-from gcs.agechain import build_age_chain
-from gcs.designmodel import DesignModel
-from gcs.faultbox import requested_box
-from gcs.markov import PartialTransitionMatrix
-from gcs.scenario import Scenario, load_scenario
+import gcs.design.synthesis as synthesis
+from gcs.design.jumpmodel import DesignModel
+from gcs.model.agechain import build_age_chain
+from gcs.model.faultbox import requested_box
+from gcs.model.markov import PartialTransitionMatrix
+from gcs.model.scenario import Scenario, load_scenario
 
 ARRIVAL = 0.7
 
@@ -51,7 +51,7 @@ ARRIVAL = 0.7
 @contextmanager
 def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]
                 ) -> Iterator[None]:
-    """Route :mod:`gcs.synthesis`'s solves through ``solver`` and keep each problem built.
+    """Route :mod:`gcs.design.synthesis`'s solves through ``solver`` and keep each problem built.
 
     Clarabel keeps the module's own settings and retries; SCS gets a time limit.
     """
@@ -114,7 +114,7 @@ def age_rows(chains: list[Any], n_ages: int) -> list[list[np.ndarray]]:
 
 
 def weights_for(scenario: Scenario) -> synthesis.Weights:
-    import gcs.design as design
+    import gcs.design.designer as design
 
     make = getattr(design, "design_weights", None)
     return make(scenario) if make is not None else synthesis.Weights()
@@ -199,7 +199,7 @@ def design_time(name: str) -> tuple[float, int, str]:
     """Wall time and exit status of ``gcs design scenarios/NAME`` (run from the project
     root, so that what it prints names the file as the command did)."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gcs.cli", "design", f"scenarios/{name}", "-o",
+    proc = subprocess.run([sys.executable, "-m", "gcs.cli.main", "design", f"scenarios/{name}", "-o",
                            os.devnull, "--quiet"], capture_output=True, text=True,
                           cwd=SCENARIOS.parent)
     took = time.perf_counter() - t0

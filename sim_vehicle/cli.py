@@ -16,11 +16,11 @@ import sys
 from collections.abc import Callable, Coroutine, Iterator, Sequence
 from typing import Any, TypeVar
 
-from gcs.argtypes import positive_float
+from gcs.cli.argtypes import positive_float
 from gcs.errors import UsageError
-from gcs.scenario import load_scenario
-from gcs.signing import KEY_FILE_HELP, load_key
-from gcs.udp import parse_connection
+from gcs.model.scenario import load_scenario
+from gcs.shell.udp import parse_connection
+from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 
 def _announce(line: str) -> None:

@@ -3,7 +3,7 @@
 Side ``a`` is the vehicle, side ``b`` the ground station. Datagrams from a to b cross the
 sensor-to-controller link (the scenario's ``links.sc``), datagrams from b to a the
 controller-to-actuator link (``links.ca``). Each direction has its own
-:class:`gcs.linkmodel.LinkModel`, seeded from the emulator's seed.
+:class:`gcs.model.linkmodel.LinkModel`, seeded from the emulator's seed.
 
 Every datagram is forwarded or dropped as a network would, whatever it contains; it is
 parsed only to log what it was (message ids, seq, stamps) and garbage is counted.
@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs import protocol
-from gcs.linkmodel import LinkConfig, LinkModel
+from gcs.model.linkmodel import LinkConfig, LinkModel
+from gcs.wire import protocol
 
 #: Stamps further than this from the emulator's clock re-anchor the stamp axis (a sender
 #: restarted, or a stamp not to be believed: it must not make the chain run ahead).

@@ -1,6 +1,6 @@
 """MCAP logs of the vehicle and the link emulator, on the ground station's log writer.
 
-:class:`gcs.mcaplog.McapLog` does the work (bounded queue, writer thread, small chunks, a
+:class:`gcs.log.mcaplog.McapLog` does the work (bounded queue, writer thread, small chunks, a
 readable file after a kill); :class:`TopicSchemaLog` only registers our own topics with
 their own jsonschema schemas instead of the ground station's topic table.
 """
@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from gcs.mcaplog import McapLog
+from gcs.log.mcaplog import McapLog
 
 
 class TopicSchemaLog(McapLog):

@@ -17,8 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.scenario import Scenario
-from gcs.udp import Address, ConnectionSpec, UdpEndpoint
+from gcs.model.scenario import Scenario
+from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.emulator import DIRECTION_FROM_SIDE, DIRECTIONS, EmulatorCore, PacketFate
 from sim_vehicle.jsonlog import (
     BOOLEAN,

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from gcs.plant import PlantModel
+from gcs.model.plant import PlantModel
 
 
 @dataclass(frozen=True)

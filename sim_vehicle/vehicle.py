@@ -1,7 +1,7 @@
 """The simulated gimbal as a MAVLink device, sans-IO.
 
-:class:`VehicleCore` owns the true plant (:class:`gcs.physics.GimbalPhysics`), the command
-selector (:class:`gcs.actuator.AgeSelector`) and the onboard pointing loop. It never reads a
+:class:`VehicleCore` owns the true plant (:class:`gcs.model.physics.GimbalPhysics`), the command
+selector (:class:`gcs.model.actuator.AgeSelector`) and the onboard pointing loop. It never reads a
 clock or a socket: the shell calls :meth:`VehicleCore.tick` once per sample, in order, and
 :meth:`VehicleCore.on_message` for every message received, passing the vehicle time.
 
@@ -37,10 +37,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import protocol
-from gcs.actuator import AgeSelector, ApplyMode
-from gcs.physics import GimbalPhysics
-from gcs.scenario import Scenario
+from gcs.model.actuator import AgeSelector, ApplyMode
+from gcs.model.physics import GimbalPhysics
+from gcs.model.scenario import Scenario
+from gcs.wire import protocol
 from sim_vehicle.onboard import OnboardLoop, Setpoint
 
 #: A command stamped further ahead than this is refused: it would block newer ones.
@@ -142,7 +142,7 @@ class VehicleCore:
         #: Vehicle clock minus true time, in samples (changed by clock jumps).
         self.clock_shift = 0
         #: Distinct command stamps received in time to be used, since boot, among those
-        #: whose time to arrive has passed (``CMD_RX``; see :mod:`gcs.receipts`).
+        #: whose time to arrive has passed (``CMD_RX``; see :mod:`gcs.station.receipts`).
         self.commands_received = 0
         self._rx_stamps: set[int] = set()
         self._unsettled: set[int] = set()

@@ -16,10 +16,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs import protocol
-from gcs.scenario import Scenario
-from gcs.signing import VEHICLE_LINK_ID, SigningConfig, key_id
-from gcs.udp import Address, ConnectionSpec, UdpEndpoint
+from gcs.model.scenario import Scenario
+from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
+from gcs.wire import protocol
+from gcs.wire.signing import VEHICLE_LINK_ID, SigningConfig, key_id
 from sim_vehicle.jsonlog import (
     BOOLEAN,
     INTEGER,

@@ -13,12 +13,16 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gcs.actuator import AgeSelector, ApplyMode
-from gcs.linkmodel import LinkConfig, LinkModel
+from gcs.model.actuator import AgeSelector, ApplyMode
+from gcs.model.linkmodel import LinkConfig, LinkModel
+
+#: The project's root (scenarios/, tests/data/ and the packages are below it).
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass(frozen=True)
@@ -244,16 +248,16 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
                 offset_ns: int = 123_456_789, processing_ns: int = 200_000,
                 station_config: object = None, log: object = None,
                 echo_history: int = 4, receipts: bool = False) -> VirtualResult:
-    """Run one :class:`gcs.station.Station` against a simulated vehicle on a virtual clock.
+    """Run one :class:`gcs.station.core.Station` against a simulated vehicle on a virtual clock.
 
     Local clock = vehicle clock - ``offset_ns``. Packets cross the link models with their
     whole-sample delays plus ``processing_ns``. ``log`` (a McapLog) receives the records.
     Each echo carries the ages of the ``echo_history`` samples before it in controls[4..].
     With ``receipts`` the vehicle also reports the command stamps it received (``CMD_RX``).
     """
-    from gcs import protocol
-    from gcs.physics import GimbalPhysics
-    from gcs.station import Station
+    from gcs.model.physics import GimbalPhysics
+    from gcs.station.core import Station
+    from gcs.wire import protocol
 
     sc = scenario  # type: ignore[assignment]
     dt_ns = round(sc.dt_s * NS)  # type: ignore[attr-defined]
@@ -389,8 +393,8 @@ def fake_gcs_main(argv: Sequence[str]) -> int:
     import argparse
     import asyncio
 
-    from gcs.runtime import parse_master, run_station
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
+    from gcs.shell.runtime import parse_master, run_station
 
     p = argparse.ArgumentParser()
     p.add_argument("--scenario", required=True)
@@ -410,7 +414,7 @@ def fake_gcs_main(argv: Sequence[str]) -> int:
 def start_gcs(args: Sequence[str], fake: bool = False) -> tuple[ManagedProcess, list[str]]:
     """Start ``gcs run ARGS`` (or the fake-controller runtime); returns it and the masters it
     announced (``udpin:HOST:PORT`` with the ports bound), one per ``--master``."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = str(PROJECT_ROOT)
     if fake:
         cmd = [sys.executable, "-c", "import sys; from tests.helpers import fake_gcs_main; "
                "sys.exit(fake_gcs_main(sys.argv[1:]))", *args]
@@ -431,7 +435,7 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
 
     import jsonschema
 
-    from gcs.mcaplog import read_log
+    from gcs.log.mcaplog import read_log
 
     contents = read_log(path)
     validators = {name: jsonschema.Draft202012Validator(json.loads(data))
@@ -443,8 +447,8 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
 
 def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[Any, Any]:
     """``(scenario, schedule)`` with the nominal LQR schedule (no LMIs): for fast tests."""
-    from gcs.design import nominal_schedule
-    from gcs.scenario import load_scenario
+    from gcs.design.designer import nominal_schedule
+    from gcs.model.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     if lag is None:
@@ -576,7 +580,7 @@ def run_station_vehicle(scenario: Any, controller: Any, duration_s: float, *, se
                         restart_at_s: float | None = None, restart_gap_s: float = 1.0,
                         gcs_stop_s: float | None = None, poll_ns: int = 20_000_000,
                         station_config: Any = None) -> StationVehicleRun:
-    """One :class:`gcs.station.Station` and one :class:`sim_vehicle.vehicle.VehicleCore` on
+    """One :class:`gcs.station.core.Station` and one :class:`sim_vehicle.vehicle.VehicleCore` on
     a virtual clock (local ns from 0), run for ``duration_s``.
 
     The vehicle boots at ``boot_ns``; packets cross ``scenario.sc`` / ``scenario.ca`` link
@@ -586,8 +590,8 @@ def run_station_vehicle(scenario: Any, controller: Any, duration_s: float, *, se
     stops the ground station (no ticks, polls or replies from then on). The station's ticks
     follow the runtime: due at ``tick_due_ns``, only while ``station.synced``.
     """
-    from gcs import protocol
-    from gcs.station import Station
+    from gcs.station.core import Station
+    from gcs.wire import protocol
     from sim_vehicle.vehicle import VehicleCore
 
     sc = scenario

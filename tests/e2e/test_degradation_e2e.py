@@ -17,7 +17,7 @@ For each case the test checks
   the certified set says it should do;
 - the loop, from the vehicle's truth log: bounded, and the camera's tracking error back to
   what the same controller achieves on the designed link in the virtual-clock model of the
-  loop (``gcs.simloop``), where the design certifies the link. Where it does not (losses
+  loop (``gcs.verify.simloop``), where the design certifies the link. Where it does not (losses
   past the design, blackouts), the outcome is measured and printed, not asserted.
 
 Times are vehicle seconds (the emulator's link time starts with the vehicle's first
@@ -35,14 +35,14 @@ from typing import Any
 
 import pytest
 
-from gcs.cmd_log import check_log
-from gcs.mcaplog import read_log
-from tests.helpers import LoopRun, crash_signs, run_loop
+from gcs.cli.log import check_log
+from gcs.log.mcaplog import read_log
+from tests.helpers import PROJECT_ROOT, LoopRun, crash_signs, run_loop
 
 #: generous: the first test may design the gains (a minute or two) in its setup
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
 DATA = ROOT / "tests" / "data"
 DT_S = 0.01
@@ -74,8 +74,8 @@ def compose(case: str, where: Path) -> str:
 def device_gains() -> str:
     """The demo scenario's designed gains, cached as ``gcs demo`` does (designed the first
     time on a new machine: a minute or two)."""
-    from gcs.cmd_demo import gains_for
-    from gcs.scenario import load_scenario
+    from gcs.cli.demo import gains_for
+    from gcs.model.scenario import load_scenario
 
     gains, reason = gains_for(load_scenario(DEVICE))
     if gains is None:
@@ -102,11 +102,11 @@ class Nominal:
 @pytest.fixture(scope="module")
 def nominal(device_gains: str) -> Nominal:
 
-    from gcs.controller import RemoteController
-    from gcs.gains import GainSchedule
-    from gcs.scenario import load_scenario
-    from gcs.simloop import run_loop as model_loop
-    from gcs.verification import loop_setup
+    from gcs.control.gains import GainSchedule
+    from gcs.control.remote import RemoteController
+    from gcs.model.scenario import load_scenario
+    from gcs.verify.campaign import loop_setup
+    from gcs.verify.simloop import run_loop as model_loop
 
     sc = load_scenario(DEVICE)
     schedule = GainSchedule.load(device_gains, fingerprint=sc.fingerprint)
@@ -167,7 +167,7 @@ class Outcome:
                    if to_s is None or s["time_s"] < to_s)
 
     def tracking_rms(self, from_s: float, to_s: float) -> float:
-        from gcs.scenario import load_scenario
+        from gcs.model.scenario import load_scenario
 
         reference = load_scenario(DEVICE).reference
         e = [s["angle2_rad"] - reference.at(s["time_s"]) for s in self.truth
@@ -195,7 +195,7 @@ class Outcome:
 
 def vehicle_time_offset(gcs_log: str) -> float:
     """Vehicle seconds minus the ground station's clock, from its ticks' due times."""
-    from gcs.station import StationConfig
+    from gcs.station.core import StationConfig
 
     guard_s = StationConfig().tick_guard_ms / 1e3
     timing = records(gcs_log, "/v1/timing")
@@ -219,7 +219,7 @@ def run_case(case: str, tmp_path: Path, gains: str, closed_by_s: float) -> Outco
 
 
 def _run_case_once(case: str, work: Path, gains: str) -> Outcome:
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
 
     work.mkdir(parents=True)
     links = compose(case, work)
@@ -273,7 +273,7 @@ def report(request: pytest.FixtureRequest) -> Iterator[list[str]]:
 def test_case_links_keep_the_device_fingerprint(tmp_path: Path) -> None:
     """Timelines, blackouts, bursts and duplicates are not part of the design: a case whose
     base links are device.toml's has its fingerprint, so the gains are accepted for it."""
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
 
     device = load_scenario(DEVICE).fingerprint
     for path in sorted(DATA.glob("degrade_*.toml")):

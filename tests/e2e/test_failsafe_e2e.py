@@ -23,13 +23,20 @@ from typing import Any
 
 import pytest
 
-from gcs.cmd_log import check_log, recover_log
-from gcs.mcaplog import read_log
-from tests.helpers import ManagedProcess, port_of, start_gcs, start_sim_link, start_sim_vehicle
+from gcs.cli.log import check_log, recover_log
+from gcs.log.mcaplog import read_log
+from tests.helpers import (
+    PROJECT_ROOT,
+    ManagedProcess,
+    port_of,
+    start_gcs,
+    start_sim_link,
+    start_sim_vehicle,
+)
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
 NS = 1_000_000_000
 #: After a return the camera error stays within this of its level before the blackout (the
@@ -42,8 +49,8 @@ TRACKING_BAND_RAD = 0.02
 @pytest.fixture(scope="module")
 def gains() -> str:
     """The device scenario's gains, designed once and cached as ``gcs demo`` does."""
-    from gcs.cmd_demo import gains_for
-    from gcs.scenario import load_scenario
+    from gcs.cli.demo import gains_for
+    from gcs.model.scenario import load_scenario
 
     path, reason = gains_for(load_scenario(DEVICE))
     if path is None:
@@ -201,7 +208,7 @@ def test_blackout_link_lost_in_time_and_back_within_a_second(
     back; the failsafe holds the camera where the last command had it; after the return
     every torque commanded within the design's input bound (0.5 N m) and the camera error
     within ``TRACKING_BAND_RAD`` of its level before the blackout (peak and 0.5-1 s RMS)."""
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
 
     scenario = device_variant(tmp_path, "blackout", blackout=(5.0, 2.0), steady=True)
     with loop(tmp_path, scenario, gains, gcs_args=("--duration", "12"),
@@ -371,10 +378,10 @@ def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
     stays within the input bound meanwhile."""
     import dataclasses
 
-    from gcs.controller import RemoteController
-    from gcs.gains import GainSchedule
-    from gcs.linkmodel import Blackout
-    from gcs.scenario import Reference, Step, load_scenario
+    from gcs.control.gains import GainSchedule
+    from gcs.control.remote import RemoteController
+    from gcs.model.linkmodel import Blackout
+    from gcs.model.scenario import Reference, Step, load_scenario
     from tests.helpers import run_station_vehicle
 
     base = dataclasses.replace(load_scenario(DEVICE),

@@ -16,13 +16,19 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import protocol
-from gcs.mcaplog import read_log
-from tests.helpers import assert_log_matches_schemas, port_of, start_sim_link, venv_script
+from gcs.log.mcaplog import read_log
+from gcs.wire import protocol
+from tests.helpers import (
+    PROJECT_ROOT,
+    assert_log_matches_schemas,
+    port_of,
+    start_sim_link,
+    venv_script,
+)
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 PAPER = str(ROOT / "scenarios" / "paper.toml")
 
 

@@ -19,13 +19,20 @@ from typing import Any
 
 import pytest
 
-from gcs.cmd_log import check_log
-from gcs.mcaplog import read_log
-from tests.helpers import ManagedProcess, port_of, start_gcs, start_sim_link, start_sim_vehicle
+from gcs.cli.log import check_log
+from gcs.log.mcaplog import read_log
+from tests.helpers import (
+    PROJECT_ROOT,
+    ManagedProcess,
+    port_of,
+    start_gcs,
+    start_sim_link,
+    start_sim_vehicle,
+)
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 PAPER = ROOT / "scenarios" / "paper.toml"
 PAPER_SC = ('[[0.3, 0.4, "?", 0.3], ["?", 0.5, 0.3, "?"], [0.5, 0.1, "?", 0.2], '
             '[0.4, "?", 0.5, "?"]]')
@@ -238,8 +245,8 @@ timeline = [{{ at_s = 3.0, arrival = 0.65 }}, {{ at_s = 6.0, arrival = 0.45 }},
 def demo_gains() -> tuple[str, str]:
     """The demo scenario and its gains, designed once and cached as ``gcs demo`` does
     (a minute or two the first time on a new machine)."""
-    from gcs.cmd_demo import DEFAULT_CHOICES, SCENARIO_DIR, gains_for
-    from gcs.scenario import load_scenario
+    from gcs.cli.demo import DEFAULT_CHOICES, SCENARIO_DIR, gains_for
+    from gcs.model.scenario import load_scenario
 
     for name in DEFAULT_CHOICES:
         scenario = load_scenario(SCENARIO_DIR / name)
@@ -253,7 +260,7 @@ def tracking(run: Run, i: int, scenario_path: str, settle_s: float = 2.0
              ) -> tuple[float, float]:
     """RMS tracking error of the camera angle (true state) after ``settle_s``, and the
     largest angle, from the vehicle's log."""
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     states = records(run.vehicle_logs[i], "/truth/state")
@@ -269,11 +276,11 @@ def model_tracking(scenario_path: str, gains: str, duration_s: float,
     """RMS camera tracking error of the same controller in the virtual-clock loop model."""
     import numpy as np
 
-    from gcs.controller import RemoteController
-    from gcs.gains import GainSchedule
-    from gcs.scenario import load_scenario
-    from gcs.simloop import run_loop
-    from gcs.verification import loop_setup
+    from gcs.control.gains import GainSchedule
+    from gcs.control.remote import RemoteController
+    from gcs.model.scenario import load_scenario
+    from gcs.verify.campaign import loop_setup
+    from gcs.verify.simloop import run_loop
 
     sc = load_scenario(scenario_path)
     schedule = GainSchedule.load(gains, fingerprint=sc.fingerprint)
@@ -288,7 +295,7 @@ def model_tracking(scenario_path: str, gains: str, duration_s: float,
 def test_designed_loop_tracks_like_the_model_and_beats_conventional(
         tmp_path: Path, demo_gains: tuple[str, str]) -> None:
     """Real processes, designed gains: the loop stays bounded and tracks as well as the same
-    controller does in the virtual-clock model of the loop (``gcs.simloop``); the
+    controller does in the virtual-clock model of the loop (``gcs.verify.simloop``); the
     conventional controller on the same link (same emulator seed) tracks measurably worse.
 
     In the model (200 seeds, ``benchmarks/control_quality.py``) the conventional RMS is

@@ -24,14 +24,21 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs import protocol, signing
-from gcs.cmd_log import check_log
-from gcs.mcaplog import read_log
-from tests.helpers import ManagedProcess, port_of, start_process, start_sim_vehicle, venv_script
+from gcs.cli.log import check_log
+from gcs.log.mcaplog import read_log
+from gcs.wire import protocol, signing
+from tests.helpers import (
+    PROJECT_ROOT,
+    ManagedProcess,
+    port_of,
+    start_process,
+    start_sim_vehicle,
+    venv_script,
+)
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(90)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 IDEAL = str(ROOT / "tests" / "data" / "device_ideal.toml")
 FULL_SCALE = (20.0, 2.0)
 DT_S = 0.01

@@ -26,7 +26,7 @@ PANELS = ("S/C link", "C/A link", "gimbal", "controller", "faults", "supervisor"
 
 def _gcs() -> str:
     script = Path(sys.executable).with_name("gcs")
-    return str(script) if script.exists() else f"{sys.executable} -m gcs.cli"
+    return str(script) if script.exists() else f"{sys.executable} -m gcs.cli.main"
 
 
 class Tmux:
@@ -54,8 +54,8 @@ class Tmux:
 
 @pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")
 def test_demo_screen_in_tmux(tmp_path: Path) -> None:
-    from gcs.cmd_demo import default_cached
-    from gcs.cmd_log import check_log
+    from gcs.cli.demo import default_cached
+    from gcs.cli.log import check_log
 
     if default_cached() is None:
         pytest.skip("no cached demo gains (run gcs demo once; the design takes about a minute)")

@@ -22,8 +22,9 @@ import pytest
 import scipy.linalg
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.mcaplog import read_log
+from gcs.log.mcaplog import read_log
 from tests.helpers import (
+    PROJECT_ROOT,
     ManagedProcess,
     assert_log_matches_schemas,
     port_of,
@@ -35,7 +36,7 @@ from tests.helpers import (
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 DEVICE = str(ROOT / "scenarios" / "device.toml")
 IDEAL = str(ROOT / "tests" / "data" / "device_ideal.toml")
 FULL_SCALE = np.array([20.0, 2.0])
@@ -319,7 +320,7 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
     The controller uses the full sensor set of the device scenario with faults off
     (tests/data/device_ideal.toml).
     """
-    from gcs.protocol import quaternion_to_euler
+    from gcs.wire.protocol import quaternion_to_euler
 
     vlog = tmp_path / "vehicle.mcap"
     llog = tmp_path / "link.mcap"
@@ -405,7 +406,7 @@ def test_realtime_option_runs_or_warns(option: str) -> None:
 
 def test_set_attitude_points_the_gimbal_with_its_onboard_loop() -> None:
     """A standard gimbal manager's GIMBAL_DEVICE_SET_ATTITUDE, no remote loop at all."""
-    from gcs.protocol import euler_to_quaternion, quaternion_to_euler
+    from gcs.wire.protocol import euler_to_quaternion, quaternion_to_euler
 
     vehicle, conn = start_sim_vehicle(IDEAL, "udpin:127.0.0.1:0", "--duration", "10")
     client = RawClient(port_of(conn))

@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 with atheris.instrument_imports():
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from gcs import protocol
-    from gcs.scenario import load_scenario
+    from gcs.model.scenario import load_scenario
+    from gcs.wire import protocol
     from sim_vehicle.emulator import EmulatorCore
     from sim_vehicle.vehicle import VehicleCore
     from tests.fuzz import fuzz_inbound as fz

@@ -44,9 +44,9 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import protocol, signing
-from gcs.scenario import Scenario, load_scenario
-from gcs.signing import SigningConfig
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.wire import protocol, signing
+from gcs.wire.signing import SigningConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 DEVICE = ROOT / "scenarios" / "device.toml"
@@ -477,15 +477,15 @@ class LoopOutput:
 
 
 class VirtualLoop:
-    """A :class:`gcs.station.Station` with the real simulated vehicle over the scenario's
+    """A :class:`gcs.station.core.Station` with the real simulated vehicle over the scenario's
     link models on a virtual clock (local = vehicle clock - ``offset_ns``). Extra datagrams
     can be put before the station at any time (:meth:`inject`)."""
 
     def __init__(self, scenario: Scenario, controller: Any, seed: int,
                  key: bytes | None = None, offset_ns: int = 123_456_789,
                  processing_ns: int = 200_000) -> None:
-        from gcs.linkmodel import LinkModel
-        from gcs.station import Station, StationConfig
+        from gcs.model.linkmodel import LinkModel
+        from gcs.station.core import Station, StationConfig
         from sim_vehicle.vehicle import VehicleCore
 
         self.scenario = scenario
@@ -652,8 +652,8 @@ _SCHEDULES: dict[str, Any] = {}
 def remote_controller(scenario: Scenario) -> Any:
     """The remote controller with the nominal (LQR) schedule: no LMIs, fast to make (and
     made once per scenario)."""
-    from gcs.controller import RemoteController
-    from gcs.design import nominal_schedule
+    from gcs.control.remote import RemoteController
+    from gcs.design.designer import nominal_schedule
 
     schedule = _SCHEDULES.get(scenario.fingerprint)
     if schedule is None:

@@ -15,9 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import protocol
-from gcs.scenario import Scenario, load_scenario
-from gcs.station import Station, StationConfig
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.station.core import Station, StationConfig
+from gcs.wire import protocol
 from sim_vehicle.emulator import EmulatorCore
 from sim_vehicle.vehicle import VehicleCore
 from tests.fuzz import fuzz_inbound as fz

@@ -8,15 +8,16 @@ from pathlib import Path
 
 import pytest
 
-from gcs import protocol
 from gcs.errors import UsageError
-from gcs.scenario import load_scenario
-from gcs.udp import ConnectionSpec, parse_connection
+from gcs.model.scenario import load_scenario
+from gcs.shell.udp import ConnectionSpec, parse_connection
+from gcs.wire import protocol
 from sim_vehicle.cli import link_main, run_precise, vehicle_main
 from sim_vehicle.link_shell import run_link
 from sim_vehicle.vehicle_shell import run_vehicle
+from tests.helpers import PROJECT_ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 PAPER = str(ROOT / "scenarios" / "paper.toml")
 IDEAL = str(ROOT / "tests" / "data" / "device_ideal.toml")
 
@@ -151,7 +152,7 @@ def test_clock_jump_and_failsafe_options_reach_the_vehicle(tmp_path: Path) -> No
                          "--clock-jump", "0.2:-30", "--log", str(log)]) == 0
     import json
 
-    from gcs.mcaplog import read_log
+    from gcs.log.mcaplog import read_log
     jumps = [json.loads(m.data) for m in read_log(log).messages if m.topic == "/truth/clock"]
     assert [(j["sample"], j["jump_samples"], j["jump_ms"]) for j in jumps] == [
         (10, 5, 50.0), (20, -3, -30.0)]

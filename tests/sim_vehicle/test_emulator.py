@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from gcs import protocol
-from gcs.linkmodel import Blackout, LinkConfig
-from gcs.scenario import Scenario, load_scenario
+from gcs.model.linkmodel import Blackout, LinkConfig
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.wire import protocol
 from sim_vehicle.emulator import EmulatorCore, direction_seeds, empirical_transitions
+from tests.helpers import PROJECT_ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 N_PACKETS = 10_000
 
 

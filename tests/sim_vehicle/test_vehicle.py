@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -13,12 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import protocol
-from gcs.physics import GimbalPhysics
-from gcs.scenario import Scenario, load_scenario
+from gcs.model.physics import GimbalPhysics
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.wire import protocol
 from sim_vehicle.vehicle import VehicleCore
+from tests.helpers import PROJECT_ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
 PAPER = ROOT / "scenarios" / "paper.toml"
 IDEAL = ROOT / "tests" / "data" / "device_ideal.toml"

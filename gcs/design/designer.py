@@ -1,0 +1,277 @@
+"""``gcs design``: from a scenario to a certified gain schedule.
+
+1. The net gain box the scenario asks for (:mod:`gcs.model.faultbox`), the partly known C/A
+   delay matrix's vertex completions, and from each the exact age chain of the applied
+   command, lumped to ages (:mod:`gcs.model.agechain`).
+2. Synthesis LMI on the centre completion's age rows over the actuator box vertices;
+   certificate LMI on every completion's rows (:mod:`gcs.design.synthesis`).
+3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI.
+4. Loop check: the full closed loop (estimator, commands by age, S/C losses) is mean-square
+   stable at every vertex of the gain box, on the lumped chain of the centre completion.
+5. If any step fails, bisect: first on the sectors' scale with the whole fault box, then,
+   if even no sector fails, on the fault box's scale; report the largest set that passed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
+from gcs.design.jumpmodel import DesignModel
+from gcs.design.synthesis import (
+    Weights,
+    box_vertices,
+    certify,
+    certify_estimator,
+    kalman_gain,
+    synthesize,
+    unique_rows,
+)
+from gcs.model.agechain import AgeChain, build_age_chain
+from gcs.model.faultbox import NetGainBox, requested_box
+from gcs.model.scenario import Scenario
+from gcs.verify.loopcheck import check_vertices
+
+N_AGES = 4
+#: With one sensor the estimator waits this many samples beyond the S/C delay bound, so
+#: that the echoes of applied commands (each carries the last six ages) are in: a wrong
+#: guess of an applied command is what a single, nearly cancelling sensor cannot correct.
+SINGLE_SENSOR_EXTRA_LAG = 2
+MIN_SCALE = 1.0 / 64
+BISECTION_STEPS = 5
+#: Loop radius must stay below this (margin for the lumped-chain approximation).
+LOOP_RADIUS_LIMIT = 0.998
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Attempt:
+    #: (fault box scale, sector scale)
+    scale: tuple[float, float]
+    passed: bool
+    stage: str
+    detail: str
+
+
+@dataclass
+class DesignReport:
+    schedule: GainSchedule | None
+    attempts: list[Attempt] = field(default_factory=list)
+    requested: NetGainBox | None = None
+
+
+def estimator_lag(scenario: Scenario) -> int:
+    """Samples the estimator waits: the scenario's choice, else the S/C delay bound (plus
+    ``SINGLE_SENSOR_EXTRA_LAG`` with a single sensor)."""
+    if scenario.design.estimator_lag_samples is not None:
+        return scenario.design.estimator_lag_samples
+    extra = SINGLE_SENSOR_EXTRA_LAG if scenario.plant.n_outputs == 1 else 0
+    return scenario.sc.settings.tau_max + extra
+
+
+def design_weights(scenario: Scenario) -> Weights:
+    """The scenario's guaranteed-cost weights, the synthesis defaults where it has none."""
+    default = Weights()
+    d = scenario.design
+    return Weights(state=d.state_weights or default.state,
+                   input=d.input_weights or default.input)
+
+
+def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
+    aggregated = [c.aggregated() for c in chains]
+    return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
+
+
+def _estimator(scenario: Scenario, sensor_gain: float, box: NetGainBox
+               ) -> tuple[np.ndarray, np.ndarray]:
+    ad, _ = scenario.plant.discrete()
+    c_hat = scenario.plant.c.copy()
+    cam = scenario.plant.camera_output_index
+    c_hat[cam] *= sensor_gain
+    n_out = c_hat.shape[0]
+    measurement = [1e-4] * n_out
+    if n_out > 1:
+        # Trust the camera channel less, the more uncertain its gain is.
+        rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * sensor_gain)
+        measurement[cam] = 1e-4 * (1.0 + 400.0 * rel ** 2)
+    process = [1e-6, 1e-4, 1e-6, 1e-4]
+    return c_hat, kalman_gain(ad, c_hat, process, measurement)
+
+
+def design(scenario: Scenario, progress: Progress | None = None,
+           weights: Weights | None = None) -> DesignReport:
+    say = progress or (lambda _msg: None)
+    weights = weights or design_weights(scenario)
+    started = time.perf_counter()
+    timings: dict[str, float] = {}
+    ad, bd = scenario.plant.discrete()
+    model = DesignModel(ad, bd, scenario.dt_s, N_AGES)
+    report = DesignReport(schedule=None, requested=requested_box(scenario))
+
+    t0 = time.perf_counter()
+    completions = list(scenario.ca.settings.delay_modes.vertices())
+    chains = [build_age_chain(p, scenario.ca.settings.arrival, N_AGES) for p in completions]
+    center_chain = build_age_chain(scenario.ca.settings.delay_modes.uniform_completion(),
+                                   scenario.ca.settings.arrival, N_AGES)
+    rows_all = _age_rows(chains)
+    rows_center = _age_rows([center_chain])
+    timings["age_chains"] = time.perf_counter() - t0
+    say(f"age chains: {len(chains)} vertex completions of the C/A matrix, "
+        f"{max(c.size for c in chains)} states at most")
+
+    lag = estimator_lag(scenario)
+
+    def attempt(fault_scale: float, sector_scale: float) -> GainSchedule | None:
+        b = requested_box(scenario, fault_scale, sector_scale)
+        scale = (fault_scale, sector_scale)
+        vertices = box_vertices(b.actuator_min, b.actuator_max)
+        say(f"fault box x{fault_scale:.3f}, sectors x{sector_scale:.3f}: actuator net gain in "
+            f"{_fmt_box(b.actuator_min, b.actuator_max)}, camera sensor net gain in "
+            f"[{b.sensor_min:.3f}, {b.sensor_max:.3f}]")
+        say("  synthesis LMI ...")
+        syn = synthesize(model, rows_center, vertices, weights)
+        timings["synthesis"] = timings.get("synthesis", 0.0) + syn.solve_time_s
+        if syn.gains is None:
+            report.attempts.append(Attempt(scale, False, "synthesis", syn.status))
+            say(f"  synthesis: {syn.status} ({syn.solve_time_s:.1f} s)")
+            return None
+        say(f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
+            f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ...")
+        cert = certify(model, syn.gains, rows_all, vertices, weights)
+        timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
+        if not cert.feasible:
+            report.attempts.append(Attempt(scale, False, "certificate", cert.status))
+            say(f"  certificate: {cert.status} ({cert.solve_time_s:.1f} s)")
+            return None
+        sensor_gain = b.sensor_center
+        c_hat, l_gain = _estimator(scenario, sensor_gain, b)
+        est = certify_estimator(ad, c_hat, l_gain, scenario.sc.settings.arrival)
+        if not est.feasible:
+            report.attempts.append(Attempt(scale, False, "estimator", est.status))
+            return None
+        theta_hat = np.array(b.actuator_center)
+        certified = CertifiedSet(
+            box=b, input_bound=scenario.design.input_bound,
+            output_bound_rad=scenario.design.output_bound_rad,
+            ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
+            ca_completions=len(chains),
+        )
+        schedule = GainSchedule(
+            scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
+            dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag,
+            ad=matrix_tuple(ad), bd_nominal=matrix_tuple(bd @ np.diag(theta_hat)),
+            c_nominal=matrix_tuple(c_hat),
+            gains=tuple(matrix_tuple(k) for k in syn.gains),
+            estimator_gain=matrix_tuple(l_gain), certified=certified,
+            formulation=(
+                "mode-dependent state feedback on the age-of-command Markov jump system "
+                "(z = [x, u_prev, q], ages 0..3 + hold), guaranteed-cost LMI on the centre "
+                "completion, polytopic over the net actuator gain box (sector of g by "
+                "vertices); certificate: analysis LMI over every vertex completion and box "
+                "vertex; estimator: fixed-lag Kalman gain with Bernoulli-arrival LMI; loop: "
+                "exact second-moment radius of the full linear loop at the box vertices"),
+            solver="cvxpy/CLARABEL",
+            certificate={
+                "synthesis": {"status": syn.status, "lmis": syn.n_lmis,
+                              "max_lmi_size": syn.max_lmi_size, "cost_bound": syn.cost_bound},
+                "analysis": {"status": cert.status, "lmis": cert.n_lmis,
+                             "margin": cert.margin},
+                "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
+            },
+        )
+        say("  loop check (full linear loop at the box vertices) ...")
+        t1 = time.perf_counter()
+        results = check_vertices(schedule, scenario, b, [center_chain], aggregated=True,
+                                 warmup=150, window=450,
+                                 stop_above=LOOP_RADIUS_LIMIT)
+        timings["loop_check"] = timings.get("loop_check", 0.0) + time.perf_counter() - t1
+        worst = max(r.radius for r in results)
+        if worst >= LOOP_RADIUS_LIMIT:
+            report.attempts.append(Attempt(scale, False, "loop", f"radius {worst:.4f}"))
+            say(f"  loop check: radius {worst:.4f} >= {LOOP_RADIUS_LIMIT} at a vertex")
+            return None
+        report.attempts.append(Attempt(scale, True, "all", f"loop radius {worst:.4f}"))
+        say(f"  passed: loop radius at most {worst:.4f}")
+        cert_info = dict(schedule.certificate)
+        cert_info["loop"] = {"radius_max": worst, "vertices": len(results),
+                             "chain": "lumped ages, centre completion"}
+        return _with(schedule, certificate=cert_info)
+
+    best = attempt(1.0, 1.0)
+    if best is None:
+        best = attempt(1.0, 0.0)
+        if best is not None:
+            best = _bisect(lambda s: attempt(1.0, s), best, 0.0, 1.0)
+        else:
+            best = attempt(MIN_SCALE, 0.0)
+            if best is not None:
+                best = _bisect(lambda s: attempt(s, 0.0), best, MIN_SCALE, 1.0)
+    timings["total"] = time.perf_counter() - started
+    if best is not None:
+        best = _with(best, timings_s=dict(timings))
+    report.schedule = best
+    return report
+
+
+def _bisect(trial: Callable[[float], GainSchedule | None], best: GainSchedule, lo: float,
+            hi: float) -> GainSchedule:
+    """Largest scale in ``(lo, hi)`` that passes, ``best`` being the schedule at ``lo``."""
+    for _ in range(BISECTION_STEPS):
+        mid = (lo + hi) / 2
+        candidate = trial(mid)
+        if candidate is None:
+            hi = mid
+        else:
+            best, lo = candidate, mid
+    return best
+
+
+def _with(schedule: GainSchedule, **changes: object) -> GainSchedule:
+    return replace(schedule, **changes)  # type: ignore[arg-type]
+
+
+def _fmt_box(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:
+    return " x ".join(f"[{a:.3f}, {b:.3f}]" for a, b in zip(lo, hi, strict=True))
+
+
+def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None = None,
+                     sensor_gain: float = 1.0, lag: int | None = None,
+                     weights: Weights | None = None) -> GainSchedule:
+    """A schedule without LMIs: the LQR of the design model in every age row.
+
+    The model assumes the given net gains (default: healthy). Not certified; for baselines,
+    for comparisons with the LMI design and for fast tests.
+    """
+    import scipy.linalg
+
+    weights = weights or design_weights(scenario)
+    ad, bd = scenario.plant.discrete()
+    theta = np.ones(bd.shape[1]) if actuator_gain is None else np.array(actuator_gain)
+    model = DesignModel(ad, bd, scenario.dt_s, N_AGES)
+    a, b = model.a_mode(0, theta), model.b_mode(0, theta)
+    q, r = np.diag(weights.state), np.diag(weights.input)
+    p = scipy.linalg.solve_discrete_are(a, b, q, r)
+    k = -np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+    c_hat = scenario.plant.c.copy()
+    c_hat[scenario.plant.camera_output_index] *= sensor_gain
+    l_gain = kalman_gain(ad, c_hat, [1e-6, 1e-4, 1e-6, 1e-4], [1e-4] * c_hat.shape[0])
+    if lag is None:
+        lag = estimator_lag(scenario)
+    net = tuple(float(v) for v in theta)
+    point = NetGainBox(0.0, 0.0, net, net, sensor_gain, sensor_gain, (0.0, 0.0), (0.0, 0.0))
+    certified = CertifiedSet(
+        box=point, input_bound=None, output_bound_rad=None,
+        ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
+        ca_completions=0, note="nominal LQR, not certified")
+    return GainSchedule(
+        scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
+        dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag, ad=matrix_tuple(ad),
+        bd_nominal=matrix_tuple(bd @ np.diag(theta)), c_nominal=matrix_tuple(c_hat),
+        gains=tuple(matrix_tuple(k) for _ in range(N_AGES)),
+        estimator_gain=matrix_tuple(l_gain), certified=certified,
+        formulation="nominal LQR in every age row (not certified)", solver="none")

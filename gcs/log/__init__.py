@@ -1,0 +1,1 @@
+"""Run logs: MCAP files with JSON messages and jsonschema schemas, written off the loop."""

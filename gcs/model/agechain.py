@@ -1,0 +1,150 @@
+"""The age process of the commands the actuator applies, derived exactly from a link model.
+
+Command packets are stamped with the sample they are first meant for; packet ``s`` takes
+delay mode ``d(s)`` (a Markov chain over packets) and arrives with probability ``b``. It is
+usable from sample ``s + d(s)``. At sample ``t`` the actuator uses the newest usable packet;
+its age is ``a(t) = t - s``, and ``a = n_ages`` stands for "older than the table" (hold).
+
+The age alone is not Markov: packets still in flight matter. The exact chain's state is
+``(d of the newest packet sent, age, packets in flight newer than the one in use)``; this
+module enumerates its reachable states and transition matrix for one completion of the
+delay matrix, and aggregates it to the ages (the design model's mode chain).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from gcs.model.markov import stationary_distribution
+
+# (delay mode of newest sent packet, age (n_ages = hold), in-flight packets as
+# (age of the packet now, samples until usable))
+State = tuple[int, int, tuple[tuple[int, int], ...]]
+
+
+@dataclass(frozen=True)
+class AgeChain:
+    """Exact chain of the applied-command age, with the age of each state."""
+
+    states: tuple[State, ...]
+    transition: sp.csr_matrix
+    ages: NDArray[np.int64]
+    n_ages: int
+
+    @property
+    def size(self) -> int:
+        return len(self.states)
+
+    def stationary(self) -> NDArray[np.float64]:
+        return _stationary_sparse(self.transition)
+
+    def aggregated(self) -> NDArray[np.float64]:
+        """Transition matrix over ages ``0..n_ages`` (last = hold), weighted by stationarity.
+
+        ``P[i, j] = Pr(a(t+1) = j | a(t) = i)`` in steady state. Rows of ages that never occur
+        are left as a self-loop.
+        """
+        pi = self.stationary()
+        m = self.n_ages + 1
+        agg = np.zeros((m, m))
+        t = self.transition.tocoo()
+        np.add.at(agg, (self.ages[t.row], self.ages[t.col]), pi[t.row] * t.data)
+        for i in range(m):
+            total = agg[i].sum()
+            if total > 1e-15:
+                agg[i] /= total
+            else:
+                agg[i] = 0.0
+                agg[i, i] = 1.0
+        return agg
+
+    def age_distribution(self) -> NDArray[np.float64]:
+        pi = self.stationary()
+        out = np.zeros(self.n_ages + 1)
+        np.add.at(out, self.ages, pi)
+        return out
+
+
+def _stationary_sparse(p: sp.csr_matrix) -> NDArray[np.float64]:
+    n = p.shape[0]
+    if n <= 2000:
+        return stationary_distribution(p.toarray())
+    x = np.full(n, 1.0 / n)
+    for _ in range(20000):
+        y = p.T @ x
+        if np.abs(y - x).sum() < 1e-13:
+            break
+        x = y
+    return np.asarray(x / x.sum())
+
+
+def build_age_chain(delay_matrix: NDArray[np.float64], arrival: float, n_ages: int) -> AgeChain:
+    """Enumerate the exact age chain for one (complete) delay transition matrix.
+
+    Parameters
+    ----------
+    delay_matrix
+        Row-stochastic matrix over delay modes ``0..tau_max`` (one completion).
+    arrival
+        Probability that a packet is delivered.
+    n_ages
+        Rows in a command packet's table; ages ``>= n_ages`` are the hold mode.
+    """
+    p = np.asarray(delay_matrix, dtype=float)
+    tau_max = p.shape[0] - 1
+    hold = n_ages
+    start: State = (0, hold, ())
+    index: dict[State, int] = {start: 0}
+    states: list[State] = [start]
+    rows: list[int] = []
+    cols: list[int] = []
+    vals: list[float] = []
+    queue = [start]
+    while queue:
+        state = queue.pop()
+        i = index[state]
+        for nxt, prob in _successors(state, p, arrival, hold, tau_max):
+            if prob <= 0.0:
+                continue
+            j = index.get(nxt)
+            if j is None:
+                j = len(states)
+                index[nxt] = j
+                states.append(nxt)
+                queue.append(nxt)
+            rows.append(i)
+            cols.append(j)
+            vals.append(prob)
+    n = len(states)
+    mat = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    mat.sum_duplicates()
+    ages = np.array([s[1] for s in states], dtype=np.int64)
+    return AgeChain(tuple(states), mat, ages, n_ages)
+
+
+def _successors(state: State, p: NDArray[np.float64], arrival: float, hold: int,
+                tau_max: int) -> Iterable[tuple[State, float]]:
+    d_prev, age, flight = state
+    for d in range(tau_max + 1):
+        pd = p[d_prev, d]
+        if pd == 0.0:
+            continue
+        for delivered, pb in ((True, arrival), (False, 1.0 - arrival)):
+            if pb == 0.0:
+                continue
+            # One sample on: every age grows by one; the new packet (age 0 at the next sample).
+            new_age = min(age + 1, hold)
+            moved = [(a + 1, wait - 1) for a, wait in flight]
+            if delivered:
+                moved.append((0, d))
+            usable = [a for a, wait in moved if wait <= 0]
+            if usable:
+                new_age = min(new_age, min(usable))
+            # Keep only packets still in flight that are newer than the one in use.
+            kept = tuple(sorted((a, w) for a, w in moved if w > 0 and a < new_age))
+            yield (d, new_age, kept), pd * pb

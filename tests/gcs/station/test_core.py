@@ -1,0 +1,230 @@
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.log.mcaplog import SCHEMAS, McapLog, read_log, schema_for_topic
+from gcs.model.linkmodel import Blackout, LinkChange
+from gcs.model.scenario import Scenario, load_scenario
+from gcs.station.core import Station, flag_names
+from gcs.station.supervisor import State
+from gcs.wire import protocol
+from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
+
+SCENARIOS = PROJECT_ROOT / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def paper() -> Scenario:
+    return load_scenario(SCENARIOS / "paper.toml")
+
+
+@pytest.fixture(scope="module")
+def paper_run(paper: Scenario):  # type: ignore[no-untyped-def]
+    return run_virtual(paper, FakeController(), 6.0, seed=3)
+
+
+def test_syncs_and_closes_the_loop(paper_run) -> None:  # type: ignore[no-untyped-def]
+    st: Station = paper_run.station
+    assert st.synced
+    # TIMESYNC is off by half the delay difference of its best exchange (whole samples);
+    # the sensor packets' earliest arrivals place the sample instants (minus processing)
+    assert st.sync.offset_ns == pytest.approx(123_456_789, abs=5_000_001)
+    assert st.clock_offset_ns == pytest.approx(123_456_789 - 200_000, abs=1_000)
+    assert st.supervisor.state is State.ACTIVE
+    kinds = [r[2]["target"] for r in paper_run.records if r[0] == "/v1/supervisor/events"
+             and r[2]["kind"] == "transition"]
+    assert kinds[:2] == ["SYNCING", "ACTIVE"]
+
+
+def test_sc_delay_per_packet_equals_truth(paper_run) -> None:  # type: ignore[no-untyped-def]
+    sensor = [r[2] for r in paper_run.records if r[0] == "/v1/sensor"]
+    assert len(sensor) > 300
+    for rec in sensor:
+        assert rec["delay_samples"] == paper_run.sc_truth[rec["stamp"]]
+        assert rec["delay_ms"] == pytest.approx(rec["delay_samples"] * 10.0)
+
+
+def test_ca_first_use_delay_equals_truth(paper_run) -> None:  # type: ignore[no-untyped-def]
+    uses = [pair for r in paper_run.records if r[0] == "/v1/delay_modes"
+            for pair in r[2]["ca_first_use"]]
+    assert len(uses) > 40
+    assert all(paper_run.ca_truth[s] == d for s, d in uses)
+
+
+def test_loss_estimates_near_configured(paper_run) -> None:  # type: ignore[no-untyped-def]
+    st: Station = paper_run.station
+    sc_rate, ca_rate = st.sc.loss_rate(), st.ca.loss_rate()
+    assert sc_rate is not None and abs(sc_rate - 0.3) < 0.06
+    assert ca_rate is not None and abs(ca_rate - 0.3) < 0.08
+
+
+def test_controller_fed_once_per_stamp_and_sample(paper_run) -> None:  # type: ignore[no-untyped-def]
+    ctl: FakeController = paper_run.station.controller
+    stamps = [s for s, _ in ctl.measurements]
+    assert len(stamps) == len(set(stamps))
+    # each sample's applied command once with its torques; its age alone (from a later
+    # echo's history) at most once, and only before the echo itself arrived
+    with_u = [s for s, _, u in ctl.echoes if u is not None]
+    assert len(with_u) == len(set(with_u))
+    age_only = [s for s, _, u in ctl.echoes if u is None]
+    assert len(age_only) == len(set(age_only)) and age_only
+    first_with_u = {s: i for i, (s, _, u) in reversed(list(enumerate(ctl.echoes)))
+                    if u is not None}
+    assert all(first_with_u.get(s, 10**9) > i for i, (s, _, u) in enumerate(ctl.echoes)
+               if u is None)
+    ticks = [s for s, _ in ctl.steps]
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+
+
+def test_commands_stamped_next_sample(paper_run) -> None:  # type: ignore[no-untyped-def]
+    cmds = [m for m in paper_run.sent
+            if m.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET]
+    ticks = [r[2]["tick_sample"] for r in paper_run.records if r[0] == "/v1/command"]
+    stamps = [protocol.usec_to_sample(m.time_usec, 0.01) for m in cmds]
+    assert stamps == [t + 1 for t in ticks]
+    assert all(m.target_system == 1 and m.target_component == 154 for m in cmds)
+
+
+def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-untyped-def]
+    import jsonschema
+    validators = {name: jsonschema.Draft202012Validator(schema)
+                  for name, schema in SCHEMAS.items()}
+    seen = set()
+    for topic, _, data in paper_run.records:
+        name = schema_for_topic(topic)
+        assert name is not None, topic
+        seen.add(topic.split("/", 2)[2])
+        # through JSON, as in the file
+        validators[name].validate(json.loads(json.dumps(data)))
+    assert {"sensor", "command", "echo", "link/sc", "link/ca", "delay_modes", "estimator",
+            "gains", "gain_in_use", "supervisor/state", "supervisor/events", "timing", "timesync",
+            "reference"} <= seen
+
+
+def test_snapshot_is_complete(paper_run) -> None:  # type: ignore[no-untyped-def]
+    st: Station = paper_run.station
+    snap = st.snapshot(10 * 10**9)
+    assert snap.name == "v1" and snap.system_id == 1
+    assert snap.supervisor.state == "ACTIVE"
+    assert snap.sc.received > 0 and snap.ca.received > 0
+    assert snap.timesync.synced
+    assert snap.timesync.sample_offset_ms == pytest.approx(123.256789, abs=0.01)
+    assert snap.controller.gain_modes == (0, 1, 2, 3)
+    assert snap.gimbal.reference_rad is not None and snap.gimbal.output_rad is not None
+    assert snap.faults.reported == ("ENCODER_ERROR", "MOTOR_ERROR")
+    assert snap.timing.processing_ms_median == pytest.approx(0.1)
+    assert any(e.kind == "sync" for e in snap.supervisor.recent_events)
+    hash(snap)  # immutable all the way down
+
+
+def test_gain_changes_logged() -> None:
+    paper = load_scenario(SCENARIOS / "paper.toml")
+    ctl = FakeController(gain_for=lambda s: (0, 1, 2, 3) if (s // 50) % 2 else (1, 1, 2, 3))
+    run = run_virtual(paper, ctl, 3.0)
+    gains = [r[2] for r in run.records if r[0] == "/v1/gains"]
+    assert len(gains) >= 3
+    assert all(g["gain_modes"] != g["previous"] for g in gains[1:])
+
+
+def with_sc(scenario: Scenario, **changes: object) -> Scenario:
+    return dataclasses.replace(scenario, sc=dataclasses.replace(scenario.sc, **changes))
+
+
+def test_degradation_goes_degraded_and_back(paper: Scenario) -> None:
+    base = paper.sc.settings
+    good = dataclasses.replace(base, arrival=0.9)
+    timeline = (LinkChange(0.0, good), LinkChange(4.0, dataclasses.replace(base, arrival=0.4)),
+                LinkChange(9.0, good))
+    run = run_virtual(with_sc(paper, timeline=timeline), FakeController(), 16.0, seed=1)
+    states = [r[2]["target"] for r in run.records
+              if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"]
+    assert states[:2] == ["SYNCING", "ACTIVE"]
+    assert "DEGRADED" in states
+    i = states.index("DEGRADED")
+    assert "ACTIVE" in states[i:]
+    assert run.station.supervisor.state is State.ACTIVE
+    reasons = [r[2]["reason"] for r in run.records if r[0] == "/v1/supervisor/events"
+               and r[2]["target"] == "DEGRADED"]
+    assert any("SC: loss" in reason for reason in reasons)
+
+
+def test_blackout_goes_link_lost_and_back(paper: Scenario) -> None:
+    run = run_virtual(with_sc(paper, blackouts=(Blackout(3.0, 1.0),)), FakeController(), 6.0)
+    states = [r[2]["target"] for r in run.records
+              if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"]
+    assert "LINK_LOST" in states
+    assert states[-1] in ("ACTIVE", "DEGRADED")
+
+
+def test_no_telemetry_stays_waiting(paper: Scenario) -> None:
+    st = Station(paper, FakeController())
+    st.poll(0)
+    out, _ = st.drain()
+    ids = {m.get_msgId() for m in out}
+    assert ids == {protocol.MSG_ID_HEARTBEAT, protocol.MSG_ID_TIMESYNC}
+    st.poll(5 * 10**9)
+    assert st.supervisor.state is State.WAITING
+    assert st.sample_at(0) is None and st.tick_due_ns(10) is None
+
+
+def test_answers_vehicle_timesync_and_ignores_others(paper: Scenario) -> None:
+    st = Station(paper, FakeController())
+    st.on_message(protocol.build_timesync_request(42), 1000)
+    out, _ = st.drain()
+    assert len(out) == 1 and out[0].tc1 == 1000 and out[0].ts1 == 42
+    st.on_message(protocol.build_heartbeat(0), 2000)
+    from pymavlink.dialects.v20 import common as mavlink2
+    st.on_message(mavlink2.MAVLink_system_time_message(0, 0), 3000)
+    assert st.ignored == 1
+    assert st.supervisor.state is State.SYNCING
+
+
+def test_flag_names() -> None:
+    assert flag_names(0) == ()
+    assert flag_names(8 | 32 | 128) == ("ENCODER_ERROR", "MOTOR_ERROR", "COMMS_ERROR")
+
+
+def test_log_file_from_virtual_run(tmp_path: Path, paper: Scenario) -> None:
+    path = tmp_path / "v.mcap"
+    log = McapLog(path)
+    run_virtual(paper, FakeController(), 2.0, log=log)
+    log.close()
+    contents = read_log(path)
+    assert contents.finished
+    assert sum(m.topic == "/v1/command" for m in contents.messages) > 100
+    est = [json.loads(m.data) for m in contents.messages if m.topic == "/v1/estimator"]
+    assert all(isinstance(v, float) and math.isfinite(v) for e in est for v in e["estimate"])
+    assert np.all(np.isfinite([1.0]))
+
+
+def test_loop_outside_its_certified_amplitude_is_degraded_whatever_the_links() -> None:
+    """A gimbal that has fallen (the estimate far beyond the amplitude the sensor sector
+    holds for) is DEGRADED with the reason, even with links inside the set."""
+
+    from gcs.model.scenario import load_scenario
+    from gcs.station.core import camera_bound_rad
+    from gcs.station.supervisor import State
+    from tests.helpers import FakeController, run_virtual
+
+    root = PROJECT_ROOT
+    scenario = load_scenario(root / "scenarios" / "device.toml")
+    bound = camera_bound_rad(scenario)
+    assert bound is not None and abs(bound - 1.5708) < 1e-3
+
+    fallen = FakeController()
+    fallen.state.estimate[2] = 2.0
+    run = run_virtual(scenario, fallen, 4.0)
+    station = run.station
+    assert station.supervisor.state is State.DEGRADED  # type: ignore[attr-defined]
+    reasons = [e.reason for e in station.events]  # type: ignore[attr-defined]
+    assert any("LOOP: camera angle 2 rad beyond the certified 1.57 rad" in r
+               for r in reasons), reasons
+
+    upright = run_virtual(scenario, FakeController(), 4.0).station
+    assert upright.supervisor.state is State.ACTIVE  # type: ignore[attr-defined]

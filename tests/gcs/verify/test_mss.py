@@ -1,0 +1,84 @@
+"""The second-moment test against cases with known answers and against Monte Carlo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from gcs.verify.mss import second_moment_radius
+
+
+def test_scalar_bernoulli_has_closed_form() -> None:
+    a0, a1, w = 1.2, 0.5, 0.3
+    mats = [[np.array([[a0]]), np.array([[a1]])]]
+    r = second_moment_radius(mats, np.array([w, 1 - w]), np.eye(1), np.array([0]))
+    assert r == pytest.approx(w * a0**2 + (1 - w) * a1**2)
+
+
+def test_scalar_markov_jump_is_radius_of_weighted_transition() -> None:
+    a = np.array([1.1, 0.6])
+    p = np.array([[0.7, 0.3], [0.4, 0.6]])
+    mats = [[np.array([[a[0]]])], [np.array([[a[1]]])]]
+    r = second_moment_radius(mats, np.array([1.0]), p, np.array([0, 1]))
+    expected = np.max(np.abs(np.linalg.eigvals(p.T @ np.diag(a**2))))
+    assert r == pytest.approx(expected)
+
+
+def test_large_operator_path_agrees_with_dense_eigenvalues() -> None:
+    rng = np.random.default_rng(4)
+    n, states = 12, 5  # 720 entries: takes the iterative path
+    mats = [[0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n) for _ in range(2)]
+            for _ in range(states)]
+    p = rng.dirichlet(np.ones(states), size=states)
+    w = np.array([0.4, 0.6])
+    r = second_moment_radius(mats, w, p, np.arange(states), warmup=2000, window=6000)
+    big = np.zeros((states * n * n, states * n * n))
+    for s in range(states):
+        k = sum(w[g] * np.kron(mats[s][g], mats[s][g]) for g in range(2))
+        for t in range(states):
+            big[t * n * n:(t + 1) * n * n, s * n * n:(s + 1) * n * n] = p[s, t] * k
+    expected = np.max(np.abs(np.linalg.eigvals(big)))
+    assert r == pytest.approx(expected, rel=2e-3)
+
+
+def test_second_moments_agree_with_monte_carlo() -> None:
+    """E|x_k|^2 from the operator equals the sample mean over simulated jump paths."""
+    rng = np.random.default_rng(7)
+    mats = [[np.array([[0.9, 0.3], [-0.2, 0.8]]), np.array([[1.05, 0.0], [0.3, 0.7]])],
+            [np.array([[0.6, -0.4], [0.1, 1.1]]), np.array([[0.95, 0.2], [0.0, 0.5]])]]
+    p = np.array([[0.8, 0.2], [0.5, 0.5]])
+    w = np.array([0.3, 0.7])
+    x0 = np.array([1.0, -0.5])
+    steps, runs = 15, 40_000
+    # operator: Q_s(k) = E[x x^T 1{s(k) = s}], start in state 0
+    q = np.zeros((2, 2, 2))
+    q[0] = np.outer(x0, x0)
+    for _ in range(steps):
+        nq = np.zeros_like(q)
+        for s in range(2):
+            acc = sum(w[g] * mats[s][g] @ q[s] @ mats[s][g].T for g in range(2))
+            for t in range(2):
+                nq[t] += p[s, t] * acc
+        q = nq
+    predicted = sum(np.trace(q[s]) for s in range(2))
+    x = np.tile(x0, (runs, 1))
+    s = np.zeros(runs, dtype=int)
+    for _ in range(steps):
+        g = (rng.random(runs) < w[1]).astype(int)
+        new = np.empty_like(x)
+        for si in range(2):
+            for gi in range(2):
+                idx = (s == si) & (g == gi)
+                new[idx] = x[idx] @ mats[si][gi].T
+        x = new
+        s = np.where(rng.random(runs) < p[s, 1], 1, 0)
+    empirical = float(np.mean(np.sum(x**2, axis=1)))
+    assert empirical == pytest.approx(predicted, rel=0.05)
+
+
+def test_sparse_transition_matrix_is_accepted() -> None:
+    mats = [[np.array([[0.5]])], [np.array([[1.5]])]]
+    r = second_moment_radius(mats, np.array([1.0]), sp.csr_matrix([[0.5, 0.5], [0.5, 0.5]]),
+                             np.array([0, 1]))
+    assert r == pytest.approx(1.25)
