@@ -27,8 +27,10 @@ def machine() -> str:
     import numpy
 
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    return (f"{model}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-            f"numpy {numpy.__version__}, load average {load}")
+    return (
+        f"{model}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+        f"numpy {numpy.__version__}, load average {load}"
+    )
 
 
 def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

@@ -57,31 +57,46 @@ def quality_rows(name: str, note: str, summary: dict[str, Any]) -> list[list[str
     for c in CONTROLLERS:
         s = summary[c]
         ratio = (s["rms"] / ideal) if (s["rms"] is not None and ideal) else None
-        rows.append([name, note if c != "conventional" else "LQR + observer", c,
-                     f"{s['diverged']} / {s['runs']}", f"{100 * s['diverged'] / s['runs']:.1f} %",
-                     _fmt(s["rms"]), "-" if c == "ideal" else _fmt(ratio, 2),
-                     _fmt(s["max_abs_input"], 3)])
+        rows.append(
+            [
+                name,
+                note if c != "conventional" else "LQR + observer",
+                c,
+                f"{s['diverged']} / {s['runs']}",
+                f"{100 * s['diverged'] / s['runs']:.1f} %",
+                _fmt(s["rms"]),
+                "-" if c == "ideal" else _fmt(ratio, 2),
+                _fmt(s["max_abs_input"], 3),
+            ]
+        )
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", action="append", default=None,
-                        help="scenario file (repeatable; default paper.toml and device.toml)")
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        default=None,
+        help="scenario file (repeatable; default paper.toml and device.toml)",
+    )
     parser.add_argument("--gains", default=None, help="device.toml gain schedule")
     parser.add_argument("--paper-gains", default=None, help="paper.toml gain schedule")
     parser.add_argument("--runs", type=int, default=200, help="seeded runs per controller")
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per run")
     parser.add_argument("--seed", type=int, default=1, help="seed of the first run")
     parser.add_argument("--workers", type=int, default=None, help="processes (default 2)")
-    parser.add_argument("--quick", action="store_true",
-                        help="5 runs of 5 s, nominal gains unless --gains is given")
+    parser.add_argument(
+        "--quick", action="store_true", help="5 runs of 5 s, nominal gains unless --gains is given"
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.runs, args.duration = 5, 5.0
     paths = args.scenario or [str(SCENARIOS / "paper.toml"), str(SCENARIOS / "device.toml")]
-    print(f"control quality: {args.runs} runs x {args.duration:g} s per controller, seeds "
-          f"from {args.seed}")
+    print(
+        f"control quality: {args.runs} runs x {args.duration:g} s per controller, seeds "
+        f"from {args.seed}"
+    )
     print(f"machine: {machine()}")
     rows: list[list[str]] = []
     for path in paths:
@@ -90,14 +105,30 @@ def main(argv: list[str] | None = None) -> int:
         allow_design = scenario.name != "paper" and not args.quick
         schedule, note = schedule_for(scenario, given, allow_design)
         t0 = time.perf_counter()
-        summary = monte_carlo(schedule, scenario, args.runs, args.seed, args.duration,
-                              workers=args.workers)
+        summary = monte_carlo(
+            schedule, scenario, args.runs, args.seed, args.duration, workers=args.workers
+        )
         print(f"{scenario.name}: ftc gains {note}; {time.perf_counter() - t0:.0f} s")
         rows += quality_rows(scenario.name, note, summary)
-    print(table(["scenario", "gains", "controller", "diverged", "divergence rate",
-                 "RMS error (rad)", "RMS / ideal", "max abs torque"], rows))
-    print("RMS over the runs that did not diverge; ideal = the ftc gains with no network "
-          "and no faults.")
+    print(
+        table(
+            [
+                "scenario",
+                "gains",
+                "controller",
+                "diverged",
+                "divergence rate",
+                "RMS error (rad)",
+                "RMS / ideal",
+                "max abs torque",
+            ],
+            rows,
+        )
+    )
+    print(
+        "RMS over the runs that did not diverge; ideal = the ftc gains with no network "
+        "and no faults."
+    )
     return 0
 
 

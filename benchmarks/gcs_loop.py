@@ -57,8 +57,11 @@ class ZeroController:
         pass
 
     def step(self, sample: int, reference_rad: float) -> Any:
-        return SimpleNamespace(stamp=sample + 1, u_by_age=np.zeros((self.n_ages, self.n_inputs)),
-                               gain_modes=tuple(range(self.n_ages)))
+        return SimpleNamespace(
+            stamp=sample + 1,
+            u_by_age=np.zeros((self.n_ages, self.n_inputs)),
+            gain_modes=tuple(range(self.n_ages)),
+        )
 
 
 def _script(name: str) -> str:
@@ -90,26 +93,54 @@ async def _run(args: argparse.Namespace, log_path: str) -> Any:
             loop.call_soon(ports.put_nowait, int(m.group(1)))
 
     masters = [parse_master("udpin:127.0.0.1:0") for _ in range(args.vehicles)]
-    task = asyncio.create_task(run_station(
-        scenario, controllers, masters, log_path=log_path, duration_s=args.duration,
-        kind="ftc" if args.gains else "zero", announce=announce))
+    task = asyncio.create_task(
+        run_station(
+            scenario,
+            controllers,
+            masters,
+            log_path=log_path,
+            duration_s=args.duration,
+            kind="ftc" if args.gains else "zero",
+            announce=announce,
+        )
+    )
     procs: list[subprocess.Popen[str]] = []
     try:
         for i in range(args.vehicles):
             port = await ports.get()
             link = subprocess.Popen(
-                [_script("sim-link"), "--scenario", args.scenario, "--a", "udpin:127.0.0.1:0",
-                 "--b", f"udpout:127.0.0.1:{port}", "--seed", str(i + 1)],
-                stdout=subprocess.PIPE, text=True)
+                [
+                    _script("sim-link"),
+                    "--scenario",
+                    args.scenario,
+                    "--a",
+                    "udpin:127.0.0.1:0",
+                    "--b",
+                    f"udpout:127.0.0.1:{port}",
+                    "--seed",
+                    str(i + 1),
+                ],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             procs.append(link)
             assert link.stdout is not None
             line = await asyncio.to_thread(link.stdout.readline)
             m = re.search(r"a=udpin:[\d.]+:(\d+)", line)
             if m is None:
                 raise SystemExit(f"sim-link did not start: {line!r}")
-            procs.append(subprocess.Popen(
-                [_script("sim-vehicle"), "--scenario", args.scenario, "--out",
-                 f"udpout:127.0.0.1:{m.group(1)}"], stdout=subprocess.DEVNULL))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        _script("sim-vehicle"),
+                        "--scenario",
+                        args.scenario,
+                        "--out",
+                        f"udpout:127.0.0.1:{m.group(1)}",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                )
+            )
         return await task
     finally:
         for p in procs:
@@ -136,13 +167,14 @@ def main(argv: list[str] | None = None) -> int:
         summary = asyncio.run(_run(args, log_path))
         wall = time.monotonic() - t0
         contents = read_log(log_path)
-    print(f"gcs loop benchmark: {args.vehicles} vehicle(s), {args.duration:g} s, "
-          f"controller={'designed' if args.gains else 'zero stand-in'}, MCAP writer on "
-          f"({summary.log_written} records, {summary.log_dropped} dropped), wall {wall:.1f} s")
+    print(
+        f"gcs loop benchmark: {args.vehicles} vehicle(s), {args.duration:g} s, "
+        f"controller={'designed' if args.gains else 'zero stand-in'}, MCAP writer on "
+        f"({summary.log_written} records, {summary.log_dropped} dropped), wall {wall:.1f} s"
+    )
     print(f"{'vehicle':8} {'quantity':10} {'median ms':>10} {'p99 ms':>10} {'max ms':>10}")
     for v in range(args.vehicles):
-        timing = [json.loads(m.data) for m in contents.messages
-                  if m.topic == f"/v{v + 1}/timing"]
+        timing = [json.loads(m.data) for m in contents.messages if m.topic == f"/v{v + 1}/timing"]
         if not timing:
             print(f"v{v + 1:<7} no ticks (never synchronised)")
             continue

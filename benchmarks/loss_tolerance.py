@@ -58,8 +58,13 @@ def theoretical_limits(scenario: Scenario) -> dict[str, float]:
     mags = np.abs(np.linalg.eigvals(ad))
     rho = float(np.max(mags))
     mahler = float(np.prod(mags[mags > 1.0]))
-    return {"rho": rho, "arrival_min": 1.0 - 1.0 / rho**2, "drop_max": 1.0 / rho**2,
-            "mahler": mahler, "arrival_min_lti": 1.0 - 1.0 / mahler**2}
+    return {
+        "rho": rho,
+        "arrival_min": 1.0 - 1.0 / rho**2,
+        "drop_max": 1.0 / rho**2,
+        "mahler": mahler,
+        "arrival_min_lti": 1.0 - 1.0 / mahler**2,
+    }
 
 
 def with_arrival(scenario: Scenario, case: str, arrival: float) -> Scenario:
@@ -83,8 +88,9 @@ def _case_radius(job: tuple[int, Case, bool]) -> tuple[int, float]:
     scenario: Scenario = _JOB["scenario"]
     chain = _JOB["chains"][completion]
     loop = closed_loop_at(_JOB["schedule"], scenario, act, sen)
-    return index, loop_radius(loop, chain, scenario.sc.settings.arrival, lumped,
-                              _JOB["warmup"], _JOB["window"])
+    return index, loop_radius(
+        loop, chain, scenario.sc.settings.arrival, lumped, _JOB["warmup"], _JOB["window"]
+    )
 
 
 class ExactTest:
@@ -96,22 +102,32 @@ class ExactTest:
     on its exact (unlumped) chain.
     """
 
-    def __init__(self, schedule: Any, scenario: Scenario, warmup: int, window: int,
-                 workers: int) -> None:
+    def __init__(
+        self, schedule: Any, scenario: Scenario, warmup: int, window: int, workers: int
+    ) -> None:
         self.schedule, self.scenario = schedule, scenario
         self.warmup, self.window, self.workers = warmup, window, workers
         completions = list(scenario.ca.settings.delay_modes.vertices())
         self.completions = completions
-        self.cases: list[Case] = [(act, sen, i) for act, sen in
-                                  gain_vertices(schedule.certified.box)
-                                  for i in range(len(completions))]
+        self.cases: list[Case] = [
+            (act, sen, i)
+            for act, sen in gain_vertices(schedule.certified.box)
+            for i in range(len(completions))
+        ]
 
-    def _run(self, scenario: Scenario, cases: list[Case], lumped: bool,
-             stop_at: float | None) -> list[float]:
-        _JOB.update(scenario=scenario, schedule=self.schedule, warmup=self.warmup,
-                    window=self.window,
-                    chains=[build_age_chain(p, scenario.ca.settings.arrival,
-                                            self.schedule.n_ages) for p in self.completions])
+    def _run(
+        self, scenario: Scenario, cases: list[Case], lumped: bool, stop_at: float | None
+    ) -> list[float]:
+        _JOB.update(
+            scenario=scenario,
+            schedule=self.schedule,
+            warmup=self.warmup,
+            window=self.window,
+            chains=[
+                build_age_chain(p, scenario.ca.settings.arrival, self.schedule.n_ages)
+                for p in self.completions
+            ],
+        )
         radii = [math.nan] * len(cases)
         jobs = [(i, c, lumped) for i, c in enumerate(cases)]
         if self.workers <= 1 or len(jobs) == 1:
@@ -136,8 +152,9 @@ class ExactTest:
         known = [(r, c) for r, c in zip(radii, self.cases, strict=True) if not math.isnan(r)]
         worst = max(known, key=lambda rc: rc[0])
         # next time, the riskiest first
-        order = sorted(range(len(self.cases)),
-                       key=lambda i: -(radii[i] if not math.isnan(radii[i]) else -1.0))
+        order = sorted(
+            range(len(self.cases)), key=lambda i: -(radii[i] if not math.isnan(radii[i]) else -1.0)
+        )
         self.cases = [self.cases[i] for i in order]
         return worst
 
@@ -158,16 +175,30 @@ def bisect_grid(stable: Callable[[int], bool], lo: int, hi: int) -> tuple[int, i
     return lo, hi
 
 
-def _mc(schedule: Any, scenario: Scenario, controller: str, runs: int, args: argparse.Namespace
-        ) -> int:
-    res = monte_carlo(schedule, scenario, runs, args.seed, args.duration, workers=args.workers,
-                      controllers=(controller,))
+def _mc(
+    schedule: Any, scenario: Scenario, controller: str, runs: int, args: argparse.Namespace
+) -> int:
+    res = monte_carlo(
+        schedule,
+        scenario,
+        runs,
+        args.seed,
+        args.duration,
+        workers=args.workers,
+        controllers=(controller,),
+    )
     return int(res[controller]["diverged"])
 
 
-def ftc_case(schedule: Any, scenario: Scenario, case: str, exact: ExactTest,
-             args: argparse.Namespace, lo_index: int, say: Callable[[str], None]
-             ) -> list[str]:
+def ftc_case(
+    schedule: Any,
+    scenario: Scenario,
+    case: str,
+    exact: ExactTest,
+    args: argparse.Namespace,
+    lo_index: int,
+    say: Callable[[str], None],
+) -> list[str]:
     res = args.resolution
     cache: dict[int, tuple[float, Case]] = {}
 
@@ -176,9 +207,11 @@ def ftc_case(schedule: Any, scenario: Scenario, case: str, exact: ExactTest,
             t0 = time.perf_counter()
             cache[i] = exact.radius(with_arrival(scenario, case, i * res))
             r, (act, sen, comp) = cache[i]
-            say(f"  ftc {case} arrival {i * res:.3f}: radius {r:.5f}"
+            say(
+                f"  ftc {case} arrival {i * res:.3f}: radius {r:.5f}"
                 f"{' (stopped at the first >= 1)' if r >= 1 else ''} at gains {act}, {sen:.3f}, "
-                f"completion {comp} ({time.perf_counter() - t0:.0f} s)")
+                f"completion {comp} ({time.perf_counter() - t0:.0f} s)"
+            )
         return cache[i]
 
     def stable(i: int) -> bool:
@@ -189,16 +222,17 @@ def ftc_case(schedule: Any, scenario: Scenario, case: str, exact: ExactTest,
     # C/A arrival starts one grid step below 1.
     top = round(1.0 / res) - (0 if case == "S/C" else 1)
     if not stable(top):
-        return [case, "ftc (exact test)", f"not stable at {top * res:.2f}", "-", "-", "-", "-",
-                "-"]
+        return [case, "ftc (exact test)", f"not stable at {top * res:.2f}", "-", "-", "-", "-", "-"]
     lo, hi = bisect_grid(stable, lo_index, top)
     # confirm the worst case on its exact chain; step up while that still says unstable
     while True:
         worst = radius(hi)
         t0 = time.perf_counter()
         exact_radius = exact.exact_chain(with_arrival(scenario, case, hi * res), worst[1])
-        say(f"  ftc {case} arrival {hi * res:.3f}: exact chain of the worst case "
-            f"{exact_radius:.5f} ({time.perf_counter() - t0:.0f} s)")
+        say(
+            f"  ftc {case} arrival {hi * res:.3f}: exact chain of the worst case "
+            f"{exact_radius:.5f} ({time.perf_counter() - t0:.0f} s)"
+        )
         if exact_radius < 1.0 or hi >= top or not stable(hi + 1):
             break
         lo, hi = hi, hi + 1
@@ -208,25 +242,41 @@ def ftc_case(schedule: Any, scenario: Scenario, case: str, exact: ExactTest,
     if lo in cache:
         below += f": radius {cache[lo][0]:.4f}" + (" or more" if cache[lo][0] >= 1 else "")
     mc_below = _mc(schedule, with_arrival(scenario, case, lo * res), "ftc", args.runs, args)
-    say(f"  ftc {case}: MC {mc_at}/{args.runs} at {hi * res:.2f}, {mc_below}/{args.runs} "
-        f"at {lo * res:.2f}")
-    return [case, "ftc (exact test)", f"{hi * res:.2f}",
-            f"{worst[0]:.4f} (exact chain {exact_radius:.4f})",
-            f"{mc_at} / {args.runs}", below, f"{mc_below} / {args.runs}",
-            f"{PAPER_ARRIVAL - hi * res:+.2f}"]
+    say(
+        f"  ftc {case}: MC {mc_at}/{args.runs} at {hi * res:.2f}, {mc_below}/{args.runs} "
+        f"at {lo * res:.2f}"
+    )
+    return [
+        case,
+        "ftc (exact test)",
+        f"{hi * res:.2f}",
+        f"{worst[0]:.4f} (exact chain {exact_radius:.4f})",
+        f"{mc_at} / {args.runs}",
+        below,
+        f"{mc_below} / {args.runs}",
+        f"{PAPER_ARRIVAL - hi * res:+.2f}",
+    ]
 
 
-def mc_case(schedule: Any, scenario: Scenario, case: str, controller: str,
-            args: argparse.Namespace, lo_index: int, say: Callable[[str], None]) -> list[str]:
+def mc_case(
+    schedule: Any,
+    scenario: Scenario,
+    case: str,
+    controller: str,
+    args: argparse.Namespace,
+    lo_index: int,
+    say: Callable[[str], None],
+) -> list[str]:
     """Threshold of ``controller`` on the Monte Carlo alone (no divergence in the runs)."""
     res = args.resolution
 
     def stable(i: int) -> bool:
         t0 = time.perf_counter()
-        n = _mc(schedule, with_arrival(scenario, case, i * res), controller,
-                args.bisect_runs, args)
-        say(f"  {controller} {case} arrival {i * res:.3f}: {n}/{args.bisect_runs} diverged "
-            f"({time.perf_counter() - t0:.0f} s)")
+        n = _mc(schedule, with_arrival(scenario, case, i * res), controller, args.bisect_runs, args)
+        say(
+            f"  {controller} {case} arrival {i * res:.3f}: {n}/{args.bisect_runs} diverged "
+            f"({time.perf_counter() - t0:.0f} s)"
+        )
         return n == 0
 
     top = round(1.0 / res)
@@ -237,20 +287,31 @@ def mc_case(schedule: Any, scenario: Scenario, case: str, controller: str,
     mc_at = _mc(schedule, with_arrival(scenario, case, hi * res), controller, args.runs, args)
     while mc_at > 0 and hi < top:
         lo, hi = hi, hi + 1
-        mc_at = _mc(schedule, with_arrival(scenario, case, hi * res), controller, args.runs,
-                    args)
-    mc_below = _mc(schedule, with_arrival(scenario, case, lo * res), controller, args.runs,
-                   args)
-    say(f"  {controller} {case}: MC {mc_at}/{args.runs} at {hi * res:.2f}, "
-        f"{mc_below}/{args.runs} at {lo * res:.2f}")
-    return [case, f"{controller} (Monte Carlo)", f"{hi * res:.2f}",
-            "no model" if controller == "conventional" else "-",
-            f"{mc_at} / {args.runs}", f"{lo * res:.2f}", f"{mc_below} / {args.runs}",
-            f"{PAPER_ARRIVAL - hi * res:+.2f}"]
+        mc_at = _mc(schedule, with_arrival(scenario, case, hi * res), controller, args.runs, args)
+    mc_below = _mc(schedule, with_arrival(scenario, case, lo * res), controller, args.runs, args)
+    say(
+        f"  {controller} {case}: MC {mc_at}/{args.runs} at {hi * res:.2f}, "
+        f"{mc_below}/{args.runs} at {lo * res:.2f}"
+    )
+    return [
+        case,
+        f"{controller} (Monte Carlo)",
+        f"{hi * res:.2f}",
+        "no model" if controller == "conventional" else "-",
+        f"{mc_at} / {args.runs}",
+        f"{lo * res:.2f}",
+        f"{mc_below} / {args.runs}",
+        f"{PAPER_ARRIVAL - hi * res:+.2f}",
+    ]
 
 
-def redesign_rows(scenario: Scenario, arrivals: list[float], exact: ExactTest,
-                  args: argparse.Namespace, say: Callable[[str], None]) -> list[list[str]]:
+def redesign_rows(
+    scenario: Scenario,
+    arrivals: list[float],
+    exact: ExactTest,
+    args: argparse.Namespace,
+    say: Callable[[str], None],
+) -> list[list[str]]:
     """Both links at each arrival, gains designed for it: does the design certify, and how
     do the exact test and the Monte Carlo look there."""
     from gcs.design.designer import design
@@ -269,11 +330,18 @@ def redesign_rows(scenario: Scenario, arrivals: list[float], exact: ExactTest,
         ex = ExactTest(sched, at, exact.warmup, exact.window, exact.workers)
         radius = ex.radius(at)[0]
         mc = _mc(sched, at, "ftc", args.runs, args)
-        say(f"  redesign at {a:.2f}: fault x{box.fault_scale:.3f} sectors "
-            f"x{box.sector_scale:.3f}, radius {radius:.4f}, MC {mc}/{args.runs}")
-        rows.append([f"{a:.2f}", f"fault box x{box.fault_scale:.3f}, sectors "
-                                 f"x{box.sector_scale:.3f} ({took:.0f} s)",
-                     f"{radius:.4f}", f"{mc} / {args.runs}"])
+        say(
+            f"  redesign at {a:.2f}: fault x{box.fault_scale:.3f} sectors "
+            f"x{box.sector_scale:.3f}, radius {radius:.4f}, MC {mc}/{args.runs}"
+        )
+        rows.append(
+            [
+                f"{a:.2f}",
+                f"fault box x{box.fault_scale:.3f}, sectors x{box.sector_scale:.3f} ({took:.0f} s)",
+                f"{radius:.4f}",
+                f"{mc} / {args.runs}",
+            ]
+        )
     return rows
 
 
@@ -282,26 +350,46 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default=str(SCENARIOS / "device.toml"))
     parser.add_argument("--gains", default=None, help="gain schedule (default: designed, cached)")
     parser.add_argument("--runs", type=int, default=200, help="Monte Carlo runs to confirm")
-    parser.add_argument("--bisect-runs", type=int, default=100,
-                        help="Monte Carlo runs per bisection step of the conventional loop")
+    parser.add_argument(
+        "--bisect-runs",
+        type=int,
+        default=100,
+        help="Monte Carlo runs per bisection step of the conventional loop",
+    )
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per run")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--resolution", type=float, default=0.01, help="arrival grid step")
-    parser.add_argument("--warmup", type=int, default=200,
-                        help="exact test: power iterations before the growth rate is averaged")
-    parser.add_argument("--window", type=int, default=600,
-                        help="exact test: power iterations averaged")
+    parser.add_argument(
+        "--warmup",
+        type=int,
+        default=200,
+        help="exact test: power iterations before the growth rate is averaged",
+    )
+    parser.add_argument(
+        "--window", type=int, default=600, help="exact test: power iterations averaged"
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--case", action="append", choices=CASES, default=None)
-    parser.add_argument("--controller", action="append",
-                        choices=("ftc", "ftc-mc", "conventional"), default=None,
-                        help="ftc: exact test (default), ftc-mc: ftc on the Monte Carlo "
-                             "alone, conventional: Monte Carlo (default); repeatable")
-    parser.add_argument("--redesign", type=float, nargs="*", default=[],
-                        help="also design the gains for both links at these arrivals")
-    parser.add_argument("--quick", action="store_true",
-                        help="S/C only (unless --case), resolution 0.25, 2 runs of 3 s, "
-                             "short power iterations")
+    parser.add_argument(
+        "--controller",
+        action="append",
+        choices=("ftc", "ftc-mc", "conventional"),
+        default=None,
+        help="ftc: exact test (default), ftc-mc: ftc on the Monte Carlo "
+        "alone, conventional: Monte Carlo (default); repeatable",
+    )
+    parser.add_argument(
+        "--redesign",
+        type=float,
+        nargs="*",
+        default=[],
+        help="also design the gains for both links at these arrivals",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="S/C only (unless --case), resolution 0.25, 2 runs of 3 s, short power iterations",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.resolution, args.runs, args.bisect_runs, args.duration = 0.25, 2, 2, 3.0
@@ -317,13 +405,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - started:6.0f} s] {line}", flush=True)
 
     limits = theoretical_limits(scenario)
-    print(f"loss tolerance: {scenario.name}, gains {where} (kept at every point; designed for "
-          f"arrival S/C {schedule.certified.sc_arrival}, C/A {schedule.certified.ca_arrival})")
+    print(
+        f"loss tolerance: {scenario.name}, gains {where} (kept at every point; designed for "
+        f"arrival S/C {schedule.certified.sc_arrival}, C/A {schedule.certified.ca_arrival})"
+    )
     print(f"machine: {machine()}")
-    print(f"plant at dt = {scenario.dt_s} s: rho = {limits['rho']:.5f}; any controller needs "
-          f"arrival > 1 - 1/rho^2 = {limits['arrival_min']:.4f} (drop < {limits['drop_max']:.4f});"
-          f" LTI controller, one erasure channel: arrival > 1 - 1/M^2 = "
-          f"{limits['arrival_min_lti']:.4f} (M = {limits['mahler']:.5f})")
+    print(
+        f"plant at dt = {scenario.dt_s} s: rho = {limits['rho']:.5f}; any controller needs "
+        f"arrival > 1 - 1/rho^2 = {limits['arrival_min']:.4f} (drop < {limits['drop_max']:.4f});"
+        f" LTI controller, one erasure channel: arrival > 1 - 1/M^2 = "
+        f"{limits['arrival_min_lti']:.4f} (M = {limits['mahler']:.5f})"
+    )
     # the grid index below which no controller can be stable
     lo_index = math.floor(limits["arrival_min"] / args.resolution)
     exact = ExactTest(schedule, scenario, args.warmup, args.window, args.workers)
@@ -333,18 +425,45 @@ def main(argv: list[str] | None = None) -> int:
             if controller == "ftc":
                 rows.append(ftc_case(schedule, scenario, case, exact, args, lo_index, say))
             else:
-                rows.append(mc_case(schedule, scenario, case, controller.removesuffix("-mc"),
-                                    args, lo_index, say))
+                rows.append(
+                    mc_case(
+                        schedule,
+                        scenario,
+                        case,
+                        controller.removesuffix("-mc"),
+                        args,
+                        lo_index,
+                        say,
+                    )
+                )
     print()
-    print(table(["link varied", "controller", "lowest stable arrival", "radius there",
-                 "MC diverged there", "one step below", "MC diverged below",
-                 f"margin to {PAPER_ARRIVAL}"], rows))
-    print(f"theoretical limit (any controller): arrival {limits['arrival_min']:.4f} per link; "
-          f"paper's operating point: {PAPER_ARRIVAL}")
+    print(
+        table(
+            [
+                "link varied",
+                "controller",
+                "lowest stable arrival",
+                "radius there",
+                "MC diverged there",
+                "one step below",
+                "MC diverged below",
+                f"margin to {PAPER_ARRIVAL}",
+            ],
+            rows,
+        )
+    )
+    print(
+        f"theoretical limit (any controller): arrival {limits['arrival_min']:.4f} per link; "
+        f"paper's operating point: {PAPER_ARRIVAL}"
+    )
     if args.redesign:
         print()
-        print(table(["arrival (both links)", "design certifies", "radius (lumped, box)",
-                     "MC diverged"], redesign_rows(scenario, args.redesign, exact, args, say)))
+        print(
+            table(
+                ["arrival (both links)", "design certifies", "radius (lumped, box)", "MC diverged"],
+                redesign_rows(scenario, args.redesign, exact, args, say),
+            )
+        )
     say("done")
     return 0
 

@@ -32,8 +32,9 @@ from gcs.log.mcaplog import McapLog, read_log
 from gcs.model.scenario import load_scenario
 
 
-def record_mix(scenario_path: str, gains: str, seconds: float, pin: bool, tmp: str
-               ) -> tuple[list[tuple[str, dict[str, Any], int]], float]:
+def record_mix(
+    scenario_path: str, gains: str, seconds: float, pin: bool, tmp: str
+) -> tuple[list[tuple[str, dict[str, Any], int]], float]:
     """The records of a real one-vehicle run: (topic, data, JSON bytes), and the seconds
     they span."""
     result = run_capacity(scenario_path, gains, 1, seconds, True, pin, tmp, keep_log=True)
@@ -46,8 +47,9 @@ def record_mix(scenario_path: str, gains: str, seconds: float, pin: bool, tmp: s
     return mix, span
 
 
-def replay(mix: list[tuple[str, dict[str, Any], int]], n_records: int, tmp: str
-           ) -> dict[str, float]:
+def replay(
+    mix: list[tuple[str, dict[str, Any], int]], n_records: int, tmp: str
+) -> dict[str, float]:
     """Write ``n_records`` of the mix (cycled) into a new log; time the writer."""
     path = os.path.join(tmp, "replay.mcap")
     log = McapLog(path, queue_size=n_records + 16)
@@ -65,9 +67,16 @@ def replay(mix: list[tuple[str, dict[str, Any], int]], n_records: int, tmp: str
     total = time.perf_counter() - t0
     size = os.path.getsize(path)
     os.remove(path)
-    return {"records": float(log.written), "dropped": float(log.dropped), "seconds": total,
-            "queued_s": queued, "payload_mb": payload / 1e6, "file_mb": size / 1e6,
-            "write_median_us": median(calls), "write_p99_us": percentile(calls, 0.99)}
+    return {
+        "records": float(log.written),
+        "dropped": float(log.dropped),
+        "seconds": total,
+        "queued_s": queued,
+        "payload_mb": payload / 1e6,
+        "file_mb": size / 1e6,
+        "write_median_us": median(calls),
+        "write_p99_us": percentile(calls, 0.99),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,12 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gains", default=None, help="gain schedule (default: designed, cached)")
     parser.add_argument("--record", type=float, default=8.0, help="seconds of the real run")
     parser.add_argument("--records", type=int, default=200_000, help="records replayed")
-    parser.add_argument("--compare", type=int, nargs="*", default=[1, 10],
-                        help="vehicles for the with/without log comparison")
+    parser.add_argument(
+        "--compare",
+        type=int,
+        nargs="*",
+        default=[1, 10],
+        help="vehicles for the with/without log comparison",
+    )
     parser.add_argument("--duration", type=float, default=12.0, help="seconds per comparison")
     parser.add_argument("--no-pin", action="store_true")
-    parser.add_argument("--quick", action="store_true", help="5 s record, 20000 records, "
-                                                             "no comparison")
+    parser.add_argument(
+        "--quick", action="store_true", help="5 s record, 20000 records, no comparison"
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.record, args.records, args.compare = 5.0, 20_000, []
@@ -105,45 +120,94 @@ def main(argv: list[str] | None = None) -> int:
         for t, _, n in mix:
             sizes.setdefault(t.split("/", 2)[-1] if t.startswith("/v") else t, []).append(n)
         total_bytes = sum(n for _, _, n in mix)
-        print(f"record mix of one vehicle: {len(mix)} records over {span:.1f} s = "
-              f"{len(mix) / span:.0f} records/s, {total_bytes / span / 1e3:.0f} kB/s of JSON")
-        print(table(["topic (per vehicle)", "share", "mean JSON bytes"],
-                    [[k, f"{100 * v / len(mix):.1f} %", f"{sum(sizes[k]) / len(sizes[k]):.0f}"]
-                     for k, v in by_topic.most_common()]))
+        print(
+            f"record mix of one vehicle: {len(mix)} records over {span:.1f} s = "
+            f"{len(mix) / span:.0f} records/s, {total_bytes / span / 1e3:.0f} kB/s of JSON"
+        )
+        print(
+            table(
+                ["topic (per vehicle)", "share", "mean JSON bytes"],
+                [
+                    [k, f"{100 * v / len(mix):.1f} %", f"{sum(sizes[k]) / len(sizes[k]):.0f}"]
+                    for k, v in by_topic.most_common()
+                ],
+            )
+        )
         print()
         r = replay(mix, args.records, tmp)
         rate = r["records"] / r["seconds"]
-        print(table(["records", "dropped", "writer s", "messages/s", "JSON MB/s", "file MB/s",
-                     "file MB", "write() median µs", "write() p99 µs",
-                     "vehicles the writer sustains"],
-                    [[f"{int(r['records'])}", f"{int(r['dropped'])}", f"{r['seconds']:.2f}",
-                      f"{rate:.0f}", f"{r['payload_mb'] / r['seconds']:.2f}",
-                      f"{r['file_mb'] / r['seconds']:.2f}", f"{r['file_mb']:.1f}",
-                      f"{r['write_median_us']:.1f}", f"{r['write_p99_us']:.1f}",
-                      f"{rate / (len(mix) / span):.0f}"]]))
-        print("(writer s: from the first write() until close() returned; the calling thread "
-              f"queued everything in {r['queued_s']:.2f} s)")
+        print(
+            table(
+                [
+                    "records",
+                    "dropped",
+                    "writer s",
+                    "messages/s",
+                    "JSON MB/s",
+                    "file MB/s",
+                    "file MB",
+                    "write() median µs",
+                    "write() p99 µs",
+                    "vehicles the writer sustains",
+                ],
+                [
+                    [
+                        f"{int(r['records'])}",
+                        f"{int(r['dropped'])}",
+                        f"{r['seconds']:.2f}",
+                        f"{rate:.0f}",
+                        f"{r['payload_mb'] / r['seconds']:.2f}",
+                        f"{r['file_mb'] / r['seconds']:.2f}",
+                        f"{r['file_mb']:.1f}",
+                        f"{r['write_median_us']:.1f}",
+                        f"{r['write_p99_us']:.1f}",
+                        f"{rate / (len(mix) / span):.0f}",
+                    ]
+                ],
+            )
+        )
+        print(
+            "(writer s: from the first write() until close() returned; the calling thread "
+            f"queued everything in {r['queued_s']:.2f} s)"
+        )
         if args.compare:
             print()
             rows = []
             for n in args.compare:
                 for log in (True, False):
                     res = run_capacity(args.scenario, gains, n, args.duration, log, pin, tmp)
-                    med = [v["proc_median"] for v in res.per_vehicle
-                           if v["proc_median"] is not None]
+                    med = [
+                        v["proc_median"] for v in res.per_vehicle if v["proc_median"] is not None
+                    ]
                     p99 = [v["proc_p99"] for v in res.per_vehicle if v["proc_p99"] is not None]
                     ticks = sum(v["ticks"] for v in res.per_vehicle)
                     skipped = sum(v["skipped"] for v in res.per_vehicle)
-                    rows.append([str(n), "on" if log else "off",
-                                 f"{median(med):.3f}" if med else "-",
-                                 f"{median(p99):.3f}" if p99 else "-",
-                                 f"{max(p99):.3f}" if p99 else "-",
-                                 f"{skipped} / {ticks + skipped}",
-                                 str(res.log_dropped) if log else "-"])
+                    rows.append(
+                        [
+                            str(n),
+                            "on" if log else "off",
+                            f"{median(med):.3f}" if med else "-",
+                            f"{median(p99):.3f}" if p99 else "-",
+                            f"{max(p99):.3f}" if p99 else "-",
+                            f"{skipped} / {ticks + skipped}",
+                            str(res.log_dropped) if log else "-",
+                        ]
+                    )
                     print(f"  {n} vehicles, log {'on' if log else 'off'}: done", flush=True)
-            print(table(["vehicles", "MCAP log", "processing median ms", "processing p99 ms "
-                         "(median of vehicles)", "p99 ms (worst vehicle)", "skipped ticks",
-                         "log dropped"], rows))
+            print(
+                table(
+                    [
+                        "vehicles",
+                        "MCAP log",
+                        "processing median ms",
+                        "processing p99 ms (median of vehicles)",
+                        "p99 ms (worst vehicle)",
+                        "skipped ticks",
+                        "log dropped",
+                    ],
+                    rows,
+                )
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

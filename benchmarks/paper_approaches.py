@@ -31,8 +31,9 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=10)
     args = parser.parse_args()
     s = load_scenario(ROOT / "scenarios" / "paper.toml")
-    chain = build_age_chain(s.ca.settings.delay_modes.uniform_completion(),
-                            s.ca.settings.arrival, 4)
+    chain = build_age_chain(
+        s.ca.settings.delay_modes.uniform_completion(), s.ca.settings.arrival, 4
+    )
     healthy = nominal_schedule(s)
     faults = s.faults.at(0.0)
     g_hi = s.faults.actuator_nonlinearity.sector(0.0)[1]
@@ -43,24 +44,39 @@ def main() -> None:
     print("| model | plant net gains (inputs; sensor) | loop radius |")
     print("|---|---|---|")
     for name, sched, act, sen in (
-            ("healthy", healthy, (1.0, 1.0), 1.0),
-            ("healthy", healthy, (0.95, 0.95), 1.0),
-            ("healthy", healthy, (1.0, 1.0), 0.95),
-            ("healthy", healthy, effective, sensor),
-            ("known faults", known, effective, sensor)):
-        r = loop_radius(closed_loop_at(sched, s, act, sen), chain, s.sc.settings.arrival,
-                        aggregated=True, warmup=200, window=600)
+        ("healthy", healthy, (1.0, 1.0), 1.0),
+        ("healthy", healthy, (0.95, 0.95), 1.0),
+        ("healthy", healthy, (1.0, 1.0), 0.95),
+        ("healthy", healthy, effective, sensor),
+        ("known faults", known, effective, sensor),
+    ):
+        r = loop_radius(
+            closed_loop_at(sched, s, act, sen),
+            chain,
+            s.sc.settings.arrival,
+            aggregated=True,
+            warmup=200,
+            window=600,
+        )
         print(f"| {name} | {', '.join(f'{a:.2f}' for a in act)}; {sen:.2f} | {r:.4f} |")
     print()
     print(f"| model | reference scale | diverged of {args.runs} | rms (rad) |")
     print("|---|---|---|---|")
     timeout = round(s.vehicle.command_timeout_s / s.dt_s)
     for scale in (1.0, 0.1, 0.02):
-        setup = LoopSetup(s.plant, s.faults, s.sc, s.ca,
-                          lambda t, k=scale: k * s.reference.at(t),
-                          np.array(s.vehicle.input_full_scale), 4, timeout)
-        results = [run_loop(setup, RemoteController(known), 20.0, seed)
-                   for seed in range(args.runs)]
+        setup = LoopSetup(
+            s.plant,
+            s.faults,
+            s.sc,
+            s.ca,
+            lambda t, k=scale: k * s.reference.at(t),
+            np.array(s.vehicle.input_full_scale),
+            4,
+            timeout,
+        )
+        results = [
+            run_loop(setup, RemoteController(known), 20.0, seed) for seed in range(args.runs)
+        ]
         ok = [r.rms_error_rad for r in results if not r.diverged and r.rms_error_rad]
         rms = f"{np.sqrt(np.mean(np.square(ok))):.4f}" if ok else "-"
         print(f"| known faults | {scale} | {sum(r.diverged for r in results)} | {rms} |")

@@ -116,11 +116,12 @@ def codec_costs(scenario: Any, rounds: int) -> list[list[str]]:
     y = np.array([0.01, -0.2, 0.05, 0.3])
     messages = {
         "SET_ACTUATOR_CONTROL_TARGET (command)": protocol.build_command(
-            1234, np.full((4, 2), 0.1), full_scale, dt),
-        "GIMBAL_DEVICE_ATTITUDE_STATUS (sensor)": protocol.build_status(
-            1234, dt, y, "full", 0),
+            1234, np.full((4, 2), 0.1), full_scale, dt
+        ),
+        "GIMBAL_DEVICE_ATTITUDE_STATUS (sensor)": protocol.build_status(1234, dt, y, "full", 0),
         "ACTUATOR_CONTROL_TARGET (echo)": protocol.build_echo(
-            1234, 1, "fresh", np.array([0.1, -0.1]), full_scale, dt, (0, 1, 2, 1)),
+            1234, 1, "fresh", np.array([0.1, -0.1]), full_scale, dt, (0, 1, 2, 1)
+        ),
         "TIMESYNC": protocol.build_timesync_request(123456789),
     }
     rows = []
@@ -135,16 +136,18 @@ def codec_costs(scenario: Any, rounds: int) -> list[list[str]]:
         dec = _per_call_us(partial(receiver.decode, frame), rounds)
         pack = _per_call_us(partial(msg.pack, mav), rounds)
         parse = _per_call_us(partial(raw_rx.parse_buffer, frame), rounds)
-        rows.append([name, str(len(frame)), f"{enc:.1f}", f"{dec:.1f}", f"{pack:.1f}",
-                     f"{parse:.1f}"])
+        rows.append(
+            [name, str(len(frame)), f"{enc:.1f}", f"{dec:.1f}", f"{pack:.1f}", f"{parse:.1f}"]
+        )
     return rows
 
 
 # --------------------------------------------------------------------------- vehicles host
 
 
-async def _vehicles(scenario_path: str, targets: list[str], duration_s: float,
-                    stagger: bool) -> str:
+async def _vehicles(
+    scenario_path: str, targets: list[str], duration_s: float, stagger: bool
+) -> str:
     from gcs.shell.udp import parse_connection
     from sim_vehicle.vehicle_shell import run_vehicle
 
@@ -157,17 +160,25 @@ async def _vehicles(scenario_path: str, targets: list[str], duration_s: float,
     async def one(i: int, target: str) -> Any:
         if stagger:  # spread the vehicles' sample instants over one sample period
             await asyncio.sleep(i * scenario.dt_s / len(targets))
-        return await run_vehicle(scenario, parse_connection(f"udpout:{target}", "--target"),
-                                 seed=i, duration_s=duration_s, announce=lambda _line: None,
-                                 stop=stop, handle_signals=False)
+        return await run_vehicle(
+            scenario,
+            parse_connection(f"udpout:{target}", "--target"),
+            seed=i,
+            duration_s=duration_s,
+            announce=lambda _line: None,
+            stop=stop,
+            handle_signals=False,
+        )
 
     runs = await asyncio.gather(*(one(i, t) for i, t in enumerate(targets)))
     late = sorted(v for r in runs for v in getattr(r, "late_s", []))
     if not late:
         return "vehicles: no samples"
-    return (f"vehicles: n={len(runs)} samples={len(late)} late_ms median="
-            f"{1e3 * median(late):.3f} p99={1e3 * percentile(late, 0.99):.3f} "
-            f"max={1e3 * late[-1]:.3f}")
+    return (
+        f"vehicles: n={len(runs)} samples={len(late)} late_ms median="
+        f"{1e3 * median(late):.3f} p99={1e3 * percentile(late, 0.99):.3f} "
+        f"max={1e3 * late[-1]:.3f}"
+    )
 
 
 def vehicles_main(argv: Sequence[str]) -> int:
@@ -179,8 +190,9 @@ def vehicles_main(argv: Sequence[str]) -> int:
     args = parser.parse_args(argv)
     from sim_vehicle.cli import run_precise
 
-    print(run_precise(_vehicles(args.scenario, args.target, args.duration, args.stagger)),
-          flush=True)
+    print(
+        run_precise(_vehicles(args.scenario, args.target, args.duration, args.stagger)), flush=True
+    )
     return 0
 
 
@@ -255,33 +267,62 @@ def _stop(proc: subprocess.Popen[str], timeout_s: float) -> str:
     return out or ""
 
 
-_SUMMARY = re.compile(r"(v\d+): state=(\S+) ticks=(\d+) skipped=(\d+) .*?"
-                      r"proc_ms_median=(\S+) proc_ms_p99=(\S+);")
+_SUMMARY = re.compile(
+    r"(v\d+): state=(\S+) ticks=(\d+) skipped=(\d+) .*?"
+    r"proc_ms_median=(\S+) proc_ms_p99=(\S+);"
+)
 
 
-def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log: bool,
-                 pin: bool, tmp: str, keep_log: bool = False, profile: str | None = None,
-                 stagger: bool = False, switch_interval_s: float | None = None
-                 ) -> RunResult:
+def run_capacity(
+    scenario_path: str,
+    gains: str,
+    n: int,
+    duration_s: float,
+    log: bool,
+    pin: bool,
+    tmp: str,
+    keep_log: bool = False,
+    profile: str | None = None,
+    stagger: bool = False,
+    switch_interval_s: float | None = None,
+) -> RunResult:
     """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
     is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
     from gcs.log.mcaplog import read_log
 
     log_path = os.path.join(tmp, f"run-{n}-{int(log)}.mcap")
-    cmd = [sys.executable, "-m", "gcs.cli.main", "run", "--scenario", scenario_path, "--gains",
-           gains, "--headless", "--duration", f"{duration_s:g}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs.cli.main",
+        "run",
+        "--scenario",
+        scenario_path,
+        "--gains",
+        gains,
+        "--headless",
+        "--duration",
+        f"{duration_s:g}",
+    ]
     cmd += [a for _ in range(n) for a in ("--master", "udpin:127.0.0.1:0")]
     if log:
         cmd += ["--log", log_path]
     result = RunResult(n, log)
     t0 = time.monotonic()
     if switch_interval_s is not None:  # the interpreter's GIL switch interval, for a trial
-        cmd[1:3] = ["-c", f"import sys; sys.setswitchinterval({switch_interval_s!r}); "
-                          "sys.argv[0] = 'gcs'; from gcs.cli.main import main; sys.exit(main())"]
+        cmd[1:3] = [
+            "-c",
+            f"import sys; sys.setswitchinterval({switch_interval_s!r}); "
+            "sys.argv[0] = 'gcs'; from gcs.cli.main import main; sys.exit(main())",
+        ]
     if profile is not None:
         cmd[1:3] = ["-m", "cProfile", "-o", profile, "-m", "gcs.cli.main"]
-    gcs = subprocess.Popen(_pinned(cmd, 0, pin), stdout=subprocess.PIPE, text=True,
-                           env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    gcs = subprocess.Popen(
+        _pinned(cmd, 0, pin),
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     started = time.monotonic()
     watch = CpuWatch(gcs.pid)
     helper: subprocess.Popen[str] | None = None
@@ -295,17 +336,24 @@ def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log:
             m = re.search(r"master=udpin:[\d.]+:(\d+)", line)
             if m:
                 ports.append(int(m.group(1)))
-        helper_cmd = [sys.executable, str(Path(__file__).resolve()), "_vehicles",
-                      "--scenario", scenario_path, "--duration", f"{duration_s:g}"]
+        helper_cmd = [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "_vehicles",
+            "--scenario",
+            scenario_path,
+            "--duration",
+            f"{duration_s:g}",
+        ]
         helper_cmd += [a for p in ports for a in ("--target", f"127.0.0.1:{p}")]
         helper_cmd += ["--stagger"] if stagger else []
-        helper = subprocess.Popen(_pinned(helper_cmd, 1, pin), stdout=subprocess.PIPE,
-                                  text=True)
+        helper = subprocess.Popen(_pinned(helper_cmd, 1, pin), stdout=subprocess.PIPE, text=True)
         rest = _stop(gcs, duration_s + 30)
         watch.stop()
         result.gcs_cpu_s, result.gcs_wall_s = watch.seconds, time.monotonic() - started
-        result.summary = next((ln for ln in rest.splitlines() if ln.startswith("gcs run:")
-                               and "ticks=" in ln), "")
+        result.summary = next(
+            (ln for ln in rest.splitlines() if ln.startswith("gcs run:") and "ticks=" in ln), ""
+        )
     finally:
         if gcs.poll() is None:
             gcs.kill()
@@ -316,12 +364,16 @@ def run_capacity(scenario_path: str, gains: str, n: int, duration_s: float, log:
             result.vehicles_line = _stop(helper, 15).strip()
     result.wall_s = time.monotonic() - t0
     for m in _SUMMARY.finditer(result.summary):
-        result.per_vehicle.append({"name": m.group(1), "state": m.group(2),
-                                   "ticks": int(m.group(3)), "skipped": int(m.group(4)),
-                                   "proc_median": float(m.group(5)) if m.group(5) != "-"
-                                   else None,
-                                   "proc_p99": float(m.group(6)) if m.group(6) != "-"
-                                   else None})
+        result.per_vehicle.append(
+            {
+                "name": m.group(1),
+                "state": m.group(2),
+                "ticks": int(m.group(3)),
+                "skipped": int(m.group(4)),
+                "proc_median": float(m.group(5)) if m.group(5) != "-" else None,
+                "proc_p99": float(m.group(6)) if m.group(6) != "-" else None,
+            }
+        )
     wm = re.search(r"written=(\d+) dropped=(\d+)", result.summary)
     if wm:
         result.log_written, result.log_dropped = int(wm.group(1)), int(wm.group(2))
@@ -350,8 +402,7 @@ def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
         kept += [x for x in recs if x["due_s"] >= start]
     budget = dt_ms - TICK_GUARD_MS
     skipped = sum(int(x["skipped"]) for x in kept)
-    late = sum(1 for x in kept if x["lateness_ms"] + x.get("tick_ms", x["processing_ms"])
-               > budget)
+    late = sum(1 for x in kept if x["lateness_ms"] + x.get("tick_ms", x["processing_ms"]) > budget)
     samples = len(kept) + skipped
     proc = [x["processing_ms"] for x in kept]
     lateness = [x["lateness_ms"] for x in kept]
@@ -359,13 +410,21 @@ def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
     synced = sum(1 for v in r.per_vehicle if v["ticks"] > 0)
     veh = re.search(r"p99=([\d.]+)", r.vehicles_line)
     cpu = 100 * r.gcs_cpu_s / r.gcs_wall_s if r.gcs_wall_s > 0 else math.nan
-    return [str(r.vehicles), f"{synced}/{r.vehicles}", str(samples), f"{cpu:.0f} %",
-            f"{median(proc):.2f}" if proc else "-",
-            f"{percentile(proc, 0.99):.2f}" if proc else "-",
-            f"{median(lateness):.2f}" if lateness else "-",
-            f"{percentile(lateness, 0.99):.2f}" if lateness else "-",
-            str(skipped), str(late), f"{100 * missed:.2f} %",
-            str(r.log_dropped), veh.group(1) if veh else "-"]
+    return [
+        str(r.vehicles),
+        f"{synced}/{r.vehicles}",
+        str(samples),
+        f"{cpu:.0f} %",
+        f"{median(proc):.2f}" if proc else "-",
+        f"{percentile(proc, 0.99):.2f}" if proc else "-",
+        f"{median(lateness):.2f}" if lateness else "-",
+        f"{percentile(lateness, 0.99):.2f}" if lateness else "-",
+        str(skipped),
+        str(late),
+        f"{100 * missed:.2f} %",
+        str(r.log_dropped),
+        veh.group(1) if veh else "-",
+    ]
 
 
 def _module(filename: str) -> str:
@@ -373,16 +432,18 @@ def _module(filename: str) -> str:
     for pkg in ("gcs", "sim_vehicle"):
         if path.parent.name == pkg:
             return f"{pkg}/{path.name}"
-    for lib in ("pymavlink", "numpy", "asyncio", "json", "mcap", "selectors", "threading",
-                "queue"):
+    for lib in ("pymavlink", "numpy", "asyncio", "json", "mcap", "selectors", "threading", "queue"):
         if f"/{lib}/" in filename or path.stem == lib:
             return lib
     return "builtins / C calls" if filename.startswith("~") else "other"
 
 
 #: Where the event loop waits for the next datagram or timer: asleep, not working.
-IDLE_CALLS = ("<method 'poll' of 'select.epoll' objects>", "<built-in method select.select>",
-              "<method 'select' of 'select.epoll' objects>")
+IDLE_CALLS = (
+    "<method 'poll' of 'select.epoll' objects>",
+    "<built-in method select.select>",
+    "<method 'select' of 'select.epoll' objects>",
+)
 
 
 def profile_table(path: str, top: int = 12) -> tuple[str, str]:
@@ -390,21 +451,34 @@ def profile_table(path: str, top: int = 12) -> tuple[str, str]:
     loop's waits left out)."""
     import pstats
 
-    rows = {k: v for k, v in pstats.Stats(path).stats.items()  # type: ignore[attr-defined]
-            if k[2] not in IDLE_CALLS}
+    rows = {
+        k: v
+        for k, v in pstats.Stats(path).stats.items()  # type: ignore[attr-defined]
+        if k[2] not in IDLE_CALLS
+    }
     by_module: dict[str, float] = {}
     for (filename, _line, _name), row in rows.items():
         by_module[_module(filename)] = by_module.get(_module(filename), 0.0) + row[2]
     total = sum(by_module.values())
     modules = sorted(by_module.items(), key=lambda kv: -kv[1])
-    mod_rows = [[m, f"{t:.2f}", f"{100 * t / total:.0f} %"] for m, t in modules
-                if t / total >= 0.01]
+    mod_rows = [
+        [m, f"{t:.2f}", f"{100 * t / total:.0f} %"] for m, t in modules if t / total >= 0.01
+    ]
     funcs = sorted(rows.items(), key=lambda kv: -kv[1][2])[:top]
-    fn_rows = [[f"{_module(f)}:{line} {name}", str(row[1]), f"{row[2]:.2f}",
-                f"{100 * row[2] / total:.1f} %", f"{row[3]:.2f}"]
-               for (f, line, name), row in funcs]
-    return (table(["module", "own s", "share of busy time"], mod_rows),
-            table(["function", "calls", "own s", "share", "cumulative s"], fn_rows))
+    fn_rows = [
+        [
+            f"{_module(f)}:{line} {name}",
+            str(row[1]),
+            f"{row[2]:.2f}",
+            f"{100 * row[2] / total:.1f} %",
+            f"{row[3]:.2f}",
+        ]
+        for (f, line, name), row in funcs
+    ]
+    return (
+        table(["module", "own s", "share of busy time"], mod_rows),
+        table(["function", "calls", "own s", "share", "cumulative s"], fn_rows),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -416,21 +490,40 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gains", default=None, help="gain schedule (default: designed, cached)")
     parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 5, 10, 20, 30, 40])
     parser.add_argument("--duration", type=float, default=12.0, help="seconds per run")
-    parser.add_argument("--warmup", type=float, default=2.0,
-                        help="seconds after each vehicle's first tick left out")
-    parser.add_argument("--compare-log", type=int, default=None, metavar="N",
-                        help="also N vehicles with and without the MCAP log")
-    parser.add_argument("--profile", type=int, default=None, metavar="N",
-                        help="also run N vehicles with the station under cProfile (its main "
-                             "thread: the event loop; the log writer thread is not profiled)")
+    parser.add_argument(
+        "--warmup", type=float, default=2.0, help="seconds after each vehicle's first tick left out"
+    )
+    parser.add_argument(
+        "--compare-log",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also N vehicles with and without the MCAP log",
+    )
+    parser.add_argument(
+        "--profile",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also run N vehicles with the station under cProfile (its main "
+        "thread: the event loop; the log writer thread is not profiled)",
+    )
     parser.add_argument("--no-floor", action="store_true", help="skip the UDP and codec floor")
     parser.add_argument("--udp-rounds", type=int, default=5000)
     parser.add_argument("--codec-rounds", type=int, default=2000)
-    parser.add_argument("--stagger", action="store_true",
-                        help="spread the vehicles' sample instants over a sample period "
-                             "(default: all in phase, the worst case)")
-    parser.add_argument("--switch-interval", type=float, default=None, metavar="S",
-                        help="run the station with this GIL switch interval (trial)")
+    parser.add_argument(
+        "--stagger",
+        action="store_true",
+        help="spread the vehicles' sample instants over a sample period "
+        "(default: all in phase, the worst case)",
+    )
+    parser.add_argument(
+        "--switch-interval",
+        type=float,
+        default=None,
+        metavar="S",
+        help="run the station with this GIL switch interval (trial)",
+    )
     parser.add_argument("--no-pin", action="store_true", help="do not pin with taskset")
     parser.add_argument("--quick", action="store_true", help="1 and 2 vehicles, 4 s, short floor")
     args = parser.parse_args(argv)
@@ -448,69 +541,149 @@ def main(argv: list[str] | None = None) -> int:
         if gains_path is None:
             gains_path = os.path.join(tmp, "gains.json")
             schedule.save(gains_path)
-        print(f"runtime capacity: {scenario.name} at {scenario.rate_hz:g} Hz, gains {where}, "
-              f"{'gcs on core 0, vehicles on core 1' if pin else 'not pinned'}, vehicles "
-              f"{'staggered over a sample' if args.stagger else 'in phase'}"
-              + ("" if args.switch_interval is None
-                 else f", GIL switch interval {args.switch_interval * 1e3:g} ms"))
+        print(
+            f"runtime capacity: {scenario.name} at {scenario.rate_hz:g} Hz, gains {where}, "
+            f"{'gcs on core 0, vehicles on core 1' if pin else 'not pinned'}, vehicles "
+            f"{'staggered over a sample' if args.stagger else 'in phase'}"
+            + (
+                ""
+                if args.switch_interval is None
+                else f", GIL switch interval {args.switch_interval * 1e3:g} ms"
+            )
+        )
         print(f"machine: {machine()}")
         print()
         if not args.no_floor:
             if pin:
                 os.sched_setaffinity(0, {0})
             rtt = udp_round_trip(args.udp_rounds, 64, pin)
-            print(f"loopback UDP round trip, 64-byte datagrams, {len(rtt)} rounds: median "
-                  f"{median(rtt):.1f} µs, p99 {percentile(rtt, 0.99):.1f} µs, "
-                  f"max {max(rtt):.0f} µs")
-            print(table(["message", "bytes", "codec encode µs", "codec decode µs",
-                         "pymavlink pack µs", "pymavlink parse_buffer µs"],
-                        codec_costs(scenario, args.codec_rounds)))
+            print(
+                f"loopback UDP round trip, 64-byte datagrams, {len(rtt)} rounds: median "
+                f"{median(rtt):.1f} µs, p99 {percentile(rtt, 0.99):.1f} µs, "
+                f"max {max(rtt):.0f} µs"
+            )
+            print(
+                table(
+                    [
+                        "message",
+                        "bytes",
+                        "codec encode µs",
+                        "codec decode µs",
+                        "pymavlink pack µs",
+                        "pymavlink parse_buffer µs",
+                    ],
+                    codec_costs(scenario, args.codec_rounds),
+                )
+            )
             if pin:
                 os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
             print()
         rows = []
         for n in args.vehicles:
-            r = run_capacity(args.scenario, gains_path, n, args.duration, True, pin, tmp,
-                             stagger=args.stagger, switch_interval_s=args.switch_interval)
+            r = run_capacity(
+                args.scenario,
+                gains_path,
+                n,
+                args.duration,
+                True,
+                pin,
+                tmp,
+                stagger=args.stagger,
+                switch_interval_s=args.switch_interval,
+            )
             row = capacity_row(r, scenario.dt_s * 1e3, args.warmup)
             rows.append(row)
-            print(f"  {n} vehicles: missed {row[10]}, processing p99 {row[5]} ms "
-                  f"({r.wall_s:.0f} s)", flush=True)
-        print(table(["vehicles", "synced", "samples", "gcs CPU (one core)",
-                     "processing median ms",
-                     "processing p99 ms", "lateness median ms", "lateness p99 ms",
-                     "skipped ticks", "late commands", "missed deadline", "log dropped",
-                     "vehicle host lateness p99 ms"], rows))
-        print(f"deadline: command out within dt - tick guard = "
-              f"{scenario.dt_s * 1e3 - TICK_GUARD_MS:g} ms of the tick's due time, no skipped "
-              f"tick; first {args.warmup:g} s of each vehicle left out")
+            print(
+                f"  {n} vehicles: missed {row[10]}, processing p99 {row[5]} ms ({r.wall_s:.0f} s)",
+                flush=True,
+            )
+        print(
+            table(
+                [
+                    "vehicles",
+                    "synced",
+                    "samples",
+                    "gcs CPU (one core)",
+                    "processing median ms",
+                    "processing p99 ms",
+                    "lateness median ms",
+                    "lateness p99 ms",
+                    "skipped ticks",
+                    "late commands",
+                    "missed deadline",
+                    "log dropped",
+                    "vehicle host lateness p99 ms",
+                ],
+                rows,
+            )
+        )
+        print(
+            f"deadline: command out within dt - tick guard = "
+            f"{scenario.dt_s * 1e3 - TICK_GUARD_MS:g} ms of the tick's due time, no skipped "
+            f"tick; first {args.warmup:g} s of each vehicle left out"
+        )
         if args.compare_log:
             print()
             rows = []
             for log in (True, False):
-                r = run_capacity(args.scenario, gains_path, args.compare_log, args.duration, log,
-                                 pin, tmp, stagger=args.stagger,
-                                 switch_interval_s=args.switch_interval)
+                r = run_capacity(
+                    args.scenario,
+                    gains_path,
+                    args.compare_log,
+                    args.duration,
+                    log,
+                    pin,
+                    tmp,
+                    stagger=args.stagger,
+                    switch_interval_s=args.switch_interval,
+                )
                 med = [v["proc_median"] for v in r.per_vehicle if v["proc_median"] is not None]
                 p99 = [v["proc_p99"] for v in r.per_vehicle if v["proc_p99"] is not None]
                 ticks = sum(v["ticks"] for v in r.per_vehicle)
                 skipped = sum(v["skipped"] for v in r.per_vehicle)
-                rows.append([str(args.compare_log), "on" if log else "off",
-                             f"{median(med):.3f}" if med else "-",
-                             f"{max(p99):.3f}" if p99 else "-", f"{skipped} / {ticks + skipped}",
-                             str(r.log_written) if log else "-"])
-            print(table(["vehicles", "MCAP log", "processing median ms (median of vehicles)",
-                         "processing p99 ms (worst vehicle)", "skipped ticks",
-                         "records written"], rows))
+                rows.append(
+                    [
+                        str(args.compare_log),
+                        "on" if log else "off",
+                        f"{median(med):.3f}" if med else "-",
+                        f"{max(p99):.3f}" if p99 else "-",
+                        f"{skipped} / {ticks + skipped}",
+                        str(r.log_written) if log else "-",
+                    ]
+                )
+            print(
+                table(
+                    [
+                        "vehicles",
+                        "MCAP log",
+                        "processing median ms (median of vehicles)",
+                        "processing p99 ms (worst vehicle)",
+                        "skipped ticks",
+                        "records written",
+                    ],
+                    rows,
+                )
+            )
         if args.profile:
             print()
             prof = os.path.join(tmp, "gcs.prof")
-            r = run_capacity(args.scenario, gains_path, args.profile, args.duration, True, pin,
-                             tmp, profile=prof, stagger=args.stagger)
+            r = run_capacity(
+                args.scenario,
+                gains_path,
+                args.profile,
+                args.duration,
+                True,
+                pin,
+                tmp,
+                profile=prof,
+                stagger=args.stagger,
+            )
             if os.path.exists(prof):
                 modules, functions = profile_table(prof)
-                print(f"gcs run with {args.profile} vehicles under cProfile (main thread, "
-                      f"{r.gcs_wall_s:.0f} s):")
+                print(
+                    f"gcs run with {args.profile} vehicles under cProfile (main thread, "
+                    f"{r.gcs_wall_s:.0f} s):"
+                )
                 print(modules)
                 print()
                 print(functions)

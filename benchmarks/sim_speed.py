@@ -65,8 +65,9 @@ def _group(filename: str) -> str:
 CONTROLLER_CALLS = ("step", "on_echo", "on_measurement")
 
 
-def profile_shares(schedule: Any, scenario: Any, duration_s: float, seed: int,
-                   controller: str) -> tuple[list[tuple[str, float, float]], float]:
+def profile_shares(
+    schedule: Any, scenario: Any, duration_s: float, seed: int, controller: str
+) -> tuple[list[tuple[str, float, float]], float]:
     """One run of ``controller`` under cProfile: (module, own seconds, share) sorted, and the
     share of the run inside the controller's methods (cumulative, numpy included)."""
     prof = cProfile.Profile()
@@ -78,8 +79,7 @@ def profile_shares(schedule: Any, scenario: Any, duration_s: float, seed: int,
     inside = 0.0
     for (filename, _line, name), row in stats.stats.items():  # type: ignore[attr-defined]
         by_group[_group(filename)] += row[2]  # tottime
-        if Path(filename).name in ("controller.py", "conventional.py") \
-                and name in CONTROLLER_CALLS:
+        if Path(filename).name in ("controller.py", "conventional.py") and name in CONTROLLER_CALLS:
             inside += row[3]  # cumtime
     total = sum(by_group.values())
     shares = sorted(((g, t, t / total) for g, t in by_group.items()), key=lambda r: -r[1])
@@ -102,40 +102,78 @@ def main(argv: list[str] | None = None) -> int:
         args.runs, args.duration, args.nominal = 2, 5.0, True
     scenario = load_scenario(args.scenario)
     schedule, where = _schedule(args, scenario)
-    print(f"simulation speed: {scenario.name}, gains {where}, {args.runs} runs x "
-          f"{args.duration:g} s per controller, seeds from {args.seed}, OPENBLAS_NUM_THREADS="
-          f"{os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}")
+    print(
+        f"simulation speed: {scenario.name}, gains {where}, {args.runs} runs x "
+        f"{args.duration:g} s per controller, seeds from {args.seed}, OPENBLAS_NUM_THREADS="
+        f"{os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}"
+    )
     print(f"machine: {machine()}")
     rows = []
     for name in CONTROLLERS:
         t0, c0 = time.perf_counter(), time.process_time()
-        res = monte_carlo(schedule, scenario, args.runs, args.seed, args.duration, workers=1,
-                          controllers=(name,))
+        res = monte_carlo(
+            schedule, scenario, args.runs, args.seed, args.duration, workers=1, controllers=(name,)
+        )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         sim = args.runs * args.duration
-        rows.append([name, 1, res[name]["diverged"], f"{wall:.2f}", f"{1e3 * wall / args.runs:.0f}",
-                     f"{sim / wall:.0f}x", f"{sim / cpu:.0f}x"])
+        rows.append(
+            [
+                name,
+                1,
+                res[name]["diverged"],
+                f"{wall:.2f}",
+                f"{1e3 * wall / args.runs:.0f}",
+                f"{sim / wall:.0f}x",
+                f"{sim / cpu:.0f}x",
+            ]
+        )
     t0 = time.perf_counter()
-    res = monte_carlo(schedule, scenario, args.runs, args.seed, args.duration,
-                      workers=args.workers)
+    res = monte_carlo(schedule, scenario, args.runs, args.seed, args.duration, workers=args.workers)
     wall = time.perf_counter() - t0
     sim = len(CONTROLLERS) * args.runs * args.duration
-    rows.append(["all three", args.workers, sum(r["diverged"] for r in res.values()),
-                 f"{wall:.2f}", f"{1e3 * wall / (len(CONTROLLERS) * args.runs):.0f}",
-                 f"{sim / wall:.0f}x", "-"])
-    print(table(["controller", "processes", "diverged", "wall s", "ms per run",
-                 "simulated s per wall s", "simulated s per CPU s"], rows))
-    print("(a diverged run stops early, so with divergences the speed is overstated; CPU s is "
-          "this process's, which other work on the machine inflates less than wall time)")
+    rows.append(
+        [
+            "all three",
+            args.workers,
+            sum(r["diverged"] for r in res.values()),
+            f"{wall:.2f}",
+            f"{1e3 * wall / (len(CONTROLLERS) * args.runs):.0f}",
+            f"{sim / wall:.0f}x",
+            "-",
+        ]
+    )
+    print(
+        table(
+            [
+                "controller",
+                "processes",
+                "diverged",
+                "wall s",
+                "ms per run",
+                "simulated s per wall s",
+                "simulated s per CPU s",
+            ],
+            rows,
+        )
+    )
+    print(
+        "(a diverged run stops early, so with divergences the speed is overstated; CPU s is "
+        "this process's, which other work on the machine inflates less than wall time)"
+    )
     if args.profile:
         for name in CONTROLLERS:
             print()
             shares, inside = profile_shares(schedule, scenario, args.duration, args.seed, name)
-            print(f"{name}, one run under cProfile: {100 * inside:.0f} % of the time inside the "
-                  f"controller's step/on_echo/on_measurement (numpy they call included)")
-            print(table(["module", "own time s (profiled)", "share"],
-                        [[g, f"{t:.3f}", f"{100 * s:.0f} %"] for g, t, s in shares
-                         if s >= 0.005]))
+            print(
+                f"{name}, one run under cProfile: {100 * inside:.0f} % of the time inside the "
+                f"controller's step/on_echo/on_measurement (numpy they call included)"
+            )
+            print(
+                table(
+                    ["module", "own time s (profiled)", "share"],
+                    [[g, f"{t:.3f}", f"{100 * s:.0f} %"] for g, t, s in shares if s >= 0.005],
+                )
+            )
     return 0
 
 

@@ -49,8 +49,7 @@ ARRIVAL = 0.7
 
 
 @contextmanager
-def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]
-                ) -> Iterator[None]:
+def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]) -> Iterator[None]:
     """Route :mod:`gcs.design.synthesis`'s solves through ``solver`` and keep each problem built.
 
     Clarabel keeps the module's own settings and retries; SCS gets a time limit.
@@ -62,8 +61,9 @@ def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]
         if solver == "CLARABEL":
             return original(problem)
         try:
-            problem.solve(solver=cp.SCS, time_limit_secs=scs_time_limit_s, eps_abs=1e-7,
-                          eps_rel=1e-7)
+            problem.solve(
+                solver=cp.SCS, time_limit_secs=scs_time_limit_s, eps_abs=1e-7, eps_rel=1e-7
+            )
         except cp.error.SolverError:
             return "solver_error"
         return str(problem.status)
@@ -103,8 +103,7 @@ def delay_matrix(tau_max: int) -> PartialTransitionMatrix:
     rows = []
     for i in range(n):
         unknown = {(i + 1) % n, (i + 2) % n}
-        rows.append(tuple(None if j in unknown else (0.5 if j == i else 0.0)
-                          for j in range(n)))
+        rows.append(tuple(None if j in unknown else (0.5 if j == i else 0.0) for j in range(n)))
     return PartialTransitionMatrix(tuple(rows))
 
 
@@ -120,14 +119,23 @@ def weights_for(scenario: Scenario) -> synthesis.Weights:
     return make(scenario) if make is not None else synthesis.Weights()
 
 
-def one_point(scenario: Scenario, tau_max: int, n_vertices: int, solvers: list[str],
-              scs_limit: float, say: Callable[[str], None]) -> list[list[str]]:
+def one_point(
+    scenario: Scenario,
+    tau_max: int,
+    n_vertices: int,
+    solvers: list[str],
+    scs_limit: float,
+    say: Callable[[str], None],
+) -> list[list[str]]:
     """Synthesis and certificate at one (tau_max, vertex count), per solver."""
     ad, bd = scenario.plant.discrete()
     n_ages = tau_max + 1
     model = DesignModel(ad, bd, scenario.dt_s, n_ages)
-    modes = delay_matrix(tau_max) if tau_max != scenario.ca.settings.tau_max \
+    modes = (
+        delay_matrix(tau_max)
+        if tau_max != scenario.ca.settings.tau_max
         else scenario.ca.settings.delay_modes
+    )
     completions = list(modes.vertices())
     chains = [build_age_chain(p, ARRIVAL, n_ages) for p in completions]
     centre = build_age_chain(modes.uniform_completion(), ARRIVAL, n_ages)
@@ -149,12 +157,25 @@ def one_point(scenario: Scenario, tau_max: int, n_vertices: int, solvers: list[s
             syn = synthesis.synthesize(model, rows_centre, vertices, weights)
             t_syn = time.perf_counter() - t0
         size = size_of(seen[-1])
-        say(f"tau_max {tau_max}, {len(vertices)} vertices, {solver}: synthesis {syn.status} "
-            f"in {t_syn:.1f} s (solve {syn.solve_time_s:.1f} s)")
-        out.append([str(tau_max), str(len(vertices)), str(len(completions)), "synthesis",
-                    solver, f"{size['lmis']} (largest {size['largest']})", size["variables"],
-                    f"{size['free']} ({size['scalars']})", syn.status, f"{syn.solve_time_s:.1f}",
-                    f"{t_syn:.1f}"])
+        say(
+            f"tau_max {tau_max}, {len(vertices)} vertices, {solver}: synthesis {syn.status} "
+            f"in {t_syn:.1f} s (solve {syn.solve_time_s:.1f} s)"
+        )
+        out.append(
+            [
+                str(tau_max),
+                str(len(vertices)),
+                str(len(completions)),
+                "synthesis",
+                solver,
+                f"{size['lmis']} (largest {size['largest']})",
+                size["variables"],
+                f"{size['free']} ({size['scalars']})",
+                syn.status,
+                f"{syn.solve_time_s:.1f}",
+                f"{t_syn:.1f}",
+            ]
+        )
         if solver == "CLARABEL" and syn.gains is not None:
             gains = syn.gains
     if gains is None:
@@ -166,13 +187,25 @@ def one_point(scenario: Scenario, tau_max: int, n_vertices: int, solvers: list[s
             cert = synthesis.certify(model, gains, rows_all, vertices, weights)
             t_cert = time.perf_counter() - t0
         size = size_of(seen[-1])
-        say(f"tau_max {tau_max}, {len(vertices)} vertices, {solver}: certificate "
-            f"{cert.status} in {t_cert:.1f} s")
-        out.append([str(tau_max), str(len(vertices)), str(len(completions)), "certificate",
-                    solver, f"{size['lmis']} (largest {size['largest']})", size["variables"],
-                    f"{size['free']} ({size['scalars']})",
-                    cert.status + ("" if cert.feasible else " (not certified)"),
-                    f"{cert.solve_time_s:.1f}", f"{t_cert:.1f}"])
+        say(
+            f"tau_max {tau_max}, {len(vertices)} vertices, {solver}: certificate "
+            f"{cert.status} in {t_cert:.1f} s"
+        )
+        out.append(
+            [
+                str(tau_max),
+                str(len(vertices)),
+                str(len(completions)),
+                "certificate",
+                solver,
+                f"{size['lmis']} (largest {size['largest']})",
+                size["variables"],
+                f"{size['free']} ({size['scalars']})",
+                cert.status + ("" if cert.feasible else " (not certified)"),
+                f"{cert.solve_time_s:.1f}",
+                f"{t_cert:.1f}",
+            ]
+        )
     return out
 
 
@@ -188,10 +221,21 @@ def estimator_rows(scenario: Scenario, solvers: list[str], scs_limit: float) -> 
             res = synthesis.certify_estimator(ad, c, gain, ARRIVAL)
             took = time.perf_counter() - t0
         size = size_of(seen[-1])
-        out.append(["-", "-", "-", "estimator", solver, f"{size['lmis']} (largest "
-                    f"{size['largest']})", size["variables"], f"{size['free']} "
-                    f"({size['scalars']})", res.status, f"{res.solve_time_s:.2f}",
-                    f"{took:.2f}"])
+        out.append(
+            [
+                "-",
+                "-",
+                "-",
+                "estimator",
+                solver,
+                f"{size['lmis']} (largest {size['largest']})",
+                size["variables"],
+                f"{size['free']} ({size['scalars']})",
+                res.status,
+                f"{res.solve_time_s:.2f}",
+                f"{took:.2f}",
+            ]
+        )
     return out
 
 
@@ -199,9 +243,21 @@ def design_time(name: str) -> tuple[float, int, str]:
     """Wall time and exit status of ``gcs design scenarios/NAME`` (run from the project
     root, so that what it prints names the file as the command did)."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gcs.cli.main", "design", f"scenarios/{name}", "-o",
-                           os.devnull, "--quiet"], capture_output=True, text=True,
-                          cwd=SCENARIOS.parent)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli.main",
+            "design",
+            f"scenarios/{name}",
+            "-o",
+            os.devnull,
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=SCENARIOS.parent,
+    )
     took = time.perf_counter() - t0
     lines = (proc.stdout + proc.stderr).strip().splitlines()
     return took, proc.returncode, (lines[0] if lines else "")
@@ -215,8 +271,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-scs", action="store_true", help="Clarabel only")
     parser.add_argument("--scs-time-limit", type=float, default=60.0)
     parser.add_argument("--no-design", action="store_true", help="skip the gcs design timings")
-    parser.add_argument("--quick", action="store_true",
-                        help="tau_max 1 only, no vertex sweep, no SCS, no gcs design")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="tau_max 1 only, no vertex sweep, no SCS, no gcs design",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.tau, args.vertices, args.no_scs, args.no_design = [1], [], True, True
@@ -229,8 +288,10 @@ def main(argv: list[str] | None = None) -> int:
     def say(line: str) -> None:
         print(f"[{time.perf_counter() - started:6.0f} s] {line}", flush=True)
 
-    print(f"synthesis scaling: {scenario.name}, solvers {', '.join(solvers)} "
-          f"(installed: {', '.join(cp.installed_solvers())}), cvxpy {cp.__version__}")
+    print(
+        f"synthesis scaling: {scenario.name}, solvers {', '.join(solvers)} "
+        f"(installed: {', '.join(cp.installed_solvers())}), cvxpy {cp.__version__}"
+    )
     print(f"machine: {machine()}")
     rows: list[list[str]] = []
     for tau in args.tau:
@@ -242,9 +303,24 @@ def main(argv: list[str] | None = None) -> int:
         rows += one_point(scenario, tau0, nv, solvers, args.scs_time_limit, say)
     rows += estimator_rows(scenario, solvers, args.scs_time_limit)
     print()
-    print(table(["tau_max", "fault vertices", "completions", "formulation", "solver",
-                 "LMI blocks", "matrix variables", "free scalars (cvxpy count)", "status",
-                 "solve s", "build + solve s"], rows))
+    print(
+        table(
+            [
+                "tau_max",
+                "fault vertices",
+                "completions",
+                "formulation",
+                "solver",
+                "LMI blocks",
+                "matrix variables",
+                "free scalars (cvxpy count)",
+                "status",
+                "solve s",
+                "build + solve s",
+            ],
+            rows,
+        )
+    )
     if not args.no_design:
         print()
         drows = []

@@ -28,10 +28,14 @@ def _announce(line: str) -> None:
 
 
 def _add_realtime(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
-                   help="run at real-time priority (SCHED_FIFO 10), which keeps sample and "
-                        "delay timing within a fraction of a ms on a busy machine (default: "
-                        "when permitted, silently; --realtime warns when refused)")
+    p.add_argument(
+        "--realtime",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="run at real-time priority (SCHED_FIFO 10), which keeps sample and "
+        "delay timing within a fraction of a ms on a busy machine (default: "
+        "when permitted, silently; --realtime warns when refused)",
+    )
 
 
 #: SCHED_FIFO priority asked for by --realtime (low: below kernel threads and audio).
@@ -54,8 +58,10 @@ def realtime_priority(prog: str, requested: bool | None) -> Iterator[bool]:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
     except (AttributeError, OSError) as exc:
         if requested:
-            print(f"{prog}: --realtime: not permitted ({exc}); running at normal priority",
-                  file=sys.stderr)
+            print(
+                f"{prog}: --realtime: not permitted ({exc}); running at normal priority",
+                file=sys.stderr,
+            )
         yield False
         return
     try:
@@ -68,26 +74,43 @@ def realtime_priority(prog: str, requested: bool | None) -> Iterator[bool]:
 def vehicle_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-vehicle",
-        description="Simulated gimbal (MAVLink 2 over UDP, system 1, component 154).")
+        description="Simulated gimbal (MAVLink 2 over UDP, system 1, component 154).",
+    )
     p.add_argument("--scenario", required=True, help="scenario TOML file")
-    p.add_argument("--out", required=True,
-                   help="udpout:HOST:PORT (send to a ground station or link emulator) or "
-                        "udpin:HOST:PORT (listen; port 0 lets the OS choose)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="udpout:HOST:PORT (send to a ground station or link emulator) or "
+        "udpin:HOST:PORT (listen; port 0 lets the OS choose)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed (recorded in the log)")
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="stop after this many seconds of vehicle time (default: run on)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="stop after this many seconds of vehicle time (default: run on)",
+    )
     p.add_argument("--log", default=None, help="write the ground truth to this MCAP file")
     p.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
-    p.add_argument("--failsafe", choices=("zero", "hold"), default="hold",
-                   help="safe state when no usable command came within the scenario's "
-                        "vehicle.command_timeout_s: hold the attitude with the gimbal's "
-                        "own encoder loop (default), or zero torque (the open-loop "
-                        "unstable gimbal then falls)")
-    p.add_argument("--clock-jump", type=clock_jump, action="append", default=[],
-                   metavar="AT_S:JUMP_MS",
-                   help="at true time AT_S step the vehicle's clock (time_boot_ms, stamps, "
-                        "TIMESYNC) by JUMP_MS (negative: back; whole samples); repeatable. "
-                        "For testing how a ground station copes")
+    p.add_argument(
+        "--failsafe",
+        choices=("zero", "hold"),
+        default="hold",
+        help="safe state when no usable command came within the scenario's "
+        "vehicle.command_timeout_s: hold the attitude with the gimbal's "
+        "own encoder loop (default), or zero torque (the open-loop "
+        "unstable gimbal then falls)",
+    )
+    p.add_argument(
+        "--clock-jump",
+        type=clock_jump,
+        action="append",
+        default=[],
+        metavar="AT_S:JUMP_MS",
+        help="at true time AT_S step the vehicle's clock (time_boot_ms, stamps, "
+        "TIMESYNC) by JUMP_MS (negative: back; whole samples); repeatable. "
+        "For testing how a ground station copes",
+    )
     _add_realtime(p)
     return p
 
@@ -108,15 +131,30 @@ def link_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-link",
         description="Link emulator: a UDP proxy between a vehicle (side a) and a ground "
-                    "station (side b). a->b uses the scenario's links.sc, b->a links.ca.")
-    p.add_argument("--a", "--vehicle", dest="a", required=True,
-                   help="vehicle side, e.g. udpin:127.0.0.1:14550 (port 0: OS chooses)")
-    p.add_argument("--b", "--gcs", dest="b", required=True,
-                   help="ground-station side, e.g. udpout:127.0.0.1:14551")
+        "station (side b). a->b uses the scenario's links.sc, b->a links.ca.",
+    )
+    p.add_argument(
+        "--a",
+        "--vehicle",
+        dest="a",
+        required=True,
+        help="vehicle side, e.g. udpin:127.0.0.1:14550 (port 0: OS chooses)",
+    )
+    p.add_argument(
+        "--b",
+        "--gcs",
+        dest="b",
+        required=True,
+        help="ground-station side, e.g. udpout:127.0.0.1:14551",
+    )
     p.add_argument("--scenario", required=True, help="scenario TOML file (links.sc, links.ca)")
     p.add_argument("--seed", type=int, default=0, help="seed of the link models")
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="stop after this many seconds (default: run on)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="stop after this many seconds (default: run on)",
+    )
     p.add_argument("--log", default=None, help="write every decision to this MCAP file")
     _add_realtime(p)
     return p
@@ -140,15 +178,20 @@ def run_precise(coro: Coroutine[Any, Any, T]) -> T:
     previous = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
-        with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(
-                selectors.SelectSelector())) as runner:
+        with asyncio.Runner(
+            loop_factory=lambda: asyncio.SelectorEventLoop(selectors.SelectSelector())
+        ) as runner:
             return runner.run(coro)
     finally:
         sys.setswitchinterval(previous)
 
 
-def _main(prog: str, argv: Sequence[str] | None, body: Callable[[argparse.Namespace], str],
-          parser: argparse.ArgumentParser) -> int:
+def _main(
+    prog: str,
+    argv: Sequence[str] | None,
+    body: Callable[[argparse.Namespace], str],
+    parser: argparse.ArgumentParser,
+) -> int:
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         line = body(args)
@@ -172,13 +215,23 @@ def _vehicle(args: argparse.Namespace) -> str:
     scenario = load_scenario(args.scenario)
     spec = parse_connection(args.out, "--out")
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
-    jumps = tuple(ClockJump(at_s, round(jump_ms / (scenario.dt_s * 1e3)))
-                  for at_s, jump_ms in args.clock_jump)
+    jumps = tuple(
+        ClockJump(at_s, round(jump_ms / (scenario.dt_s * 1e3))) for at_s, jump_ms in args.clock_jump
+    )
     with realtime_priority("sim-vehicle", args.realtime):
-        run = run_precise(run_vehicle(scenario, spec, seed=args.seed,
-                                      duration_s=args.duration, log_path=args.log,
-                                      announce=_announce, signing_key=key,
-                                      failsafe=args.failsafe, clock_jumps=jumps))
+        run = run_precise(
+            run_vehicle(
+                scenario,
+                spec,
+                seed=args.seed,
+                duration_s=args.duration,
+                log_path=args.log,
+                announce=_announce,
+                signing_key=key,
+                failsafe=args.failsafe,
+                clock_jumps=jumps,
+            )
+        )
     return run.stats_line()
 
 
@@ -189,9 +242,17 @@ def _link(args: argparse.Namespace) -> str:
     spec_a = parse_connection(args.a, "--a")
     spec_b = parse_connection(args.b, "--b")
     with realtime_priority("sim-link", args.realtime):
-        run = run_precise(run_link(scenario, spec_a, spec_b, seed=args.seed,
-                                   duration_s=args.duration, log_path=args.log,
-                                   announce=_announce))
+        run = run_precise(
+            run_link(
+                scenario,
+                spec_a,
+                spec_b,
+                seed=args.seed,
+                duration_s=args.duration,
+                log_path=args.log,
+                announce=_announce,
+            )
+        )
     return run.stats_line()
 
 

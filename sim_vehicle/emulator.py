@@ -100,15 +100,16 @@ class DirectionStats:
 def direction_seeds(seed: int) -> dict[str, int]:
     """Independent seeds for the two directions derived from the emulator's seed."""
     children = np.random.SeedSequence(seed).spawn(2)
-    return {"sc": int(children[0].generate_state(1)[0]),
-            "ca": int(children[1].generate_state(1)[0])}
+    return {
+        "sc": int(children[0].generate_state(1)[0]),
+        "ca": int(children[1].generate_state(1)[0]),
+    }
 
 
 class EmulatorCore:
     """Decides each datagram's fate and holds the delivery schedule (a heap)."""
 
-    def __init__(self, sc: LinkConfig, ca: LinkConfig, seed: int,
-                 phase_lock: bool = True) -> None:
+    def __init__(self, sc: LinkConfig, ca: LinkConfig, seed: int, phase_lock: bool = True) -> None:
         seeds = direction_seeds(seed)
         self.configs = {"sc": sc, "ca": ca}
         self.links = {"sc": LinkModel(sc, seeds["sc"]), "ca": LinkModel(ca, seeds["ca"])}
@@ -141,8 +142,7 @@ class EmulatorCore:
                 self._start_s[direction] = self._origin_s
         return max(0.0, now_s - self._start_s[direction])
 
-    def link_time(self, direction: str, now_s: float, stamp_sample: int | None = None
-                  ) -> float:
+    def link_time(self, direction: str, now_s: float, stamp_sample: int | None = None) -> float:
         """Link-model time of a datagram that arrives at ``now_s`` (see module docstring).
 
         A datagram stamped with its sample (``stamp_sample``) takes the chain step of that
@@ -177,8 +177,10 @@ class EmulatorCore:
                 continue
             if msg_id == protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS:
                 return protocol.ms_to_sample(stamp, dt)
-            if msg_id in (protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
-                          protocol.MSG_ID_ACTUATOR_CONTROL_TARGET):
+            if msg_id in (
+                protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+                protocol.MSG_ID_ACTUATOR_CONTROL_TARGET,
+            ):
                 return protocol.usec_to_sample(stamp, dt)
         return None
 
@@ -192,10 +194,12 @@ class EmulatorCore:
             seqs=tuple(int(m.get_seq()) for m in msgs),
             src_systems=tuple(int(m.get_srcSystem()) for m in msgs),
             stamps=tuple(protocol.stamp_of(m) for m in msgs),
-            parsed=True)
+            parsed=True,
+        )
 
-    def offer(self, direction: str, datagram: bytes, now_s: float,
-              has_peer: bool = True) -> PacketFate:
+    def offer(
+        self, direction: str, datagram: bytes, now_s: float, has_peer: bool = True
+    ) -> PacketFate:
         """A datagram arrived at ``now_s`` for ``direction``; decide and schedule it.
 
         ``has_peer`` is False when the far side's address is not known yet (a ``udpin`` side
@@ -224,14 +228,25 @@ class EmulatorCore:
             if decision.duplicate:
                 stats.duplicated += 1
             for copy in range(copies):
-                heapq.heappush(self._heap, Delivery(due, self._order, direction, datagram,
-                                                    index, copy))
+                heapq.heappush(
+                    self._heap, Delivery(due, self._order, direction, datagram, index, copy)
+                )
                 self._order += 1
-        return PacketFate(index=index, direction=direction, received_s=now_s, link_time_s=t,
-                          sample=decision.sample, mode=decision.mode, dropped=dropped,
-                          reason=reason, delay_s=decision.delay_s,
-                          duplicate=decision.duplicate, due_s=due, size=len(datagram),
-                          info=info)
+        return PacketFate(
+            index=index,
+            direction=direction,
+            received_s=now_s,
+            link_time_s=t,
+            sample=decision.sample,
+            mode=decision.mode,
+            dropped=dropped,
+            reason=reason,
+            delay_s=decision.delay_s,
+            duplicate=decision.duplicate,
+            due_s=due,
+            size=len(datagram),
+            info=info,
+        )
 
     def next_due_s(self) -> float | None:
         """When the next scheduled datagram is due (None when nothing is scheduled)."""
@@ -255,8 +270,9 @@ class EmulatorCore:
         return c.garbage + c.bad_crc + c.unknown
 
 
-def empirical_transitions(modes: list[int], n_modes: int
-                          ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def empirical_transitions(
+    modes: list[int], n_modes: int
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Row-normalised transition matrix of a mode sequence, and the counts behind it."""
     counts = np.zeros((n_modes, n_modes), dtype=np.int64)
     for i, j in itertools.pairwise(modes):

@@ -17,8 +17,12 @@ from gcs.log.mcaplog import McapLog
 class TopicSchemaLog(McapLog):
     """An :class:`McapLog` whose topics and schemas are given: ``{topic: schema}``."""
 
-    def __init__(self, path: str | Path, schemas: Mapping[str, Mapping[str, Any]],
-                 metadata: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        schemas: Mapping[str, Mapping[str, Any]],
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
         self._topic_schemas = {topic: dict(schema) for topic, schema in schemas.items()}
         super().__init__(path, metadata=metadata)
 
@@ -29,12 +33,17 @@ class TopicSchemaLog(McapLog):
         return str(schema.get("title", topic.strip("/").replace("/", "."))), schema
 
 
-def object_schema(title: str, properties: Mapping[str, Any],
-                  required: list[str] | None = None) -> dict[str, Any]:
+def object_schema(
+    title: str, properties: Mapping[str, Any], required: list[str] | None = None
+) -> dict[str, Any]:
     """A jsonschema for a flat record."""
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-            "type": "object", "properties": dict(properties),
-            "required": list(required if required is not None else properties)}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": dict(properties),
+        "required": list(required if required is not None else properties),
+    }
 
 
 NUMBER: dict[str, Any] = {"type": "number"}

@@ -35,29 +35,52 @@ from sim_vehicle.jsonlog import (
 LEAD_S = 0.0001
 
 _DECISION_SCHEMA = {
-    "index": INTEGER, "direction": STRING, "received_time_ns": INTEGER,
-    "received_s": NUMBER, "received_monotonic_s": NUMBER, "link_time_s": NUMBER,
-    "sample": INTEGER, "mode": INTEGER,
-    "dropped": BOOLEAN, "reason": STRING, "delay_ms": NUMBER, "duplicate": BOOLEAN,
-    "due_s": NULLABLE_NUMBER, "size": INTEGER, "msg_id": NULLABLE_INTEGER,
+    "index": INTEGER,
+    "direction": STRING,
+    "received_time_ns": INTEGER,
+    "received_s": NUMBER,
+    "received_monotonic_s": NUMBER,
+    "link_time_s": NUMBER,
+    "sample": INTEGER,
+    "mode": INTEGER,
+    "dropped": BOOLEAN,
+    "reason": STRING,
+    "delay_ms": NUMBER,
+    "duplicate": BOOLEAN,
+    "due_s": NULLABLE_NUMBER,
+    "size": INTEGER,
+    "msg_id": NULLABLE_INTEGER,
     "msg_type": {"type": ["string", "null"]},
-    "seq": NULLABLE_INTEGER, "stamp": NULLABLE_INTEGER, "msg_ids": array_of(INTEGER),
-    "seqs": array_of(INTEGER), "stamps": array_of(NULLABLE_INTEGER),
+    "seq": NULLABLE_INTEGER,
+    "stamp": NULLABLE_INTEGER,
+    "msg_ids": array_of(INTEGER),
+    "seqs": array_of(INTEGER),
+    "stamps": array_of(NULLABLE_INTEGER),
 }
 
 LINK_SCHEMAS: dict[str, dict[str, Any]] = {
     "/link/sc/decision": object_schema("link.Decision", _DECISION_SCHEMA),
     "/link/ca/decision": object_schema("link.Decision", _DECISION_SCHEMA),
-    "/link/info": object_schema("link.Info", {
-        "scenario": STRING, "seed": INTEGER, "dt_s": NUMBER, "a": STRING, "b": STRING,
-        "sc_completion": array_of(array_of(NUMBER)),
-        "ca_completion": array_of(array_of(NUMBER)), "final": BOOLEAN,
-        "stats": {"type": "object"}}),
+    "/link/info": object_schema(
+        "link.Info",
+        {
+            "scenario": STRING,
+            "seed": INTEGER,
+            "dt_s": NUMBER,
+            "a": STRING,
+            "b": STRING,
+            "sc_completion": array_of(array_of(NUMBER)),
+            "ca_completion": array_of(array_of(NUMBER)),
+            "final": BOOLEAN,
+            "stats": {"type": "object"},
+        },
+    ),
 }
 
 
-def decision_record(fate: PacketFate, received_time_ns: int, clock_origin_s: float = 0.0
-                    ) -> dict[str, Any]:
+def decision_record(
+    fate: PacketFate, received_time_ns: int, clock_origin_s: float = 0.0
+) -> dict[str, Any]:
     """The log record of one datagram's fate.
 
     ``received_s`` and ``due_s`` count from the emulator's start; ``received_monotonic_s``
@@ -66,17 +89,27 @@ def decision_record(fate: PacketFate, received_time_ns: int, clock_origin_s: flo
     """
     info = fate.info
     return {
-        "index": fate.index, "direction": fate.direction,
-        "received_time_ns": received_time_ns, "received_s": fate.received_s,
+        "index": fate.index,
+        "direction": fate.direction,
+        "received_time_ns": received_time_ns,
+        "received_s": fate.received_s,
         "received_monotonic_s": clock_origin_s + fate.received_s,
-        "link_time_s": fate.link_time_s, "sample": fate.sample, "mode": fate.mode,
-        "dropped": fate.dropped, "reason": fate.reason, "delay_ms": fate.delay_s * 1e3,
-        "duplicate": fate.duplicate, "due_s": fate.due_s, "size": fate.size,
+        "link_time_s": fate.link_time_s,
+        "sample": fate.sample,
+        "mode": fate.mode,
+        "dropped": fate.dropped,
+        "reason": fate.reason,
+        "delay_ms": fate.delay_s * 1e3,
+        "duplicate": fate.duplicate,
+        "due_s": fate.due_s,
+        "size": fate.size,
         "msg_id": info.msg_ids[0] if info.msg_ids else None,
         "msg_type": info.msg_types[0] if info.msg_types else None,
         "seq": info.seqs[0] if info.seqs else None,
         "stamp": info.stamps[0] if info.stamps else None,
-        "msg_ids": list(info.msg_ids), "seqs": list(info.seqs), "stamps": list(info.stamps),
+        "msg_ids": list(info.msg_ids),
+        "seqs": list(info.seqs),
+        "stamps": list(info.stamps),
     }
 
 
@@ -91,15 +124,21 @@ class LinkRun:
     def stats(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for name, st in self.core.stats.items():
-            out[name] = {"offered": st.offered, "delivered": st.delivered,
-                         "dropped": dict(st.dropped), "duplicated": st.duplicated,
-                         "unparsed": st.unparsed, "sent": st.sent}
+            out[name] = {
+                "offered": st.offered,
+                "delivered": st.delivered,
+                "dropped": dict(st.dropped),
+                "duplicated": st.duplicated,
+                "unparsed": st.unparsed,
+                "sent": st.sent,
+            }
         out["not_sent"] = self.not_sent
         if self.errors_s:
             ordered = sorted(abs(e) for e in self.errors_s)
             out["timing_error_ms_median"] = statistics.median(ordered) * 1e3
-            out["timing_error_ms_p99"] = ordered[min(len(ordered) - 1,
-                                                     int(0.99 * len(ordered)))] * 1e3
+            out["timing_error_ms_p99"] = (
+                ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e3
+            )
         return out
 
     def stats_line(self) -> str:
@@ -107,24 +146,35 @@ class LinkRun:
         for name, st in self.core.stats.items():
             dropped = ",".join(f"{k}={v}" for k, v in sorted(st.dropped.items())) or "0"
             loss = st.dropped_total / st.offered if st.offered else 0.0
-            parts.append(f"{name}: offered={st.offered} delivered={st.delivered} "
-                         f"dropped={st.dropped_total} ({dropped}) loss={loss:.3f} "
-                         f"dup={st.duplicated} unparsed={st.unparsed};")
+            parts.append(
+                f"{name}: offered={st.offered} delivered={st.delivered} "
+                f"dropped={st.dropped_total} ({dropped}) loss={loss:.3f} "
+                f"dup={st.duplicated} unparsed={st.unparsed};"
+            )
         s = self.stats()
         if "timing_error_ms_median" in s:
-            parts.append(f"timing_error_ms median={s['timing_error_ms_median']:.3f} "
-                         f"p99={s['timing_error_ms_p99']:.3f}")
+            parts.append(
+                f"timing_error_ms median={s['timing_error_ms_median']:.3f} "
+                f"p99={s['timing_error_ms_p99']:.3f}"
+            )
         parts.append(f"not_sent={self.not_sent}")
         if self.log:
             parts.append(f"log_dropped={self.log.dropped}")
         return " ".join(parts)
 
 
-async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: ConnectionSpec, *,
-                   seed: int = 0, duration_s: float | None = None,
-                   log_path: str | None = None, announce: Callable[[str], None] = print,
-                   stop: asyncio.Event | None = None,
-                   handle_signals: bool = True) -> LinkRun:
+async def run_link(
+    scenario: Scenario,
+    spec_a: ConnectionSpec,
+    spec_b: ConnectionSpec,
+    *,
+    seed: int = 0,
+    duration_s: float | None = None,
+    log_path: str | None = None,
+    announce: Callable[[str], None] = print,
+    stop: asyncio.Event | None = None,
+    handle_signals: bool = True,
+) -> LinkRun:
     """Proxy datagrams between sides a (vehicle) and b (ground station) until stopped."""
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
@@ -177,13 +227,15 @@ async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: Connectio
             fate = core.offer(direction, data, now, has_peer=sides[other].peer is not None)
             if log:
                 now_ns = time.time_ns()
-                log.write(f"/link/{direction}/decision", now_ns,
-                          decision_record(fate, now_ns, t_start))
+                log.write(
+                    f"/link/{direction}/decision", now_ns, decision_record(fate, now_ns, t_start)
+                )
             if not fate.dropped:
                 if fate.delay_s == 0.0:
                     deliver()
                 else:
                     arm()
+
         return on_datagram
 
     sides["a"] = UdpEndpoint(spec_a, receiver("a"))
@@ -196,17 +248,26 @@ async def run_link(scenario: Scenario, spec_a: ConnectionSpec, spec_b: Connectio
         raise
     if log_path:
         log = run.log = TopicSchemaLog(log_path, LINK_SCHEMAS)
-    info = {"scenario": scenario.name, "seed": seed, "dt_s": scenario.dt_s,
-            "a": sides["a"].describe(), "b": sides["b"].describe(),
-            "sc_completion": core.completion("sc").tolist(),
-            "ca_completion": core.completion("ca").tolist(), "final": False, "stats": {}}
+    info = {
+        "scenario": scenario.name,
+        "seed": seed,
+        "dt_s": scenario.dt_s,
+        "a": sides["a"].describe(),
+        "b": sides["b"].describe(),
+        "sc_completion": core.completion("sc").tolist(),
+        "ca_completion": core.completion("ca").tolist(),
+        "final": False,
+        "stats": {},
+    }
     if log:
         log.write("/link/info", time.time_ns(), info)
     b_local = "{}:{}".format(*sides["b"].local_address)
     a_local = "{}:{}".format(*sides["a"].local_address)
-    announce(f"sim-link: a={sides['a'].describe()} b={sides['b'].describe()} "
-             f"a_local={a_local} b_local={b_local} scenario={scenario.name} seed={seed} "
-             f"(a->b: links.sc, b->a: links.ca)")
+    announce(
+        f"sim-link: a={sides['a'].describe()} b={sides['b'].describe()} "
+        f"a_local={a_local} b_local={b_local} scenario={scenario.name} seed={seed} "
+        f"(a->b: links.sc, b->a: links.ca)"
+    )
     deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
     try:
         await stop.wait()

@@ -30,8 +30,11 @@ class Setpoint:
 
 
 @functools.lru_cache(maxsize=8)
-def lqr_gain(plant: PlantModel, q_diag: tuple[float, ...] = (100.0, 1.0, 100.0, 1.0),
-             r_diag: tuple[float, ...] = (0.01, 1.0)) -> NDArray[np.float64]:
+def lqr_gain(
+    plant: PlantModel,
+    q_diag: tuple[float, ...] = (100.0, 1.0, 100.0, 1.0),
+    r_diag: tuple[float, ...] = (0.01, 1.0),
+) -> NDArray[np.float64]:
     """Discrete LQR gain ``K`` (``u = -K x``) for the delay-free plant at its sample period.
 
     Parameters
@@ -100,6 +103,5 @@ class OnboardLoop:
         u = u_ref - self.k @ (np.asarray(x, dtype=float) - x_ref)
         limit = math.pi / 2 - 1e-3
         self.roll_rad = max(-limit, min(limit, self.roll_rad + self.roll_rate_rad_s * self.dt_s))
-        self.pitch_rad = max(-limit,
-                             min(limit, self.pitch_rad + self.pitch_rate_rad_s * self.dt_s))
+        self.pitch_rad = max(-limit, min(limit, self.pitch_rad + self.pitch_rate_rad_s * self.dt_s))
         return np.clip(u, -self.input_limit, self.input_limit)

@@ -164,8 +164,9 @@ class VehicleCore:
         if jumped:
             self.clock_shift += jumped
             # packets held are stamped in the old clock: their ages no longer mean anything
-            self.selector = AgeSelector(self.scenario.plant.n_inputs, protocol.N_AGES,
-                                        self.timeout_samples)
+            self.selector = AgeSelector(
+                self.scenario.plant.n_inputs, protocol.N_AGES, self.timeout_samples
+            )
             self._recent_use.clear()
             self._rx_stamps.clear()
             self._unsettled.clear()
@@ -204,10 +205,12 @@ class VehicleCore:
         messages: list[Any] = []
         if sample % self.heartbeat_every == 0:
             messages.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL))
-        messages.append(protocol.build_status(clock, self.dt_s, y, self.scenario.sensor_set,
-                                              flags))
-        messages.append(protocol.build_echo(clock, age, mode, u, self.full_scale, self.dt_s,
-                                            tuple(self._recent_use)))
+        messages.append(protocol.build_status(clock, self.dt_s, y, self.scenario.sensor_set, flags))
+        messages.append(
+            protocol.build_echo(
+                clock, age, mode, u, self.full_scale, self.dt_s, tuple(self._recent_use)
+            )
+        )
         if sample % protocol.RECEIPTS_EVERY == 0:
             # stamps up to clock - N_AGES can no longer arrive in time: settled, exact
             settled = {t for t in self._unsettled if t <= clock - protocol.N_AGES}
@@ -217,18 +220,28 @@ class VehicleCore:
             # a stamp further back than the selector's reach is not coming again as new
             floor = clock - 100 * protocol.RECEIPTS_EVERY
             self._rx_stamps = {t for t in self._rx_stamps if t >= floor}
-        self._recent_use.appendleft(age if mode == "fresh" else
-                                    protocol.HELD if mode == "hold" else None)
+        self._recent_use.appendleft(
+            age if mode == "fresh" else protocol.HELD if mode == "hold" else None
+        )
         self.physics.step(u)
         key = (faults.theta, faults.omega)
         changed = key != self._last_faults
         self._last_faults = key
         truth = TruthSample(
-            sample=sample, time_s=now_s, x=tuple(float(v) for v in x),
-            y=tuple(float(v) for v in y), mode=mode,
-            stamp=applied.stamp if age is not None else None, age=age,
-            u=tuple(float(v) for v in u), torque=tuple(float(v) for v in torque),
-            theta=faults.theta, omega=faults.omega, failure_flags=flags, clock_sample=clock)
+            sample=sample,
+            time_s=now_s,
+            x=tuple(float(v) for v in x),
+            y=tuple(float(v) for v in y),
+            mode=mode,
+            stamp=applied.stamp if age is not None else None,
+            age=age,
+            u=tuple(float(v) for v in u),
+            torque=tuple(float(v) for v in torque),
+            theta=faults.theta,
+            omega=faults.omega,
+            failure_flags=flags,
+            clock_sample=clock,
+        )
         return TickOutput(messages, truth, changed, jumped)
 
     def _hold(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -276,8 +289,10 @@ class VehicleCore:
         if command.stamp > self.clock_sample + round(MAX_FUTURE_S / self.dt_s):
             self.counters.commands_future += 1
             return
-        if (command.stamp not in self._rx_stamps
-                and self.clock_sample - command.stamp < protocol.N_AGES):
+        if (
+            command.stamp not in self._rx_stamps
+            and self.clock_sample - command.stamp < protocol.N_AGES
+        ):
             # what the receipts report counts: distinct stamps that came in time to be used
             # at some age (overtaken ones included); later ones are as good as lost
             self._rx_stamps.add(command.stamp)
@@ -318,15 +333,39 @@ class VehicleCore:
         pitch: float | None = None
         if all(math.isfinite(v) for v in q) and any(v != 0.0 for v in q):
             roll, pitch, _ = protocol.quaternion_to_euler(q)
-        self.onboard.set(Setpoint(roll, pitch, protocol.from_wire(msg.angular_velocity_x),
-                                  protocol.from_wire(msg.angular_velocity_y)))
+        self.onboard.set(
+            Setpoint(
+                roll,
+                pitch,
+                protocol.from_wire(msg.angular_velocity_x),
+                protocol.from_wire(msg.angular_velocity_y),
+            )
+        )
 
     def information(self, now_s: float) -> Any:
         """GIMBAL_DEVICE_INFORMATION of this device."""
-        cap = (mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_ROLL_AXIS
-               | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_PITCH_AXIS
-               | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_NEUTRAL)
+        cap = (
+            mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_ROLL_AXIS
+            | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_PITCH_AXIS
+            | mavlink2.GIMBAL_DEVICE_CAP_FLAGS_HAS_NEUTRAL
+        )
         half_pi = math.pi / 2
         return mavlink2.MAVLink_gimbal_device_information_message(
-            round(now_s * 1e3), VENDOR_NAME, MODEL_NAME, self.scenario.name.encode()[:32],
-            1, 1, 0, cap, 0, -half_pi, half_pi, -half_pi, half_pi, math.nan, math.nan, 0, 0)
+            round(now_s * 1e3),
+            VENDOR_NAME,
+            MODEL_NAME,
+            self.scenario.name.encode()[:32],
+            1,
+            1,
+            0,
+            cap,
+            0,
+            -half_pi,
+            half_pi,
+            -half_pi,
+            half_pi,
+            math.nan,
+            math.nan,
+            0,
+            0,
+        )

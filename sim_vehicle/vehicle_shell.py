@@ -37,26 +37,60 @@ from sim_vehicle.vehicle import ClockJump, TruthSample, VehicleCore
 START_DELAY_S = 0.05
 
 TRUTH_SCHEMAS: dict[str, dict[str, Any]] = {
-    "/truth/state": object_schema("truth.State", {
-        "sample": INTEGER, "time_boot_ms": INTEGER, "time_s": NUMBER,
-        # null once a diverged state is no longer finite (JSON has no NaN or inf)
-        "angle1_rad": NULLABLE_NUMBER, "rate1_rad_s": NULLABLE_NUMBER,
-        "angle2_rad": NULLABLE_NUMBER, "rate2_rad_s": NULLABLE_NUMBER,
-        "y": array_of(NULLABLE_NUMBER)}),
-    "/truth/applied": object_schema("truth.Applied", {
-        "sample": INTEGER, "time_usec": INTEGER, "mode": STRING, "stamp": NULLABLE_INTEGER,
-        "stamp_usec": NULLABLE_INTEGER, "age": NULLABLE_INTEGER,
-        "u": array_of(NULLABLE_NUMBER), "torque": array_of(NULLABLE_NUMBER),
-        "failure_flags": INTEGER}),
-    "/truth/clock": object_schema("truth.ClockJump", {
-        "sample": INTEGER, "time_s": NUMBER, "jump_samples": INTEGER, "jump_ms": NUMBER,
-        "clock_sample": INTEGER}),
-    "/truth/faults": object_schema("truth.Faults", {
-        "sample": INTEGER, "time_s": NUMBER, "theta": array_of(NUMBER),
-        "omega": array_of(NUMBER)}),
-    "/vehicle/info": object_schema("vehicle.Info", {
-        "scenario": STRING, "fingerprint": STRING, "seed": INTEGER, "dt_s": NUMBER,
-        "sensor_set": STRING, "connection": STRING, "final": BOOLEAN}),
+    "/truth/state": object_schema(
+        "truth.State",
+        {
+            "sample": INTEGER,
+            "time_boot_ms": INTEGER,
+            "time_s": NUMBER,
+            # null once a diverged state is no longer finite (JSON has no NaN or inf)
+            "angle1_rad": NULLABLE_NUMBER,
+            "rate1_rad_s": NULLABLE_NUMBER,
+            "angle2_rad": NULLABLE_NUMBER,
+            "rate2_rad_s": NULLABLE_NUMBER,
+            "y": array_of(NULLABLE_NUMBER),
+        },
+    ),
+    "/truth/applied": object_schema(
+        "truth.Applied",
+        {
+            "sample": INTEGER,
+            "time_usec": INTEGER,
+            "mode": STRING,
+            "stamp": NULLABLE_INTEGER,
+            "stamp_usec": NULLABLE_INTEGER,
+            "age": NULLABLE_INTEGER,
+            "u": array_of(NULLABLE_NUMBER),
+            "torque": array_of(NULLABLE_NUMBER),
+            "failure_flags": INTEGER,
+        },
+    ),
+    "/truth/clock": object_schema(
+        "truth.ClockJump",
+        {
+            "sample": INTEGER,
+            "time_s": NUMBER,
+            "jump_samples": INTEGER,
+            "jump_ms": NUMBER,
+            "clock_sample": INTEGER,
+        },
+    ),
+    "/truth/faults": object_schema(
+        "truth.Faults",
+        {"sample": INTEGER, "time_s": NUMBER, "theta": array_of(NUMBER), "omega": array_of(NUMBER)},
+    ),
+    "/vehicle/info": object_schema(
+        "vehicle.Info",
+        {
+            "scenario": STRING,
+            "fingerprint": STRING,
+            "seed": INTEGER,
+            "dt_s": NUMBER,
+            "sensor_set": STRING,
+            "connection": STRING,
+            "final": BOOLEAN,
+        },
+    ),
 }
 
 
@@ -68,15 +102,27 @@ def truth_records(t: TruthSample, dt_s: float) -> dict[str, dict[str, Any]]:
     jump).
     """
     clock = t.sample if t.clock_sample < 0 else t.clock_sample
-    state = {"sample": t.sample, "time_boot_ms": protocol.sample_to_ms(clock, dt_s),
-             "time_s": t.time_s, "angle1_rad": t.x[0], "rate1_rad_s": t.x[1],
-             "angle2_rad": t.x[2], "rate2_rad_s": t.x[3], "y": list(t.y)}
-    applied = {"sample": t.sample, "time_usec": protocol.sample_to_usec(clock, dt_s),
-               "mode": t.mode, "stamp": t.stamp,
-               "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp,
-                                                                                  dt_s),
-               "age": t.age, "u": list(t.u), "torque": list(t.torque),
-               "failure_flags": t.failure_flags}
+    state = {
+        "sample": t.sample,
+        "time_boot_ms": protocol.sample_to_ms(clock, dt_s),
+        "time_s": t.time_s,
+        "angle1_rad": t.x[0],
+        "rate1_rad_s": t.x[1],
+        "angle2_rad": t.x[2],
+        "rate2_rad_s": t.x[3],
+        "y": list(t.y),
+    }
+    applied = {
+        "sample": t.sample,
+        "time_usec": protocol.sample_to_usec(clock, dt_s),
+        "mode": t.mode,
+        "stamp": t.stamp,
+        "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp, dt_s),
+        "age": t.age,
+        "u": list(t.u),
+        "torque": list(t.torque),
+        "failure_flags": t.failure_flags,
+    }
     return {"/truth/state": state, "/truth/applied": applied}
 
 
@@ -104,27 +150,36 @@ class VehicleRun:
     def stats_line(self) -> str:
         c = self.core.counters
         k = self.codec.counters
-        return (f"sim-vehicle: samples={self.core.next_sample} sent={k.sent - self.not_sent} "
-                f"not_sent={self.not_sent} received={k.datagrams} messages={k.messages} "
-                f"commands={c.commands} stale={c.commands_stale} invalid={c.commands_invalid} "
-                f"future={c.commands_future} fresh={c.fresh} hold={c.hold} safe={c.safe} "
-                f"onboard={c.onboard} timesync={c.timesync_answered} "
-                f"command_long={c.command_long} garbage={k.garbage} bad_crc={k.bad_crc} "
-                f"unknown={k.unknown} other_system={k.other_system} ignored={c.ignored} "
-                f"signing={'on' if self.codec.signing else 'off'} unsigned={k.unsigned} "
-                f"bad_signature={k.bad_signature} replayed={k.replayed} "
-                f"handler_errors={self.handler_errors} "
-                "late_ms median={:.2f} p99={:.2f} max={:.1f}".format(*self.lateness_ms())
-                + (f" log_dropped={self.log.dropped}" if self.log else ""))
+        return (
+            f"sim-vehicle: samples={self.core.next_sample} sent={k.sent - self.not_sent} "
+            f"not_sent={self.not_sent} received={k.datagrams} messages={k.messages} "
+            f"commands={c.commands} stale={c.commands_stale} invalid={c.commands_invalid} "
+            f"future={c.commands_future} fresh={c.fresh} hold={c.hold} safe={c.safe} "
+            f"onboard={c.onboard} timesync={c.timesync_answered} "
+            f"command_long={c.command_long} garbage={k.garbage} bad_crc={k.bad_crc} "
+            f"unknown={k.unknown} other_system={k.other_system} ignored={c.ignored} "
+            f"signing={'on' if self.codec.signing else 'off'} unsigned={k.unsigned} "
+            f"bad_signature={k.bad_signature} replayed={k.replayed} "
+            f"handler_errors={self.handler_errors} "
+            "late_ms median={:.2f} p99={:.2f} max={:.1f}".format(*self.lateness_ms())
+            + (f" log_dropped={self.log.dropped}" if self.log else "")
+        )
 
 
-async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0,
-                      duration_s: float | None = None, log_path: str | None = None,
-                      announce: Callable[[str], None] = print,
-                      stop: asyncio.Event | None = None,
-                      handle_signals: bool = True,
-                      signing_key: bytes | None = None, failsafe: str = "zero",
-                      clock_jumps: tuple[ClockJump, ...] = ()) -> VehicleRun:
+async def run_vehicle(
+    scenario: Scenario,
+    spec: ConnectionSpec,
+    *,
+    seed: int = 0,
+    duration_s: float | None = None,
+    log_path: str | None = None,
+    announce: Callable[[str], None] = print,
+    stop: asyncio.Event | None = None,
+    handle_signals: bool = True,
+    signing_key: bytes | None = None,
+    failsafe: str = "zero",
+    clock_jumps: tuple[ClockJump, ...] = (),
+) -> VehicleRun:
     """Run the vehicle until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``.
 
     With ``signing_key`` everything sent is signed, only authentic frames are handled, and
@@ -137,8 +192,9 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
             loop.add_signal_handler(sig, stop.set)
     core = VehicleCore(scenario, failsafe=failsafe, clock_jumps=clock_jumps)
     signing = None if signing_key is None else SigningConfig(signing_key, VEHICLE_LINK_ID)
-    codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
-                                  signing=signing)
+    codec = protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=signing
+    )
     run: VehicleRun
 
     def on_datagram(data: bytes, addr: Address, arrival: float) -> None:
@@ -163,15 +219,23 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
     run = VehicleRun(core, endpoint, codec, log)
     run.t0 = loop.time() + START_DELAY_S
     dt = scenario.dt_s
-    info = {"scenario": scenario.name, "fingerprint": scenario.fingerprint, "seed": seed,
-            "dt_s": dt, "sensor_set": scenario.sensor_set, "connection": endpoint.describe(),
-            "final": False}
+    info = {
+        "scenario": scenario.name,
+        "fingerprint": scenario.fingerprint,
+        "seed": seed,
+        "dt_s": dt,
+        "sensor_set": scenario.sensor_set,
+        "connection": endpoint.describe(),
+        "final": False,
+    }
     if log:
         log.write("/vehicle/info", time.time_ns(), info)
     signed = "off" if signing_key is None else f"on key={key_id(signing_key)}"
-    announce(f"sim-vehicle: out={endpoint.describe()} scenario={scenario.name} "
-             f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set} signing={signed} "
-             f"failsafe={failsafe}")
+    announce(
+        f"sim-vehicle: out={endpoint.describe()} scenario={scenario.name} "
+        f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set} signing={signed} "
+        f"failsafe={failsafe}"
+    )
     last_sample = None if duration_s is None else max(1, round(duration_s / dt))
 
     def tick() -> None:
@@ -189,13 +253,28 @@ async def run_vehicle(scenario: Scenario, spec: ConnectionSpec, *, seed: int = 0
             for topic, record in truth_records(out.truth, dt).items():
                 log.write(topic, now_ns, record)
             if out.clock_jump:
-                log.write("/truth/clock", now_ns, {
-                    "sample": k, "time_s": out.truth.time_s, "jump_samples": out.clock_jump,
-                    "jump_ms": out.clock_jump * dt * 1e3, "clock_sample": core.clock_sample})
+                log.write(
+                    "/truth/clock",
+                    now_ns,
+                    {
+                        "sample": k,
+                        "time_s": out.truth.time_s,
+                        "jump_samples": out.clock_jump,
+                        "jump_ms": out.clock_jump * dt * 1e3,
+                        "clock_sample": core.clock_sample,
+                    },
+                )
             if out.faults_changed:
-                log.write("/truth/faults", now_ns, {"sample": k, "time_s": out.truth.time_s,
-                                                    "theta": list(out.truth.theta),
-                                                    "omega": list(out.truth.omega)})
+                log.write(
+                    "/truth/faults",
+                    now_ns,
+                    {
+                        "sample": k,
+                        "time_s": out.truth.time_s,
+                        "theta": list(out.truth.theta),
+                        "omega": list(out.truth.omega),
+                    },
+                )
         if last_sample is not None and core.next_sample >= last_sample:
             stop.set()
             return

@@ -35,9 +35,9 @@ class EchoRecord:
     stamp: int | None
 
 
-def simulate_command_link(config: LinkConfig, n_samples: int, seed: int,
-                          n_ages: int = 4, timeout_samples: int = 20
-                          ) -> tuple[list[EchoRecord], dict[int, int | None]]:
+def simulate_command_link(
+    config: LinkConfig, n_samples: int, seed: int, n_ages: int = 4, timeout_samples: int = 20
+) -> tuple[list[EchoRecord], dict[int, int | None]]:
     """Commands over a C/A link model into an :class:`AgeSelector`, one per sample.
 
     The command stamped ``s + 1`` is sent at the tick for sample ``s`` (3 ms after it); with
@@ -62,13 +62,13 @@ def simulate_command_link(config: LinkConfig, n_samples: int, seed: int,
             _, stamp = heapq.heappop(in_flight)
             selector.receive(stamp, np.zeros((n_ages, 2)) + stamp)
         applied = selector.apply(t)
-        echoes.append(EchoRecord(t, applied.age, applied.mode is ApplyMode.FRESH,
-                                 applied.stamp))
+        echoes.append(EchoRecord(t, applied.age, applied.mode is ApplyMode.FRESH, applied.stamp))
     return echoes, truth
 
 
-def simulate_sensor_link(config: LinkConfig, n_samples: int, seed: int
-                         ) -> tuple[list[tuple[int, int]], dict[int, int | None]]:
+def simulate_sensor_link(
+    config: LinkConfig, n_samples: int, seed: int
+) -> tuple[list[tuple[int, int]], dict[int, int | None]]:
     """Sensor packets over an S/C link model: ``(stamp, delay)`` in arrival order (with
     duplicates) and the ground truth stamp -> delay mode (None when dropped)."""
     model = LinkModel(config, seed)
@@ -89,6 +89,7 @@ def simulate_sensor_link(config: LinkConfig, n_samples: int, seed: int
 
 
 # --------------------------------------------------------------------------- processes
+
 
 @dataclass
 class ManagedProcess:
@@ -117,8 +118,10 @@ class ManagedProcess:
             m = regex.search(line)
             if m:
                 return m
-        raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s; "
-                             f"seen: {self.seen!r}; exit: {self.proc.poll()}")
+        raise AssertionError(
+            f"no line matching {pattern!r} within {timeout_s} s; "
+            f"seen: {self.seen!r}; exit: {self.proc.poll()}"
+        )
 
     def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
         """Signal the process, wait for it (kill it on timeout); returns its exit code."""
@@ -144,16 +147,17 @@ class ManagedProcess:
         return self.seen
 
     def stderr(self) -> str:
-        return self.proc.stderr.read() if self.proc.stderr and self.proc.poll() is not None \
-            else ""
+        return self.proc.stderr.read() if self.proc.stderr and self.proc.poll() is not None else ""
 
 
-def start_process(args: Sequence[str], env: dict[str, str] | None = None,
-                  cwd: str | None = None) -> ManagedProcess:
+def start_process(
+    args: Sequence[str], env: dict[str, str] | None = None, cwd: str | None = None
+) -> ManagedProcess:
     """Start ``args`` with stdout/stderr piped and a thread reading stdout lines."""
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-    proc = subprocess.Popen(list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=full_env, cwd=cwd)
+    proc = subprocess.Popen(
+        list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env, cwd=cwd
+    )
     managed = ManagedProcess(proc)
 
     def read() -> None:
@@ -172,17 +176,14 @@ def venv_script(name: str) -> str:
 
 def start_sim_vehicle(scenario: str, out: str, *extra: str) -> tuple[ManagedProcess, str]:
     """Start ``sim-vehicle``; returns it and the connection it announced (port bound)."""
-    p = start_process([venv_script("sim-vehicle"), "--scenario", scenario, "--out", out,
-                       *extra])
+    p = start_process([venv_script("sim-vehicle"), "--scenario", scenario, "--out", out, *extra])
     m = p.wait_for_line(r"^sim-vehicle: out=(\S+)")
     return p, m.group(1)
 
 
-def start_sim_link(scenario: str, a: str, b: str, *extra: str
-                   ) -> tuple[ManagedProcess, str, str]:
+def start_sim_link(scenario: str, a: str, b: str, *extra: str) -> tuple[ManagedProcess, str, str]:
     """Start ``sim-link``; returns it and the a and b connections it announced."""
-    p = start_process([venv_script("sim-link"), "--scenario", scenario, "--a", a, "--b", b,
-                       *extra])
+    p = start_process([venv_script("sim-link"), "--scenario", scenario, "--a", a, "--b", b, *extra])
     m = p.wait_for_line(r"^sim-link: a=(\S+) b=(\S+)")
     return p, m.group(1), m.group(2)
 
@@ -202,16 +203,17 @@ NS = 1_000_000_000
 class FakeController:
     """The documented controller interface with a trivial law (zero torque, a counter)."""
 
-    def __init__(self, n_states: int = 4, n_ages: int = 4, n_inputs: int = 2,
-                 gain_for: object = None) -> None:
+    def __init__(
+        self, n_states: int = 4, n_ages: int = 4, n_inputs: int = 2, gain_for: object = None
+    ) -> None:
         from types import SimpleNamespace
+
         self.n_ages = n_ages
         self.n_inputs = n_inputs
         self.measurements: list[tuple[int, np.ndarray]] = []
         self.echoes: list[tuple[int, int | None, np.ndarray | None]] = []
         self.steps: list[tuple[int, float]] = []
-        self.state = SimpleNamespace(estimate=np.zeros(n_states), sc_age=None,
-                                     fused_stamp=None)
+        self.state = SimpleNamespace(estimate=np.zeros(n_states), sc_age=None, fused_stamp=None)
         self._gain_for = gain_for
 
     def on_measurement(self, stamp_sample: int, y: np.ndarray) -> None:
@@ -224,14 +226,16 @@ class FakeController:
 
     def step(self, sample: int, reference_rad: float) -> object:
         from types import SimpleNamespace
+
         self.steps.append((sample, reference_rad))
         if self.state.fused_stamp is not None:
             self.state.sc_age = sample - self.state.fused_stamp
         gains = tuple(range(self.n_ages))
         if callable(self._gain_for):
             gains = self._gain_for(sample)
-        return SimpleNamespace(stamp=sample + 1, u_by_age=np.zeros((self.n_ages, self.n_inputs)),
-                               gain_modes=gains)
+        return SimpleNamespace(
+            stamp=sample + 1, u_by_age=np.zeros((self.n_ages, self.n_inputs)), gain_modes=gains
+        )
 
 
 @dataclass
@@ -244,10 +248,19 @@ class VirtualResult:
     sent: list[object]
 
 
-def run_virtual(scenario: object, controller: object, duration_s: float, *, seed: int = 0,
-                offset_ns: int = 123_456_789, processing_ns: int = 200_000,
-                station_config: object = None, log: object = None,
-                echo_history: int = 4, receipts: bool = False) -> VirtualResult:
+def run_virtual(
+    scenario: object,
+    controller: object,
+    duration_s: float,
+    *,
+    seed: int = 0,
+    offset_ns: int = 123_456_789,
+    processing_ns: int = 200_000,
+    station_config: object = None,
+    log: object = None,
+    echo_history: int = 4,
+    receipts: bool = False,
+) -> VirtualResult:
     """Run one :class:`gcs.station.core.Station` against a simulated vehicle on a virtual clock.
 
     Local clock = vehicle clock - ``offset_ns``. Packets cross the link models with their
@@ -262,8 +275,11 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
     sc = scenario  # type: ignore[assignment]
     dt_ns = round(sc.dt_s * NS)  # type: ignore[attr-defined]
     station = Station(sc, controller, station_config, now_ns=0)  # type: ignore[arg-type]
-    physics = GimbalPhysics(sc.plant, sc.faults,  # type: ignore[attr-defined]
-                            input_limit=np.asarray(sc.vehicle.input_full_scale))  # type: ignore[attr-defined]
+    physics = GimbalPhysics(
+        sc.plant,
+        sc.faults,  # type: ignore[attr-defined]
+        input_limit=np.asarray(sc.vehicle.input_full_scale),
+    )  # type: ignore[attr-defined]
     full_scale = tuple(sc.vehicle.input_full_scale)  # type: ignore[attr-defined]
     timeout = max(1, round(sc.vehicle.command_timeout_s / sc.dt_s))  # type: ignore[attr-defined]
     selector = AgeSelector(sc.plant.n_inputs, protocol.N_AGES, timeout)  # type: ignore[attr-defined]
@@ -300,7 +316,8 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
         d = ca_link.decide((local_ns + offset_ns) / NS)
         if msg.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:  # type: ignore[attr-defined]
             ca_truth[protocol.usec_to_sample(msg.time_usec, sc.dt_s)] = (  # type: ignore[attr-defined]
-                None if d.dropped else d.mode)
+                None if d.dropped else d.mode
+            )
         if d.dropped:
             return
         push(local_ns + d.mode * dt_ns + processing_ns, "vehicle", gcs_codec.encode(msg))  # type: ignore[arg-type]
@@ -350,10 +367,19 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
             faults = sc.faults.at(k * sc.dt_s)  # type: ignore[attr-defined]
             flags = protocol.failure_flags_for(faults.theta, faults.omega, a.mode.value == "safe")
             to_gcs(at, protocol.build_status(k, sc.dt_s, y, sc.sensor_set, flags), stamp=k)  # type: ignore[attr-defined]
-            history = [(b_age if b_mode == "fresh" else protocol.HELD if b_mode == "hold"
-                        else None) for _, b_age, b_mode in reversed(applied[-1 - echo_history:-1])]
-            echo = protocol.build_echo(k, age, a.mode.value, a.u, full_scale, sc.dt_s,  # type: ignore[attr-defined]
-                                       history)
+            history = [
+                (b_age if b_mode == "fresh" else protocol.HELD if b_mode == "hold" else None)
+                for _, b_age, b_mode in reversed(applied[-1 - echo_history : -1])
+            ]
+            echo = protocol.build_echo(
+                k,
+                age,
+                a.mode.value,
+                a.u,
+                full_scale,
+                sc.dt_s,  # type: ignore[attr-defined]
+                history,
+            )
             to_gcs(at, echo)
             if receipts and k % protocol.RECEIPTS_EVERY == 0:
                 settled = sum(1 for t in received_stamps if t <= k - protocol.N_AGES)
@@ -387,6 +413,7 @@ def run_virtual(scenario: object, controller: object, duration_s: float, *, seed
 # ``gcs run`` needs a designed gain schedule; link measurements do not. This runs the same
 # runtime (sockets, timers, log) with the zero-torque FakeController in its own process.
 
+
 def fake_gcs_main(argv: Sequence[str]) -> int:
     """``python -c 'from tests.helpers import fake_gcs_main; ...' --scenario F --master M
     [--master ...] [--log L] [--duration S]``"""
@@ -404,9 +431,17 @@ def fake_gcs_main(argv: Sequence[str]) -> int:
     args = p.parse_args(list(argv))
     scenario = load_scenario(args.scenario)
     masters = [parse_master(m) for m in args.master]
-    summary = asyncio.run(run_station(
-        scenario, [FakeController() for _ in masters], masters, log_path=args.log,
-        duration_s=args.duration, kind="fake", announce=lambda s: print(s, flush=True)))
+    summary = asyncio.run(
+        run_station(
+            scenario,
+            [FakeController() for _ in masters],
+            masters,
+            log_path=args.log,
+            duration_s=args.duration,
+            kind="fake",
+            announce=lambda s: print(s, flush=True),
+        )
+    )
     print(summary.line(), flush=True)
     return 0
 
@@ -416,8 +451,13 @@ def start_gcs(args: Sequence[str], fake: bool = False) -> tuple[ManagedProcess, 
     announced (``udpin:HOST:PORT`` with the ports bound), one per ``--master``."""
     root = str(PROJECT_ROOT)
     if fake:
-        cmd = [sys.executable, "-c", "import sys; from tests.helpers import fake_gcs_main; "
-               "sys.exit(fake_gcs_main(sys.argv[1:]))", *args]
+        cmd = [
+            sys.executable,
+            "-c",
+            "import sys; from tests.helpers import fake_gcs_main; "
+            "sys.exit(fake_gcs_main(sys.argv[1:]))",
+            *args,
+        ]
     else:
         cmd = [venv_script("gcs"), "run", "--headless", *args]
     p = start_process(cmd, cwd=root)
@@ -438,8 +478,10 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
     from gcs.log.mcaplog import read_log
 
     contents = read_log(path)
-    validators = {name: jsonschema.Draft202012Validator(json.loads(data))
-                  for name, data in contents.schemas.items()}
+    validators = {
+        name: jsonschema.Draft202012Validator(json.loads(data))
+        for name, data in contents.schemas.items()
+    }
     for m in contents.messages:
         validators[m.schema_name].validate(json.loads(m.data))
     return len(contents.messages)
@@ -459,6 +501,7 @@ def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[Any, Any]:
 # --------------------------------------------------------------------------- one whole loop
 # Vehicle, emulator and ground station as processes, every exit status and stream kept, for
 # tests that check a run end to end (nothing crashed, the logs have it all).
+
 
 @dataclass(frozen=True)
 class ProcessResult:
@@ -483,10 +526,17 @@ class LoopRun:
         return next(r for r in self.results if r.name == name)
 
 
-def run_loop(workdir: str | os.PathLike[str], gcs_scenario: str, link_scenario: str,
-             duration_s: float, *, gains: str | None = None, seed: int = 1,
-             vehicle_scenario: str | None = None, vehicle_args: Sequence[str] = ()
-             ) -> LoopRun:
+def run_loop(
+    workdir: str | os.PathLike[str],
+    gcs_scenario: str,
+    link_scenario: str,
+    duration_s: float,
+    *,
+    gains: str | None = None,
+    seed: int = 1,
+    vehicle_scenario: str | None = None,
+    vehicle_args: Sequence[str] = (),
+) -> LoopRun:
     """``gcs run`` (with ``gains``; else the zero-torque runtime) serving one ``sim-vehicle``
     through one ``sim-link``, all on loopback with OS-chosen ports, for ``duration_s`` of
     vehicle time (however long the processes take to start on a busy machine).
@@ -506,16 +556,30 @@ def run_loop(workdir: str | os.PathLike[str], gcs_scenario: str, link_scenario: 
     procs: list[tuple[str, ManagedProcess]] = []
     try:
         extra = ("--gains", gains) if gains is not None else ()
-        gcs, bound = start_gcs(["--scenario", gcs_scenario, "--master", "udpin:127.0.0.1:0",
-                                "--log", gcs_log, *extra], fake=gains is None)
+        gcs, bound = start_gcs(
+            ["--scenario", gcs_scenario, "--master", "udpin:127.0.0.1:0", "--log", gcs_log, *extra],
+            fake=gains is None,
+        )
         procs.append(("gcs", gcs))
-        link, a, _ = start_sim_link(link_scenario, "udpin:127.0.0.1:0",
-                                    f"udpout:127.0.0.1:{port_of(bound[0])}",
-                                    "--seed", str(seed), "--log", link_log)
+        link, a, _ = start_sim_link(
+            link_scenario,
+            "udpin:127.0.0.1:0",
+            f"udpout:127.0.0.1:{port_of(bound[0])}",
+            "--seed",
+            str(seed),
+            "--log",
+            link_log,
+        )
         procs.append(("sim-link", link))
-        vehicle, _ = start_sim_vehicle(vehicle_scenario or link_scenario,
-                                       f"udpout:127.0.0.1:{port_of(a)}", "--log", vehicle_log,
-                                       "--duration", str(duration_s), *vehicle_args)
+        vehicle, _ = start_sim_vehicle(
+            vehicle_scenario or link_scenario,
+            f"udpout:127.0.0.1:{port_of(a)}",
+            "--log",
+            vehicle_log,
+            "--duration",
+            str(duration_s),
+            *vehicle_args,
+        )
         procs.append(("sim-vehicle", vehicle))
         with contextlib.suppress(subprocess.TimeoutExpired):  # stopped below either way
             vehicle.proc.wait(duration_s + 60)
@@ -526,8 +590,7 @@ def run_loop(workdir: str | os.PathLike[str], gcs_scenario: str, link_scenario: 
         for name, p in sorted(procs, key=lambda item: order[item[0]]):
             code = p.stop()
             results[name] = ProcessResult(name, code, tuple(p.seen), p.stderr())
-    return LoopRun(gcs_log, link_log, vehicle_log,
-                   tuple(results[name] for name, _ in procs))
+    return LoopRun(gcs_log, link_log, vehicle_log, tuple(results[name] for name, _ in procs))
 
 
 def crash_signs(result: ProcessResult) -> list[str]:
@@ -550,6 +613,7 @@ def crash_signs(result: ProcessResult) -> list[str]:
 # through two link models (the scenario's, blackouts included): for failsafe, restart and
 # clock-jump tests that need the vehicle's own behaviour (safe state, clock) exactly.
 
+
 @dataclass
 class StationVehicleRun:
     """What :func:`run_station_vehicle` saw: the station, every log record, the vehicle's
@@ -563,23 +627,39 @@ class StationVehicleRun:
 
     def transitions(self) -> list[tuple[float, str, str, str]]:
         """(at_s, source, target, reason) of every supervisor transition."""
-        return [(d["at_s"], d["source"], d["target"], d["reason"]) for t, _, d in self.records
-                if t.endswith("/supervisor/events") and d["kind"] == "transition"]
+        return [
+            (d["at_s"], d["source"], d["target"], d["reason"])
+            for t, _, d in self.records
+            if t.endswith("/supervisor/events") and d["kind"] == "transition"
+        ]
 
     def notices(self, kind: str) -> list[tuple[float, str]]:
-        return [(d["at_s"], d["reason"]) for t, _, d in self.records
-                if t.endswith("/supervisor/events") and d["kind"] == kind]
+        return [
+            (d["at_s"], d["reason"])
+            for t, _, d in self.records
+            if t.endswith("/supervisor/events") and d["kind"] == kind
+        ]
 
     def topic(self, suffix: str) -> list[tuple[int, dict[str, Any]]]:
         return [(t_ns, d) for t, t_ns, d in self.records if t.endswith("/" + suffix)]
 
 
-def run_station_vehicle(scenario: Any, controller: Any, duration_s: float, *, seed: int = 0,
-                        boot_ns: int = 50_000_000, processing_ns: int = 200_000,
-                        failsafe: str = "zero", clock_jumps: Sequence[Any] = (),
-                        restart_at_s: float | None = None, restart_gap_s: float = 1.0,
-                        gcs_stop_s: float | None = None, poll_ns: int = 20_000_000,
-                        station_config: Any = None) -> StationVehicleRun:
+def run_station_vehicle(
+    scenario: Any,
+    controller: Any,
+    duration_s: float,
+    *,
+    seed: int = 0,
+    boot_ns: int = 50_000_000,
+    processing_ns: int = 200_000,
+    failsafe: str = "zero",
+    clock_jumps: Sequence[Any] = (),
+    restart_at_s: float | None = None,
+    restart_gap_s: float = 1.0,
+    gcs_stop_s: float | None = None,
+    poll_ns: int = 20_000_000,
+    station_config: Any = None,
+) -> StationVehicleRun:
     """One :class:`gcs.station.core.Station` and one :class:`sim_vehicle.vehicle.VehicleCore` on
     a virtual clock (local ns from 0), run for ``duration_s``.
 

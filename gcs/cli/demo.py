@@ -47,17 +47,26 @@ DEFAULT_CHOICES = ("paper.toml", "device.toml")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default=None,
-                        help="scenario TOML (default: paper.toml if its design is certified, "
-                             "else device.toml)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="seconds to run (default: the scenario's duration_s)")
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario TOML (default: paper.toml if its design is certified, else device.toml)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="seconds to run (default: the scenario's duration_s)",
+    )
     parser.add_argument("--headless", action="store_true", help="no live display")
     parser.add_argument("--log", default=None, help="ground-station MCAP log to write")
     parser.add_argument("--seed", type=int, default=0, help="seed of the link emulator")
-    parser.add_argument("--report", default=None, metavar="DIR",
-                        help="after the run, write gcs report's figures and summary here "
-                             "(needs --log)")
+    parser.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="after the run, write gcs report's figures and summary here (needs --log)",
+    )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
@@ -82,8 +91,11 @@ def _script(name: str) -> list[str]:
     if path.exists():
         return [str(path)]
     module = {"sim-vehicle": "vehicle_main", "sim-link": "link_main"}[name]
-    return [sys.executable, "-c", f"import sys; from sim_vehicle.cli import {module}; "
-                                  f"sys.exit({module}())"]
+    return [
+        sys.executable,
+        "-c",
+        f"import sys; from sim_vehicle.cli import {module}; sys.exit({module}())",
+    ]
 
 
 def _design_arguments(scenario_path: str, output: str) -> list[str]:
@@ -101,8 +113,18 @@ def _design_arguments(scenario_path: str, output: str) -> list[str]:
 
 
 #: Modules whose code decides what ``gcs design`` produces (part of the cache key).
-DESIGN_MODULES = ("design", "synthesis", "designmodel", "faultbox", "agechain", "loopcheck",
-                  "gains", "controller", "closedloop", "mss")
+DESIGN_MODULES = (
+    "design",
+    "synthesis",
+    "designmodel",
+    "faultbox",
+    "agechain",
+    "loopcheck",
+    "gains",
+    "controller",
+    "closedloop",
+    "mss",
+)
 
 
 def design_version() -> str:
@@ -118,8 +140,7 @@ def design_version() -> str:
 
 def cached(scenario: Scenario) -> tuple[Path, Path]:
     """Cache files of a scenario's gains: the schedule, and the record of a failed design."""
-    base = (cache_dir()
-            / f"gains-{scenario.name}-{scenario.fingerprint}-{design_version()}")
+    base = cache_dir() / f"gains-{scenario.name}-{scenario.fingerprint}-{design_version()}"
     return base.with_suffix(".json"), base.with_suffix(".failed")
 
 
@@ -179,14 +200,20 @@ def covers(scenario: Scenario, gains: Path) -> str | None:
     for st in states:
         for i, theta in enumerate(st.theta):
             if not box.theta_min[i] - 1e-9 <= theta <= box.theta_max[i] + 1e-9:
-                return (f"actuator {i + 1} effectiveness {theta:g} outside the certified "
-                        f"[{box.theta_min[i]:.3f}, {box.theta_max[i]:.3f}]")
+                return (
+                    f"actuator {i + 1} effectiveness {theta:g} outside the certified "
+                    f"[{box.theta_min[i]:.3f}, {box.theta_max[i]:.3f}]"
+                )
         omega = st.omega[camera]
         if not box.omega_min - 1e-9 <= omega <= box.omega_max + 1e-9:
-            return (f"sensor effectiveness {omega:g} outside the certified "
-                    f"[{box.omega_min:.3f}, {box.omega_max:.3f}]")
-    nonlinear = (scenario.faults.actuator_nonlinearity.gain != 0.0
-                 or scenario.faults.sensor_nonlinearity.gain != 0.0)
+            return (
+                f"sensor effectiveness {omega:g} outside the certified "
+                f"[{box.omega_min:.3f}, {box.omega_max:.3f}]"
+            )
+    nonlinear = (
+        scenario.faults.actuator_nonlinearity.gain != 0.0
+        or scenario.faults.sensor_nonlinearity.gain != 0.0
+    )
     if nonlinear and box.sector_scale < 1.0:
         return f"nonlinearity sectors certified only x{box.sector_scale:.3f}"
     return None
@@ -202,8 +229,7 @@ def _loads(path: Path, scenario: Scenario) -> bool:
     return True
 
 
-def _design_in_process(scenario: Scenario, gains: Path, failed: Path
-                       ) -> tuple[Path | None, str]:
+def _design_in_process(scenario: Scenario, gains: Path, failed: Path) -> tuple[Path | None, str]:
     """The same design without the command line (when ``gcs design`` is not installed)."""
     try:
         design_module = importlib.import_module("gcs.design.designer")
@@ -248,8 +274,10 @@ def choose(args: argparse.Namespace) -> tuple[Scenario, Path]:
         fallback = fallback or (scenario, gains, why)
     if fallback is not None:
         scenario, gains, why = fallback
-        _say(f"scenario {Path(scenario.path).name}, although no default scenario is fully "
-             f"certified ({'; '.join(reasons)}); gains {why}")
+        _say(
+            f"scenario {Path(scenario.path).name}, although no default scenario is fully "
+            f"certified ({'; '.join(reasons)}); gains {why}"
+        )
         return scenario, gains
     raise UsageError("no default scenario has certified gains: " + "; ".join(reasons))
 
@@ -300,14 +328,21 @@ class _Child:
 
 def _start(name: str, cmd: list[str], capture: bool = True) -> _Child:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if capture else None,
-                            stderr=subprocess.PIPE if capture else None, text=True, env=env)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE if capture else None,
+        stderr=subprocess.PIPE if capture else None,
+        text=True,
+        env=env,
+    )
     child = _Child(name, proc)
     if capture:
+
         def read() -> None:
             assert proc.stdout is not None
             for line in proc.stdout:
                 child.lines.put(line.rstrip("\n"))
+
         threading.Thread(target=read, daemon=True).start()
     return child
 
@@ -329,30 +364,66 @@ def run(args: argparse.Namespace) -> int:
     if args.log:
         # beside the ground station's log: the emulator's decisions and the true state
         stem = str(Path(args.log).with_suffix(""))
-        side_logs = {"sim-link": ["--log", f"{stem}.link.mcap"],
-                     "sim-vehicle": ["--log", f"{stem}.vehicle.mcap"]}
+        side_logs = {
+            "sim-link": ["--log", f"{stem}.link.mcap"],
+            "sim-vehicle": ["--log", f"{stem}.vehicle.mcap"],
+        }
     try:
-        link = _start("sim-link", [*_script("sim-link"), "--scenario", scenario.path,
-                                   "--a", "udpin:127.0.0.1:0", "--b", "udpin:127.0.0.1:0",
-                                   "--seed", str(args.seed), *side_logs["sim-link"]])
+        link = _start(
+            "sim-link",
+            [
+                *_script("sim-link"),
+                "--scenario",
+                scenario.path,
+                "--a",
+                "udpin:127.0.0.1:0",
+                "--b",
+                "udpin:127.0.0.1:0",
+                "--seed",
+                str(args.seed),
+                *side_logs["sim-link"],
+            ],
+        )
         children.append(link)
         m = link.wait_for(r"^sim-link: a=udpin:([\d.]+):(\d+) b=udpin:([\d.]+):(\d+)")
         a_port, b_port = m.group(2), m.group(4)
-        vehicle = _start("sim-vehicle", [*_script("sim-vehicle"), "--scenario", scenario.path,
-                                         "--out", f"udpout:127.0.0.1:{a_port}",
-                                         "--seed", str(args.seed),
-                                         *side_logs["sim-vehicle"], *signing])
+        vehicle = _start(
+            "sim-vehicle",
+            [
+                *_script("sim-vehicle"),
+                "--scenario",
+                scenario.path,
+                "--out",
+                f"udpout:127.0.0.1:{a_port}",
+                "--seed",
+                str(args.seed),
+                *side_logs["sim-vehicle"],
+                *signing,
+            ],
+        )
         children.append(vehicle)
         vehicle.wait_for(r"^sim-vehicle: out=")
-        cmd = [*_gcs_command(), "run", "--scenario", scenario.path, "--gains", str(gains),
-               "--master", f"udpout:127.0.0.1:{b_port}", "--duration", str(duration),
-               *signing]
+        cmd = [
+            *_gcs_command(),
+            "run",
+            "--scenario",
+            scenario.path,
+            "--gains",
+            str(gains),
+            "--master",
+            f"udpout:127.0.0.1:{b_port}",
+            "--duration",
+            str(duration),
+            *signing,
+        ]
         if args.log:
             cmd += ["--log", args.log]
         if args.headless:
             cmd.append("--headless")
-        _say(f"running {scenario.name} for {duration:g} s: sim-vehicle -> sim-link "
-             f"(a={a_port}, b={b_port}) -> gcs run")
+        _say(
+            f"running {scenario.name} for {duration:g} s: sim-vehicle -> sim-link "
+            f"(a={a_port}, b={b_port}) -> gcs run"
+        )
         # headless: collect its lines; with the display it owns the terminal
         station = _start("gcs run", cmd, capture=args.headless)
         children.append(station)
@@ -380,8 +451,10 @@ def run(args: argparse.Namespace) -> int:
     station_rc = children[-1].proc.returncode if len(children) == 3 else None
     if args.log:
         extra = " ".join(side_logs["sim-vehicle"][1:] + side_logs["sim-link"][1:])
-        _say(f"log {args.log} (vehicle truth and link decisions: {extra}); check it with: "
-             f"gcs log check {args.log}")
+        _say(
+            f"log {args.log} (vehicle truth and link decisions: {extra}); check it with: "
+            f"gcs log check {args.log}"
+        )
     if interrupted:
         return 130
     if args.report and station_rc == 0:
@@ -390,4 +463,3 @@ def run(args: argparse.Namespace) -> int:
         summary, figures = make_report(args.log, args.report)
         _say(f"report {summary} ({len(figures)} figures)")
     return 0 if station_rc == 0 else 1
-

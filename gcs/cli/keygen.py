@@ -18,8 +18,13 @@ from gcs.wire.signing import format_key, key_id, new_key
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--output", required=True, metavar="PATH",
-                        help="key file to create (refused if it exists)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="PATH",
+        help="key file to create (refused if it exists)",
+    )
 
 
 def write_new_key(path: Path, key: bytes) -> None:
@@ -27,8 +32,9 @@ def write_new_key(path: Path, key: bytes) -> None:
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
-        raise UsageError(f"{path}: already exists; not overwritten (choose a new name to "
-                         "rotate keys)") from None
+        raise UsageError(
+            f"{path}: already exists; not overwritten (choose a new name to rotate keys)"
+        ) from None
     except OSError as exc:
         raise UsageError(f"{path}: cannot create ({exc.strerror or exc})") from None
     try:

@@ -42,11 +42,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="log_command", metavar="ACTION", required=True)
     check = sub.add_parser("check", help="validate schemas, ordering and counts; summarise")
     check.add_argument("path", help="MCAP file written by gcs run (or any JSON-encoded MCAP)")
-    check.add_argument("--require-finished", action="store_true",
-                       help="fail when the file has no footer (the run did not end cleanly)")
+    check.add_argument(
+        "--require-finished",
+        action="store_true",
+        help="fail when the file has no footer (the run did not end cleanly)",
+    )
     check.add_argument("--quiet", action="store_true", help="print only problems and verdict")
-    recover = sub.add_parser("recover", help="write a finished file with every whole record "
-                                             "of an unfinished one (a killed run)")
+    recover = sub.add_parser(
+        "recover",
+        help="write a finished file with every whole record of an unfinished one (a killed run)",
+    )
     recover.add_argument("path", help="the unfinished (or damaged) MCAP file")
     recover.add_argument("-o", "--output", required=True, help="the finished file to write")
 
@@ -102,8 +107,10 @@ def check_log(path: str | Path) -> CheckResult:
         result.counts[m.topic] += 1
         prev = result.last_ns.get(m.topic)
         if prev is not None and m.log_time_ns < prev:
-            problems.append(f"topic {m.topic}: log time goes back at message "
-                            f"{result.counts[m.topic]} ({m.log_time_ns} < {prev})")
+            problems.append(
+                f"topic {m.topic}: log time goes back at message "
+                f"{result.counts[m.topic]} ({m.log_time_ns} < {prev})"
+            )
         seq = last_seq.get(m.topic)
         if seq is not None and m.sequence <= seq:
             problems.append(f"topic {m.topic}: sequence {m.sequence} after {seq}")
@@ -113,8 +120,9 @@ def check_log(path: str | Path) -> CheckResult:
         try:
             data = json.loads(m.data)
         except ValueError as exc:
-            problems.append(f"topic {m.topic}: message {result.counts[m.topic]} is not JSON "
-                            f"({exc})")
+            problems.append(
+                f"topic {m.topic}: message {result.counts[m.topic]} is not JSON ({exc})"
+            )
             continue
         validator = validators.get(m.schema_name)
         if validator is None:
@@ -123,8 +131,9 @@ def check_log(path: str | Path) -> CheckResult:
         error = next(iter(validator.iter_errors(data)), None)
         if error is not None:
             where = "/".join(str(x) for x in error.absolute_path) or "(record)"
-            problems.append(f"topic {m.topic}: message {result.counts[m.topic]}: "
-                            f"{where}: {error.message}")
+            problems.append(
+                f"topic {m.topic}: message {result.counts[m.topic]}: {where}: {error.message}"
+            )
             continue  # the summary uses valid records only
         if m.topic == LOG_STATS_TOPIC:
             result.writer_stats = data
@@ -139,8 +148,10 @@ def check_log(path: str | Path) -> CheckResult:
         elif stats is None:
             problems.append(f"{LOG_STATS_TOPIC}: missing in a finished file")
         elif stats.get("written") != len(contents.messages):
-            problems.append(f"{LOG_STATS_TOPIC}: writer wrote {stats.get('written')} messages, "
-                            f"the file holds {len(contents.messages)}")
+            problems.append(
+                f"{LOG_STATS_TOPIC}: writer wrote {stats.get('written')} messages, "
+                f"the file holds {len(contents.messages)}"
+            )
     return result
 
 
@@ -154,8 +165,10 @@ def _summary_lines(result: CheckResult) -> list[str]:
         span = (t1 - t0) / 1e9
     else:
         span = 0.0
-    lines.append(f"{'finished' if c.finished else 'UNFINISHED (read to the last whole chunk)'}"
-                 f": {total} messages, {len(result.counts)} topics, {span:.1f} s")
+    lines.append(
+        f"{'finished' if c.finished else 'UNFINISHED (read to the last whole chunk)'}"
+        f": {total} messages, {len(result.counts)} topics, {span:.1f} s"
+    )
     meta = c.metadata.get("run")
     if meta:
         lines.append("run: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items()) if v))
@@ -163,8 +176,10 @@ def _summary_lines(result: CheckResult) -> list[str]:
     if recovery:
         lines.append("recovered: " + ", ".join(f"{k}={v}" for k, v in sorted(recovery.items())))
     if result.writer_stats is not None:
-        lines.append(f"writer: written={result.writer_stats.get('written')} "
-                     f"dropped={result.writer_stats.get('dropped')}")
+        lines.append(
+            f"writer: written={result.writer_stats.get('written')} "
+            f"dropped={result.writer_stats.get('dropped')}"
+        )
     width = max((len(t) for t in result.counts), default=10)
     for topic in sorted(result.counts):
         n = result.counts[topic]
@@ -174,30 +189,38 @@ def _summary_lines(result: CheckResult) -> list[str]:
     t_start = min(result.first_ns.values(), default=0)
     for t in result.transitions:
         vehicle = t["topic"].split("/")[1]
-        lines.append(f"  {vehicle} {(t['log_time_ns'] - t_start) / 1e9:8.3f} s  "
-                     f"{t.get('source')} -> {t.get('target')}: {t.get('reason')}")
+        lines.append(
+            f"  {vehicle} {(t['log_time_ns'] - t_start) / 1e9:8.3f} s  "
+            f"{t.get('source')} -> {t.get('target')}: {t.get('reason')}"
+        )
     for topic, records in sorted(result.decoded.items()):
         if topic.endswith("/link/sc") or topic.endswith("/link/ca"):
             last = records[-1]
             loss = last.get("loss_rate")
-            lines.append(f"  {topic}: received={last.get('received')} lost={last.get('lost')} "
-                         f"dup={last.get('duplicates')} reordered={last.get('reordered')} "
-                         f"loss={'-' if loss is None else f'{loss:.3f}'} "
-                         f"inside={last.get('inside_certified_set')}")
+            lines.append(
+                f"  {topic}: received={last.get('received')} lost={last.get('lost')} "
+                f"dup={last.get('duplicates')} reordered={last.get('reordered')} "
+                f"loss={'-' if loss is None else f'{loss:.3f}'} "
+                f"inside={last.get('inside_certified_set')}"
+            )
         elif topic.endswith("/timing") and records:
             proc = sorted(r["processing_ms"] for r in records)
             late = sorted(r["lateness_ms"] for r in records)
             p99 = proc[min(len(proc) - 1, int(0.99 * len(proc)))]
-            lines.append(f"  {topic}: ticks={len(records)} processing_ms median="
-                         f"{proc[len(proc) // 2]:.3f} p99={p99:.3f} lateness_ms median="
-                         f"{late[len(late) // 2]:.3f} skipped="
-                         f"{sum(r['skipped'] for r in records)}")
+            lines.append(
+                f"  {topic}: ticks={len(records)} processing_ms median="
+                f"{proc[len(proc) // 2]:.3f} p99={p99:.3f} lateness_ms median="
+                f"{late[len(late) // 2]:.3f} skipped="
+                f"{sum(r['skipped'] for r in records)}"
+            )
         elif topic.endswith("/reference"):
             errors = [r["error_rad"] for r in records if r.get("error_rad") is not None]
             if errors:
                 rms = (sum(e * e for e in errors) / len(errors)) ** 0.5
-                lines.append(f"  {topic}: tracking error rms={rms:.4f} rad "
-                             f"max={max(abs(e) for e in errors):.4f} rad")
+                lines.append(
+                    f"  {topic}: tracking error rms={rms:.4f} rad "
+                    f"max={max(abs(e) for e in errors):.4f} rad"
+                )
     return lines
 
 
@@ -254,26 +277,33 @@ def recover_log(source: str | Path, output: str | Path) -> Recovery:
                 start(record.profile, record.library)
             elif isinstance(record, Schema):
                 start()
-                schemas[record.id] = writer.register_schema(record.name, record.encoding,
-                                                            record.data)
+                schemas[record.id] = writer.register_schema(
+                    record.name, record.encoding, record.data
+                )
             elif isinstance(record, Channel):
                 start()
                 channels[record.id] = writer.register_channel(
-                    record.topic, record.message_encoding, schemas.get(record.schema_id, 0),
-                    dict(record.metadata))
+                    record.topic,
+                    record.message_encoding,
+                    schemas.get(record.schema_id, 0),
+                    dict(record.metadata),
+                )
             elif isinstance(record, Message):
                 start()
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     out.skipped += 1
                     return
-                writer.add_message(channel, record.log_time, record.data, record.publish_time,
-                                   record.sequence)
+                writer.add_message(
+                    channel, record.log_time, record.data, record.publish_time, record.sequence
+                )
                 out.messages += 1
-                out.first_ns = (record.log_time if out.first_ns is None
-                                else min(out.first_ns, record.log_time))
-                out.last_ns = (record.log_time if out.last_ns is None
-                               else max(out.last_ns, record.log_time))
+                out.first_ns = (
+                    record.log_time if out.first_ns is None else min(out.first_ns, record.log_time)
+                )
+                out.last_ns = (
+                    record.log_time if out.last_ns is None else max(out.last_ns, record.log_time)
+                )
             elif isinstance(record, Metadata) and record.name != RECOVERY_METADATA:
                 metadata.append((record.name, dict(record.metadata)))
             elif isinstance(record, Footer):
@@ -298,11 +328,17 @@ def recover_log(source: str | Path, output: str | Path) -> Recovery:
         start()
         for name, data in metadata:
             writer.add_metadata(name, data)
-        writer.add_metadata(RECOVERY_METADATA, {
-            "source": os.path.basename(src), "messages": str(out.messages),
-            "chunks": str(out.chunks), "first_log_time_ns": str(out.first_ns or 0),
-            "last_log_time_ns": str(out.last_ns or 0),
-            "stopped": out.stopped or ("footer (finished)" if out.finished else "end of file")})
+        writer.add_metadata(
+            RECOVERY_METADATA,
+            {
+                "source": os.path.basename(src),
+                "messages": str(out.messages),
+                "chunks": str(out.chunks),
+                "first_log_time_ns": str(out.first_ns or 0),
+                "last_log_time_ns": str(out.last_ns or 0),
+                "stopped": out.stopped or ("footer (finished)" if out.finished else "end of file"),
+            },
+        )
         writer.finish()  # type: ignore[no-untyped-call]
     return out
 
@@ -310,9 +346,11 @@ def recover_log(source: str | Path, output: str | Path) -> Recovery:
 def run_recover(args: argparse.Namespace) -> int:
     r = recover_log(args.path, args.output)
     state = "finished already" if r.finished else "unfinished"
-    print(f"gcs log recover: {args.path} ({state}) -> {args.output}: {r.messages} messages "
-          f"in {r.chunks} whole chunks, {r.span_s:.3f} s of log time"
-          + (f"; {r.skipped} messages of undeclared channels left out" if r.skipped else ""))
+    print(
+        f"gcs log recover: {args.path} ({state}) -> {args.output}: {r.messages} messages "
+        f"in {r.chunks} whole chunks, {r.span_s:.3f} s of log time"
+        + (f"; {r.skipped} messages of undeclared channels left out" if r.skipped else "")
+    )
     if r.stopped:
         print(f"  reading stopped {r.stopped}")
     return 0

@@ -26,22 +26,37 @@ from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="scenario TOML file")
-    parser.add_argument("--gains", default=None,
-                        help="gain schedule from gcs design (required for --controller ftc)")
-    parser.add_argument("--master", action="append", required=True,
-                        help="vehicle connection, udpin:HOST:PORT or udpout:HOST:PORT; "
-                             "repeat for several vehicles")
+    parser.add_argument(
+        "--gains",
+        default=None,
+        help="gain schedule from gcs design (required for --controller ftc)",
+    )
+    parser.add_argument(
+        "--master",
+        action="append",
+        required=True,
+        help="vehicle connection, udpin:HOST:PORT or udpout:HOST:PORT; repeat for several vehicles",
+    )
     parser.add_argument("--log", default=None, help="write the run to this MCAP file")
     parser.add_argument("--headless", action="store_true", help="no terminal display")
-    parser.add_argument("--duration", type=positive_float, default=None,
-                        help="stop after this many seconds (default: until Ctrl-C)")
-    parser.add_argument("--controller", choices=("ftc", "conventional"), default="ftc",
-                        help="ftc: the designed gain schedule; conventional: LQR + observer")
+    parser.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="stop after this many seconds (default: until Ctrl-C)",
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("ftc", "conventional"),
+        default="ftc",
+        help="ftc: the designed gain schedule; conventional: LQR + observer",
+    )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
-def make_controllers(scenario: Scenario, kind: str, gains: str | None, count: int
-                     ) -> tuple[list[Any], tuple[float, float] | None]:
+def make_controllers(
+    scenario: Scenario, kind: str, gains: str | None, count: int
+) -> tuple[list[Any], tuple[float, float] | None]:
     """One controller per vehicle, and the arrivals the gains were certified for."""
     if kind == "ftc":
         if gains is None:
@@ -63,17 +78,25 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     masters = [parse_master(m) for m in args.master]
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
-    controllers, certified = make_controllers(scenario, args.controller, args.gains,
-                                              len(masters))
+    controllers, certified = make_controllers(scenario, args.controller, args.gains, len(masters))
 
     def announce(line: str) -> None:
         print(line, flush=True)
 
-    summary = asyncio.run(run_station(
-        scenario, controllers, masters, log_path=args.log, duration_s=args.duration,
-        display=not args.headless and sys.stdout.isatty(), kind=args.controller,
-        certified_arrival=certified, announce=announce,
-        metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
-        signing_key=key))
+    summary = asyncio.run(
+        run_station(
+            scenario,
+            controllers,
+            masters,
+            log_path=args.log,
+            duration_s=args.duration,
+            display=not args.headless and sys.stdout.isatty(),
+            kind=args.controller,
+            certified_arrival=certified,
+            announce=announce,
+            metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
+            signing_key=key,
+        )
+    )
     print(summary.line(), flush=True)
     return 0

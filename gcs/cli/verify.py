@@ -41,8 +41,9 @@ def run(args: argparse.Namespace) -> int:
         log.message("exact mean-square test: every gain-box vertex x every completion")
         result["mss"] = exact_mss(schedule, scenario, progress=log.count, workers=args.workers)
     log.message(f"Monte Carlo: {args.runs} runs x {args.duration:g} s x 3 controllers")
-    result["controllers"] = monte_carlo(schedule, scenario, args.runs, args.seed,
-                                        args.duration, args.workers, progress=log.count)
+    result["controllers"] = monte_carlo(
+        schedule, scenario, args.runs, args.seed, args.duration, args.workers, progress=log.count
+    )
     if args.json:
         print(json.dumps(result))
     else:
@@ -54,8 +55,9 @@ def _print_table(result: dict[str, object]) -> None:
     mss = result.get("mss")
     if isinstance(mss, dict):
         verdict = "mean-square stable" if mss["stable"] else "NOT mean-square stable"
-        print(f"exact test: radius max {mss['radius_max']:.4f} over {mss['cases']} cases: "
-              f"{verdict}")
+        print(
+            f"exact test: radius max {mss['radius_max']:.4f} over {mss['cases']} cases: {verdict}"
+        )
     controllers = result["controllers"]
     assert isinstance(controllers, dict)
     print(f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}")

@@ -21,9 +21,13 @@ Vector = NDArray[np.float64]
 class ConventionalController:
     """Same interface as :class:`gcs.control.remote.RemoteController`."""
 
-    def __init__(self, plant: PlantModel, n_ages: int = 4,
-                 state_weights: tuple[float, ...] = (1.0, 0.1, 10.0, 0.1, 100.0),
-                 input_weights: tuple[float, ...] = (10.0, 1.0)) -> None:
+    def __init__(
+        self,
+        plant: PlantModel,
+        n_ages: int = 4,
+        state_weights: tuple[float, ...] = (1.0, 0.1, 10.0, 0.1, 100.0),
+        input_weights: tuple[float, ...] = (10.0, 1.0),
+    ) -> None:
         self.ad, self.bd = plant.discrete()
         self.c = plant.c
         self.dt_s = plant.dt_s

@@ -86,8 +86,10 @@ class GainSchedule:
     def from_dict(cls, data: dict[str, Any], where: str = "gains") -> GainSchedule:
         try:
             if data.get("version") != FORMAT_VERSION:
-                raise UsageError(f"{where}: version: expected {FORMAT_VERSION}, "
-                                 f"got {short_repr(data.get('version'))}")
+                raise UsageError(
+                    f"{where}: version: expected {FORMAT_VERSION}, "
+                    f"got {short_repr(data.get('version'))}"
+                )
             _validate(data, where)
             cert_fields = _tuples(data["certified"])
             cert_fields["box"] = NetGainBox(**cert_fields["box"])
@@ -142,7 +144,8 @@ class GainSchedule:
             raise UsageError(
                 f"{p}: scenario_fingerprint: designed for scenario "
                 f"{schedule.scenario_name!r} ({schedule.scenario_fingerprint}), not this one "
-                f"({fingerprint}); run gcs design again")
+                f"({fingerprint}); run gcs design again"
+            )
         return schedule
 
 
@@ -174,8 +177,9 @@ class _Fields:
         if not isinstance(value, str):
             raise self.fail(name, f"expected a string, got {short_repr(value)}")
 
-    def number(self, value: Any, name: str, lo: float | None = None, hi: float | None = None
-               ) -> float:
+    def number(
+        self, value: Any, name: str, lo: float | None = None, hi: float | None = None
+    ) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(name, f"expected a number, got {short_repr(value)}")
         try:
@@ -201,11 +205,9 @@ class _Fields:
         for i, v in enumerate(value):
             self.number(v, f"{name}[{i}]")
 
-    def matrix(self, value: Any, name: str, rows: int | None, cols: int | None
-               ) -> tuple[int, int]:
+    def matrix(self, value: Any, name: str, rows: int | None, cols: int | None) -> tuple[int, int]:
         """Check a matrix of finite numbers; returns its shape."""
-        if not isinstance(value, list) or not value \
-                or not all(isinstance(r, list) for r in value):
+        if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
             raise self.fail(name, "expected a matrix (list of rows)")
         if rows is not None and len(value) != rows:
             raise self.fail(name, f"expected shape {rows}x{cols}, got {len(value)} rows")
@@ -214,8 +216,9 @@ class _Fields:
             raise self.fail(name, "expected a matrix (list of rows), got empty rows")
         for i, row in enumerate(value):
             if len(row) != width:
-                raise self.fail(name, f"expected shape {len(value)}x{width}, row {i} has "
-                                      f"{len(row)} entries")
+                raise self.fail(
+                    name, f"expected shape {len(value)}x{width}, row {i} has {len(row)} entries"
+                )
             for j, v in enumerate(row):
                 self.number(v, f"{name}[{i}][{j}]")
         return len(value), width
@@ -282,6 +285,7 @@ def _tuples(data: dict[str, Any], keep: tuple[str, ...] = ()) -> dict[str, Any]:
         if isinstance(v, dict):
             return {k: conv(x) for k, x in v.items()}
         return v
+
     return {k: (v if k in keep else conv(v)) for k, v in data.items()}
 
 

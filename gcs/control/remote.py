@@ -55,8 +55,9 @@ class ControllerState:
     echo_known_through: int | None
 
 
-def steady_state(ad: NDArray[np.float64], bd: NDArray[np.float64], reference_rad: float
-                 ) -> tuple[Vector, Vector]:
+def steady_state(
+    ad: NDArray[np.float64], bd: NDArray[np.float64], reference_rad: float
+) -> tuple[Vector, Vector]:
     """Equilibrium ``(x_ss, u_ss)`` with the camera angle at the reference, least input norm.
 
     Solves ``[Ad - I, Bd; e3^T, 0] [x; u] = [0; r]`` in the least-squares/least-norm sense.
@@ -149,8 +150,9 @@ class RemoteController:
                 return np.asarray(plan[age])
         return self._assumed(t)
 
-    def step(self, sample: int, reference_rad: float,
-             future_reference: list[float] | None = None) -> CommandSet:
+    def step(
+        self, sample: int, reference_rad: float, future_reference: list[float] | None = None
+    ) -> CommandSet:
         """Compute the packet stamped ``sample + 1``; call once per sample, in order."""
         tau = sample - self.lag
         if self._xf_stamp is None:
@@ -188,8 +190,9 @@ class RemoteController:
         self._prune(sample)
         return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
 
-    def _rows_by_age(self, z_x: Vector, z_u: Vector, z_q: float,
-                     references: list[float]) -> NDArray[np.float64]:
+    def _rows_by_age(
+        self, z_x: Vector, z_u: Vector, z_q: float, references: list[float]
+    ) -> NDArray[np.float64]:
         """The packet's rows, each age on the state its plan predicts (module docstring)."""
         rows = np.zeros((self.n_ages, self.n_u))
         for a in range(self.n_ages):
@@ -228,8 +231,9 @@ class RemoteController:
         d = n + m + 2
         self._rows_map = np.zeros((self.n_ages * m, d))
         for i, e in enumerate(np.eye(d)):
-            rows = self._rows_by_age(e[:n], e[n:n + m], float(e[n + m]),
-                                     [float(e[n + m + 1])] * self.n_ages)
+            rows = self._rows_by_age(
+                e[:n], e[n : n + m], float(e[n + m]), [float(e[n + m + 1])] * self.n_ages
+            )
             self._rows_map[:, i] = rows.reshape(-1)
 
     def reset(self) -> None:
@@ -246,8 +250,11 @@ class RemoteController:
         """
         y = self._last_fused_y
         finite = y is not None and bool(np.all(np.isfinite(y)) and np.all(np.isfinite(self._xf)))
-        self._correction = (self._xf - np.linalg.lstsq(self.c, y, rcond=None)[0]
-                            if finite and y is not None else None)
+        self._correction = (
+            self._xf - np.linalg.lstsq(self.c, y, rcond=None)[0]
+            if finite and y is not None
+            else None
+        )
         for store in (self._meas, self._applied_age, self._applied_u, self._plans):
             store.clear()
         self._held.clear()
@@ -259,8 +266,11 @@ class RemoteController:
     def _restart_filter(self, tau: int) -> None:
         """Place the filter at the oldest measurement within the history (after reset)."""
         self._restarting = False
-        stamps = [k for k in self._meas if tau - self.history < k <= tau
-                  and bool(np.all(np.isfinite(self._meas[k])))]
+        stamps = [
+            k
+            for k in self._meas
+            if tau - self.history < k <= tau and bool(np.all(np.isfinite(self._meas[k])))
+        ]
         if not stamps:
             self._xf = np.zeros(self.n_x)
             return

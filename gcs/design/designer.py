@@ -78,8 +78,7 @@ def design_weights(scenario: Scenario) -> Weights:
     """The scenario's guaranteed-cost weights, the synthesis defaults where it has none."""
     default = Weights()
     d = scenario.design
-    return Weights(state=d.state_weights or default.state,
-                   input=d.input_weights or default.input)
+    return Weights(state=d.state_weights or default.state, input=d.input_weights or default.input)
 
 
 def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
@@ -87,8 +86,9 @@ def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
     return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
 
 
-def _estimator(scenario: Scenario, sensor_gain: float, box: NetGainBox
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _estimator(
+    scenario: Scenario, sensor_gain: float, box: NetGainBox
+) -> tuple[np.ndarray, np.ndarray]:
     ad, _ = scenario.plant.discrete()
     c_hat = scenario.plant.c.copy()
     cam = scenario.plant.camera_output_index
@@ -98,13 +98,14 @@ def _estimator(scenario: Scenario, sensor_gain: float, box: NetGainBox
     if n_out > 1:
         # Trust the camera channel less, the more uncertain its gain is.
         rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * sensor_gain)
-        measurement[cam] = 1e-4 * (1.0 + 400.0 * rel ** 2)
+        measurement[cam] = 1e-4 * (1.0 + 400.0 * rel**2)
     process = [1e-6, 1e-4, 1e-6, 1e-4]
     return c_hat, kalman_gain(ad, c_hat, process, measurement)
 
 
-def design(scenario: Scenario, progress: Progress | None = None,
-           weights: Weights | None = None) -> DesignReport:
+def design(
+    scenario: Scenario, progress: Progress | None = None, weights: Weights | None = None
+) -> DesignReport:
     say = progress or (lambda _msg: None)
     weights = weights or design_weights(scenario)
     started = time.perf_counter()
@@ -116,13 +117,16 @@ def design(scenario: Scenario, progress: Progress | None = None,
     t0 = time.perf_counter()
     completions = list(scenario.ca.settings.delay_modes.vertices())
     chains = [build_age_chain(p, scenario.ca.settings.arrival, N_AGES) for p in completions]
-    center_chain = build_age_chain(scenario.ca.settings.delay_modes.uniform_completion(),
-                                   scenario.ca.settings.arrival, N_AGES)
+    center_chain = build_age_chain(
+        scenario.ca.settings.delay_modes.uniform_completion(), scenario.ca.settings.arrival, N_AGES
+    )
     rows_all = _age_rows(chains)
     rows_center = _age_rows([center_chain])
     timings["age_chains"] = time.perf_counter() - t0
-    say(f"age chains: {len(chains)} vertex completions of the C/A matrix, "
-        f"{max(c.size for c in chains)} states at most")
+    say(
+        f"age chains: {len(chains)} vertex completions of the C/A matrix, "
+        f"{max(c.size for c in chains)} states at most"
+    )
 
     lag = estimator_lag(scenario)
 
@@ -130,9 +134,11 @@ def design(scenario: Scenario, progress: Progress | None = None,
         b = requested_box(scenario, fault_scale, sector_scale)
         scale = (fault_scale, sector_scale)
         vertices = box_vertices(b.actuator_min, b.actuator_max)
-        say(f"fault box x{fault_scale:.3f}, sectors x{sector_scale:.3f}: actuator net gain in "
+        say(
+            f"fault box x{fault_scale:.3f}, sectors x{sector_scale:.3f}: actuator net gain in "
             f"{_fmt_box(b.actuator_min, b.actuator_max)}, camera sensor net gain in "
-            f"[{b.sensor_min:.3f}, {b.sensor_max:.3f}]")
+            f"[{b.sensor_min:.3f}, {b.sensor_max:.3f}]"
+        )
         say("  synthesis LMI ...")
         syn = synthesize(model, rows_center, vertices, weights)
         timings["synthesis"] = timings.get("synthesis", 0.0) + syn.solve_time_s
@@ -140,8 +146,10 @@ def design(scenario: Scenario, progress: Progress | None = None,
             report.attempts.append(Attempt(scale, False, "synthesis", syn.status))
             say(f"  synthesis: {syn.status} ({syn.solve_time_s:.1f} s)")
             return None
-        say(f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
-            f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ...")
+        say(
+            f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
+            f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ..."
+        )
         cert = certify(model, syn.gains, rows_all, vertices, weights)
         timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
         if not cert.feasible:
@@ -156,39 +164,57 @@ def design(scenario: Scenario, progress: Progress | None = None,
             return None
         theta_hat = np.array(b.actuator_center)
         certified = CertifiedSet(
-            box=b, input_bound=scenario.design.input_bound,
+            box=b,
+            input_bound=scenario.design.input_bound,
             output_bound_rad=scenario.design.output_bound_rad,
-            ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
+            ca_arrival=scenario.ca.settings.arrival,
+            sc_arrival=scenario.sc.settings.arrival,
             ca_completions=len(chains),
         )
         schedule = GainSchedule(
-            scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
-            dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag,
-            ad=matrix_tuple(ad), bd_nominal=matrix_tuple(bd @ np.diag(theta_hat)),
+            scenario_name=scenario.name,
+            scenario_fingerprint=scenario.fingerprint,
+            dt_s=scenario.dt_s,
+            n_ages=N_AGES,
+            sc_lag_samples=lag,
+            ad=matrix_tuple(ad),
+            bd_nominal=matrix_tuple(bd @ np.diag(theta_hat)),
             c_nominal=matrix_tuple(c_hat),
             gains=tuple(matrix_tuple(k) for k in syn.gains),
-            estimator_gain=matrix_tuple(l_gain), certified=certified,
+            estimator_gain=matrix_tuple(l_gain),
+            certified=certified,
             formulation=(
                 "mode-dependent state feedback on the age-of-command Markov jump system "
                 "(z = [x, u_prev, q], ages 0..3 + hold), guaranteed-cost LMI on the centre "
                 "completion, polytopic over the net actuator gain box (sector of g by "
                 "vertices); certificate: analysis LMI over every vertex completion and box "
                 "vertex; estimator: fixed-lag Kalman gain with Bernoulli-arrival LMI; loop: "
-                "exact second-moment radius of the full linear loop at the box vertices"),
+                "exact second-moment radius of the full linear loop at the box vertices"
+            ),
             solver="cvxpy/CLARABEL",
             certificate={
-                "synthesis": {"status": syn.status, "lmis": syn.n_lmis,
-                              "max_lmi_size": syn.max_lmi_size, "cost_bound": syn.cost_bound},
-                "analysis": {"status": cert.status, "lmis": cert.n_lmis,
-                             "margin": cert.margin},
+                "synthesis": {
+                    "status": syn.status,
+                    "lmis": syn.n_lmis,
+                    "max_lmi_size": syn.max_lmi_size,
+                    "cost_bound": syn.cost_bound,
+                },
+                "analysis": {"status": cert.status, "lmis": cert.n_lmis, "margin": cert.margin},
                 "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
             },
         )
         say("  loop check (full linear loop at the box vertices) ...")
         t1 = time.perf_counter()
-        results = check_vertices(schedule, scenario, b, [center_chain], aggregated=True,
-                                 warmup=150, window=450,
-                                 stop_above=LOOP_RADIUS_LIMIT)
+        results = check_vertices(
+            schedule,
+            scenario,
+            b,
+            [center_chain],
+            aggregated=True,
+            warmup=150,
+            window=450,
+            stop_above=LOOP_RADIUS_LIMIT,
+        )
         timings["loop_check"] = timings.get("loop_check", 0.0) + time.perf_counter() - t1
         worst = max(r.radius for r in results)
         if worst >= LOOP_RADIUS_LIMIT:
@@ -198,8 +224,11 @@ def design(scenario: Scenario, progress: Progress | None = None,
         report.attempts.append(Attempt(scale, True, "all", f"loop radius {worst:.4f}"))
         say(f"  passed: loop radius at most {worst:.4f}")
         cert_info = dict(schedule.certificate)
-        cert_info["loop"] = {"radius_max": worst, "vertices": len(results),
-                             "chain": "lumped ages, centre completion"}
+        cert_info["loop"] = {
+            "radius_max": worst,
+            "vertices": len(results),
+            "chain": "lumped ages, centre completion",
+        }
         return _with(schedule, certificate=cert_info)
 
     best = attempt(1.0, 1.0)
@@ -218,8 +247,9 @@ def design(scenario: Scenario, progress: Progress | None = None,
     return report
 
 
-def _bisect(trial: Callable[[float], GainSchedule | None], best: GainSchedule, lo: float,
-            hi: float) -> GainSchedule:
+def _bisect(
+    trial: Callable[[float], GainSchedule | None], best: GainSchedule, lo: float, hi: float
+) -> GainSchedule:
     """Largest scale in ``(lo, hi)`` that passes, ``best`` being the schedule at ``lo``."""
     for _ in range(BISECTION_STEPS):
         mid = (lo + hi) / 2
@@ -239,9 +269,13 @@ def _fmt_box(lo: tuple[float, ...], hi: tuple[float, ...]) -> str:
     return " x ".join(f"[{a:.3f}, {b:.3f}]" for a, b in zip(lo, hi, strict=True))
 
 
-def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None = None,
-                     sensor_gain: float = 1.0, lag: int | None = None,
-                     weights: Weights | None = None) -> GainSchedule:
+def nominal_schedule(
+    scenario: Scenario,
+    actuator_gain: tuple[float, ...] | None = None,
+    sensor_gain: float = 1.0,
+    lag: int | None = None,
+    weights: Weights | None = None,
+) -> GainSchedule:
     """A schedule without LMIs: the LQR of the design model in every age row.
 
     The model assumes the given net gains (default: healthy). Not certified; for baselines,
@@ -265,13 +299,26 @@ def nominal_schedule(scenario: Scenario, actuator_gain: tuple[float, ...] | None
     net = tuple(float(v) for v in theta)
     point = NetGainBox(0.0, 0.0, net, net, sensor_gain, sensor_gain, (0.0, 0.0), (0.0, 0.0))
     certified = CertifiedSet(
-        box=point, input_bound=None, output_bound_rad=None,
-        ca_arrival=scenario.ca.settings.arrival, sc_arrival=scenario.sc.settings.arrival,
-        ca_completions=0, note="nominal LQR, not certified")
+        box=point,
+        input_bound=None,
+        output_bound_rad=None,
+        ca_arrival=scenario.ca.settings.arrival,
+        sc_arrival=scenario.sc.settings.arrival,
+        ca_completions=0,
+        note="nominal LQR, not certified",
+    )
     return GainSchedule(
-        scenario_name=scenario.name, scenario_fingerprint=scenario.fingerprint,
-        dt_s=scenario.dt_s, n_ages=N_AGES, sc_lag_samples=lag, ad=matrix_tuple(ad),
-        bd_nominal=matrix_tuple(bd @ np.diag(theta)), c_nominal=matrix_tuple(c_hat),
+        scenario_name=scenario.name,
+        scenario_fingerprint=scenario.fingerprint,
+        dt_s=scenario.dt_s,
+        n_ages=N_AGES,
+        sc_lag_samples=lag,
+        ad=matrix_tuple(ad),
+        bd_nominal=matrix_tuple(bd @ np.diag(theta)),
+        c_nominal=matrix_tuple(c_hat),
         gains=tuple(matrix_tuple(k) for _ in range(N_AGES)),
-        estimator_gain=matrix_tuple(l_gain), certified=certified,
-        formulation="nominal LQR in every age row (not certified)", solver="none")
+        estimator_gain=matrix_tuple(l_gain),
+        certified=certified,
+        formulation="nominal LQR in every age row (not certified)",
+        solver="none",
+    )

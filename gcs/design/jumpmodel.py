@@ -46,8 +46,8 @@ class DesignModel:
         a = self._base()
         if mode == self.n_ages:
             n, m = self.n_x, self.n_u
-            a[:n, n:n + m] = self.bd @ np.diag(theta_eff)
-            a[n:n + m, n:n + m] = np.eye(m)
+            a[:n, n : n + m] = self.bd @ np.diag(theta_eff)
+            a[n : n + m, n : n + m] = np.eye(m)
         return a
 
     def b_mode(self, mode: int, theta_eff: NDArray[np.float64]) -> Matrix:
@@ -56,11 +56,10 @@ class DesignModel:
         n, m = self.n_x, self.n_u
         b = np.zeros((self.n_z, m))
         b[:n] = self.bd @ np.diag(theta_eff)
-        b[n:n + m] = np.eye(m)
+        b[n : n + m] = np.eye(m)
         return b
 
-    def closed_loop(self, mode: int, gains: list[Matrix], theta_eff: NDArray[np.float64]
-                    ) -> Matrix:
+    def closed_loop(self, mode: int, gains: list[Matrix], theta_eff: NDArray[np.float64]) -> Matrix:
         a = self.a_mode(mode, theta_eff)
         if mode == self.n_ages:
             return a

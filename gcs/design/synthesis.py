@@ -88,15 +88,20 @@ def _scaling(model: DesignModel, theta: NDArray[np.float64], weights: Weights) -
     r = np.diag(weights.input)
     p = scipy.linalg.solve_discrete_are(model.a_mode(0, theta), model.b_mode(0, theta), q, r)
     w, v = np.linalg.eigh(p)
-    return np.asarray(v @ np.diag(w ** -0.5) @ v.T)
+    return np.asarray(v @ np.diag(w**-0.5) @ v.T)
 
 
 #: Clarabel settings tried in turn: interior-point runs on these LMIs sometimes end in a
 #: numerical error close to the optimum, and a looser tolerance then finishes.
 _CLARABEL_TRIES: tuple[dict[str, float], ...] = (
     {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-7, "tol_feas": 1e-7, "max_iter": 150},
-    {"tol_gap_rel": 1e-5, "tol_gap_abs": 1e-6, "tol_feas": 1e-6, "max_iter": 200,
-     "static_regularization_constant": 1e-7},
+    {
+        "tol_gap_rel": 1e-5,
+        "tol_gap_abs": 1e-6,
+        "tol_feas": 1e-6,
+        "max_iter": 200,
+        "static_regularization_constant": 1e-7,
+    },
 )
 
 
@@ -115,9 +120,13 @@ def _solve(problem: cp.Problem) -> str:
     return status
 
 
-def synthesize(model: DesignModel, rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
-               theta_vertices: Sequence[NDArray[np.float64]], weights: Weights,
-               strictness: float = 1e-6) -> SynthesisResult:
+def synthesize(
+    model: DesignModel,
+    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
+    theta_vertices: Sequence[NDArray[np.float64]],
+    weights: Weights,
+    strictness: float = 1e-6,
+) -> SynthesisResult:
     """Mode-dependent gains ``K_a`` by the guaranteed-cost LMI (module docstring)."""
     nz, nu, nm = model.n_z, model.n_u, model.n_modes
     center = np.mean(np.stack(theta_vertices), axis=0)
@@ -143,13 +152,20 @@ def synthesize(model: DesignModel, rows_by_mode: Sequence[Sequence[NDArray[np.fl
                 k = len(succ)
                 rows = [[xs[i]] + [np.sqrt(p[j]) * m_i.T for j in succ] + [e.T for e in extra]]
                 for a, j in enumerate(succ):
-                    rows.append([np.sqrt(p[j]) * m_i]
-                                + [xs[j] if b == a else np.zeros((nz, nz)) for b in range(k)]
-                                + [np.zeros((nz, s)) for s in sizes])
+                    rows.append(
+                        [np.sqrt(p[j]) * m_i]
+                        + [xs[j] if b == a else np.zeros((nz, nz)) for b in range(k)]
+                        + [np.zeros((nz, s)) for s in sizes]
+                    )
                 for a, e in enumerate(extra):
-                    rows.append([e] + [np.zeros((sizes[a], nz))] * k
-                                + [np.eye(sizes[a]) if b == a else np.zeros((sizes[a], sizes[b]))
-                                   for b in range(len(extra))])
+                    rows.append(
+                        [e]
+                        + [np.zeros((sizes[a], nz))] * k
+                        + [
+                            np.eye(sizes[a]) if b == a else np.zeros((sizes[a], sizes[b]))
+                            for b in range(len(extra))
+                        ]
+                    )
                 block = cp.bmat(rows)
                 size = block.shape[0]
                 max_size = max(max_size, size)
@@ -163,18 +179,24 @@ def synthesize(model: DesignModel, rows_by_mode: Sequence[Sequence[NDArray[np.fl
     elapsed = time.perf_counter() - start
     gains = None
     if status in ("optimal", "optimal_inaccurate") and all(y.value is not None for y in ys):
-        gains = [np.asarray(ys[i].value @ np.linalg.inv(xs[i].value) @ t_inv)
-                 for i in range(model.n_ages)]
+        gains = [
+            np.asarray(ys[i].value @ np.linalg.inv(xs[i].value) @ t_inv)
+            for i in range(model.n_ages)
+        ]
         if not all(np.all(np.isfinite(g)) for g in gains):
             gains = None
     cost = float(bound.value) if bound.value is not None else None
     return SynthesisResult(gains, status, elapsed, n_lmis, max_size, cost)
 
 
-def certify(model: DesignModel, gains: Sequence[Matrix],
-            rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
-            theta_vertices: Sequence[NDArray[np.float64]], weights: Weights,
-            margin: float = 1e-4) -> CertificateResult:
+def certify(
+    model: DesignModel,
+    gains: Sequence[Matrix],
+    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
+    theta_vertices: Sequence[NDArray[np.float64]],
+    weights: Weights,
+    margin: float = 1e-4,
+) -> CertificateResult:
     """Analysis LMI in ``P`` for fixed gains over every vertex (module docstring)."""
     nz, nm = model.n_z, model.n_modes
     center = np.mean(np.stack(theta_vertices), axis=0)
@@ -197,14 +219,19 @@ def certify(model: DesignModel, gains: Sequence[Matrix],
     elapsed = time.perf_counter() - start
     feasible = status == "optimal"
     if status == "optimal_inaccurate" and all(p.value is not None for p in ps):
-        feasible = _check_lyapunov(model, gains, rows_by_mode, theta_vertices,
-                                   [t_inv.T @ p.value @ t_inv for p in ps])
+        feasible = _check_lyapunov(
+            model, gains, rows_by_mode, theta_vertices, [t_inv.T @ p.value @ t_inv for p in ps]
+        )
     return CertificateResult(feasible, status, elapsed, n_lmis, margin)
 
 
-def _check_lyapunov(model: DesignModel, gains: Sequence[Matrix],
-                    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
-                    theta_vertices: Sequence[NDArray[np.float64]], ps: list[Matrix]) -> bool:
+def _check_lyapunov(
+    model: DesignModel,
+    gains: Sequence[Matrix],
+    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
+    theta_vertices: Sequence[NDArray[np.float64]],
+    ps: list[Matrix],
+) -> bool:
     """Check a returned certificate numerically (used when the solver says 'inaccurate')."""
     if any(np.min(np.linalg.eigvalsh((p + p.T) / 2)) <= 0 for p in ps):
         return False
@@ -219,8 +246,9 @@ def _check_lyapunov(model: DesignModel, gains: Sequence[Matrix],
     return True
 
 
-def kalman_gain(ad: Matrix, c: Matrix, process: Sequence[float], measurement: Sequence[float]
-                ) -> Matrix:
+def kalman_gain(
+    ad: Matrix, c: Matrix, process: Sequence[float], measurement: Sequence[float]
+) -> Matrix:
     """Steady-state Kalman gain of the filter form ``x+ = x- + L (y - C x-)``.
 
     From the filtering Riccati equation ``P = A P A^T + W - A P C^T (C P C^T + V)^{-1} C P A^T``
@@ -232,8 +260,9 @@ def kalman_gain(ad: Matrix, c: Matrix, process: Sequence[float], measurement: Se
     return np.asarray(p @ c.T @ np.linalg.inv(c @ p @ c.T + v))
 
 
-def certify_estimator(ad: Matrix, c: Matrix, gain: Matrix, arrival: float,
-                      margin: float = 1e-6) -> CertificateResult:
+def certify_estimator(
+    ad: Matrix, c: Matrix, gain: Matrix, arrival: float, margin: float = 1e-6
+) -> CertificateResult:
     """LMI for mean-square stability of the filtered error under Bernoulli arrivals.
 
     The error at the filter's stamp obeys ``e+ = (I - gamma L C) A e`` with

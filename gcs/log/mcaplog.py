@@ -96,77 +96,194 @@ def _arr(items: JsonSchema, **extra: Any) -> JsonSchema:
     return {"type": "array", "items": items, **extra}
 
 
-def _obj(title: str, props: Mapping[str, JsonSchema], optional: tuple[str, ...] = ()
-         ) -> JsonSchema:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-            "type": "object", "properties": dict(props),
-            "required": [k for k in props if k not in optional]}
+def _obj(title: str, props: Mapping[str, JsonSchema], optional: tuple[str, ...] = ()) -> JsonSchema:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": dict(props),
+        "required": [k for k in props if k not in optional],
+    }
 
 
 _OPT_NUM = _opt(_NUM)
 _OPT_INT = _opt(_INT)
 
 _LINK_PROPS: dict[str, JsonSchema] = {
-    "link": _STR, "tick_sample": _INT, "delay_now_samples": _OPT_INT,
-    "delay_now_ms": _OPT_NUM, "delay_histogram": _arr(_INT), "received": _INT,
-    "duplicates": _INT, "reordered": _INT, "stale": _INT, "unobserved": _INT,
-    "expected": _INT, "lost": _INT,
-    "loss_rate": _OPT_NUM, "loss_ci_low": _OPT_NUM, "loss_ci_high": _OPT_NUM,
-    "window_loss_rate": _OPT_NUM, "window_samples": _INT,
-    "transition_counts": _arr(_arr(_INT)), "inside_certified_set": _opt(_BOOL),
-    "violations": _arr(_STR), "designed_arrival": _NUM, "tau_max": _INT,
+    "link": _STR,
+    "tick_sample": _INT,
+    "delay_now_samples": _OPT_INT,
+    "delay_now_ms": _OPT_NUM,
+    "delay_histogram": _arr(_INT),
+    "received": _INT,
+    "duplicates": _INT,
+    "reordered": _INT,
+    "stale": _INT,
+    "unobserved": _INT,
+    "expected": _INT,
+    "lost": _INT,
+    "loss_rate": _OPT_NUM,
+    "loss_ci_low": _OPT_NUM,
+    "loss_ci_high": _OPT_NUM,
+    "window_loss_rate": _OPT_NUM,
+    "window_samples": _INT,
+    "transition_counts": _arr(_arr(_INT)),
+    "inside_certified_set": _opt(_BOOL),
+    "violations": _arr(_STR),
+    "designed_arrival": _NUM,
+    "tau_max": _INT,
 }
 
 SCHEMAS: dict[str, JsonSchema] = {
-    "gcs.SensorPacket": _obj("Sensor packet (GIMBAL_DEVICE_ATTITUDE_STATUS) as processed", {
-        "stamp": _INT, "time_boot_ms": _INT, "tick_sample": _INT, "delay_samples": _INT,
-        "delay_ms": _NUM, "kind": {"enum": ["new", "reordered", "duplicate", "stale",
-                                            "reset", "presync"]},
-        "measured": _opt(_arr(_OPT_NUM)), "failure_flags": _INT, "receive_s": _NUM}),
-    "gcs.Command": _obj("Command sent (SET_ACTUATOR_CONTROL_TARGET, group 2)", {
-        "stamp": _INT, "tick_sample": _INT, "u_by_age_nm": _arr(_arr(_OPT_NUM)),
-        "controls": _arr(_OPT_NUM), "gain_modes": _arr(_INT), "reference_rad": _NUM}),
-    "gcs.Echo": _obj("Echo of the applied command (ACTUATOR_CONTROL_TARGET)", {
-        "sample": _INT, "age": _OPT_INT, "stamp": _OPT_INT, "mode": _STR,
-        "u_nm": _arr(_OPT_NUM), "tick_sample": _INT, "history": _arr(_OPT_INT),
-        "receive_s": _NUM}, optional=("history", "receive_s")),
+    "gcs.SensorPacket": _obj(
+        "Sensor packet (GIMBAL_DEVICE_ATTITUDE_STATUS) as processed",
+        {
+            "stamp": _INT,
+            "time_boot_ms": _INT,
+            "tick_sample": _INT,
+            "delay_samples": _INT,
+            "delay_ms": _NUM,
+            "kind": {"enum": ["new", "reordered", "duplicate", "stale", "reset", "presync"]},
+            "measured": _opt(_arr(_OPT_NUM)),
+            "failure_flags": _INT,
+            "receive_s": _NUM,
+        },
+    ),
+    "gcs.Command": _obj(
+        "Command sent (SET_ACTUATOR_CONTROL_TARGET, group 2)",
+        {
+            "stamp": _INT,
+            "tick_sample": _INT,
+            "u_by_age_nm": _arr(_arr(_OPT_NUM)),
+            "controls": _arr(_OPT_NUM),
+            "gain_modes": _arr(_INT),
+            "reference_rad": _NUM,
+        },
+    ),
+    "gcs.Echo": _obj(
+        "Echo of the applied command (ACTUATOR_CONTROL_TARGET)",
+        {
+            "sample": _INT,
+            "age": _OPT_INT,
+            "stamp": _OPT_INT,
+            "mode": _STR,
+            "u_nm": _arr(_OPT_NUM),
+            "tick_sample": _INT,
+            "history": _arr(_OPT_INT),
+            "receive_s": _NUM,
+        },
+        optional=("history", "receive_s"),
+    ),
     "gcs.LinkStats": _obj("Link statistics from packet stamps", _LINK_PROPS),
-    "gcs.DelayModes": _obj("Delay modes seen at one tick", {
-        "tick_sample": _INT, "sc_delays": _arr(_INT), "sc_mode": _OPT_INT,
-        "ca_age": _OPT_INT, "ca_first_use": _arr(_arr(_INT))}),
-    "gcs.Estimator": _obj("Controller state after the tick", {
-        "tick_sample": _INT, "estimate": _arr(_OPT_NUM), "sc_age": _OPT_INT,
-        "fused_stamp": _OPT_INT, "finite": _BOOL}),
-    "gcs.Gains": _obj("Gain used per age row (logged when it changes)", {
-        "tick_sample": _INT, "stamp": _INT, "gain_modes": _arr(_INT),
-        "previous": _opt(_arr(_INT))}),
-    "gcs.GainInUse": _obj("Gain the actuator used (from the echo), logged when it changes", {
-        "sample": _INT, "stamp": _OPT_INT, "age": _OPT_INT, "mode": _STR,
-        "gain": _OPT_INT, "previous": _OPT_INT}),
-    "gcs.SupervisorState": _obj("Supervisor state", {
-        "state": {"enum": ["WAITING", "SYNCING", "ACTIVE", "DEGRADED", "LINK_LOST"]},
-        "since_s": _NUM, "synced": _BOOL}),
-    "gcs.SupervisorEvent": _obj("Supervisor transition or notice", {
-        "at_s": _NUM, "kind": _STR, "source": _opt(_STR), "target": _opt(_STR),
-        "reason": _STR}),
-    "gcs.LoopTiming": _obj("Timing of one tick", {
-        "tick_sample": _INT, "due_s": _NUM, "lateness_ms": _NUM, "processing_ms": _NUM,
-        "tick_ms": _NUM, "receive_ms": _NUM, "sensor_packets": _INT, "echoes": _INT,
-        "skipped": _INT}, optional=("tick_ms", "receive_ms")),
-    "gcs.TimeSync": _obj("TIMESYNC exchange", {
-        "rtt_ms": _NUM, "offset_ms": _NUM, "accepted": _BOOL, "reason": _STR,
-        "offset_estimate_ms": _OPT_NUM}),
-    "gcs.Reference": _obj("Reference and tracking error at a tick", {
-        "tick_sample": _INT, "reference_rad": _NUM, "output_rad": _OPT_NUM,
-        "output_stamp": _OPT_INT, "error_rad": _OPT_NUM}),
-    "gcs.Codec": _obj("MAVLink codec counters of one vehicle's link (cumulative)", {
-        "signing": _BOOL, "datagrams": _INT, "messages": _INT, "garbage": _INT,
-        "bad_crc": _INT, "unknown": _INT, "other_system": _INT, "sent": _INT,
-        "unsigned": _INT, "bad_signature": _INT, "replayed": _INT, "rejected": _INT,
-        "station_rejected": {"type": "object", "additionalProperties": _INT}},
-        optional=("station_rejected",)),
-    "gcs.LogStats": _obj("Log writer statistics", {
-        "written": _INT, "dropped": _INT, "queue_capacity": _INT}),
+    "gcs.DelayModes": _obj(
+        "Delay modes seen at one tick",
+        {
+            "tick_sample": _INT,
+            "sc_delays": _arr(_INT),
+            "sc_mode": _OPT_INT,
+            "ca_age": _OPT_INT,
+            "ca_first_use": _arr(_arr(_INT)),
+        },
+    ),
+    "gcs.Estimator": _obj(
+        "Controller state after the tick",
+        {
+            "tick_sample": _INT,
+            "estimate": _arr(_OPT_NUM),
+            "sc_age": _OPT_INT,
+            "fused_stamp": _OPT_INT,
+            "finite": _BOOL,
+        },
+    ),
+    "gcs.Gains": _obj(
+        "Gain used per age row (logged when it changes)",
+        {
+            "tick_sample": _INT,
+            "stamp": _INT,
+            "gain_modes": _arr(_INT),
+            "previous": _opt(_arr(_INT)),
+        },
+    ),
+    "gcs.GainInUse": _obj(
+        "Gain the actuator used (from the echo), logged when it changes",
+        {
+            "sample": _INT,
+            "stamp": _OPT_INT,
+            "age": _OPT_INT,
+            "mode": _STR,
+            "gain": _OPT_INT,
+            "previous": _OPT_INT,
+        },
+    ),
+    "gcs.SupervisorState": _obj(
+        "Supervisor state",
+        {
+            "state": {"enum": ["WAITING", "SYNCING", "ACTIVE", "DEGRADED", "LINK_LOST"]},
+            "since_s": _NUM,
+            "synced": _BOOL,
+        },
+    ),
+    "gcs.SupervisorEvent": _obj(
+        "Supervisor transition or notice",
+        {"at_s": _NUM, "kind": _STR, "source": _opt(_STR), "target": _opt(_STR), "reason": _STR},
+    ),
+    "gcs.LoopTiming": _obj(
+        "Timing of one tick",
+        {
+            "tick_sample": _INT,
+            "due_s": _NUM,
+            "lateness_ms": _NUM,
+            "processing_ms": _NUM,
+            "tick_ms": _NUM,
+            "receive_ms": _NUM,
+            "sensor_packets": _INT,
+            "echoes": _INT,
+            "skipped": _INT,
+        },
+        optional=("tick_ms", "receive_ms"),
+    ),
+    "gcs.TimeSync": _obj(
+        "TIMESYNC exchange",
+        {
+            "rtt_ms": _NUM,
+            "offset_ms": _NUM,
+            "accepted": _BOOL,
+            "reason": _STR,
+            "offset_estimate_ms": _OPT_NUM,
+        },
+    ),
+    "gcs.Reference": _obj(
+        "Reference and tracking error at a tick",
+        {
+            "tick_sample": _INT,
+            "reference_rad": _NUM,
+            "output_rad": _OPT_NUM,
+            "output_stamp": _OPT_INT,
+            "error_rad": _OPT_NUM,
+        },
+    ),
+    "gcs.Codec": _obj(
+        "MAVLink codec counters of one vehicle's link (cumulative)",
+        {
+            "signing": _BOOL,
+            "datagrams": _INT,
+            "messages": _INT,
+            "garbage": _INT,
+            "bad_crc": _INT,
+            "unknown": _INT,
+            "other_system": _INT,
+            "sent": _INT,
+            "unsigned": _INT,
+            "bad_signature": _INT,
+            "replayed": _INT,
+            "rejected": _INT,
+            "station_rejected": {"type": "object", "additionalProperties": _INT},
+        },
+        optional=("station_rejected",),
+    ),
+    "gcs.LogStats": _obj(
+        "Log writer statistics", {"written": _INT, "dropped": _INT, "queue_capacity": _INT}
+    ),
 }
 
 #: Topic suffix (after ``/V/``) -> schema name.
@@ -243,9 +360,16 @@ class McapLog:
         Written once at the start as MCAP metadata ``run``.
     """
 
-    def __init__(self, path: str | Path, *, chunk_size: int = 32 * 1024,
-                 queue_size: int = 20_000, metadata: Mapping[str, str] | None = None,
-                 flush_interval_s: float = 0.25, chunk_interval_s: float = 0.5) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_size: int = 32 * 1024,
+        queue_size: int = 20_000,
+        metadata: Mapping[str, str] | None = None,
+        flush_interval_s: float = 0.25,
+        chunk_interval_s: float = 0.5,
+    ) -> None:
         self.path = str(path)
         self._chunk_interval_s = chunk_interval_s
         #: Chunks closed by time (as opposed to by size), for tests and statistics.
@@ -263,8 +387,7 @@ class McapLog:
             compression = CompressionType.ZSTD
             self._writer = Writer(self._fh, chunk_size=chunk_size, compression=compression)
         except Exception:  # zstandard missing: uncompressed chunks are still valid MCAP
-            self._writer = Writer(self._fh, chunk_size=chunk_size,
-                                  compression=CompressionType.NONE)
+            self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.NONE)
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -320,10 +443,12 @@ class McapLog:
         schema_id = self._schema_ids.get(name)
         if schema_id is None:
             schema_id = self._writer.register_schema(
-                name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+                name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
             self._schema_ids[name] = schema_id
-        channel = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                schema_id=schema_id)
+        channel = self._writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=schema_id
+        )
         self._channel_ids[topic] = channel
         return channel
 
@@ -331,9 +456,13 @@ class McapLog:
         channel = self._channel(topic)
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
-        self._writer.add_message(channel_id=channel, log_time=log_time_ns,
-                                 data=encode_json(data), publish_time=log_time_ns,
-                                 sequence=seq)
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=log_time_ns,
+            data=encode_json(data),
+            publish_time=log_time_ns,
+            sequence=seq,
+        )
         self.written += 1
 
     def _close_chunk(self) -> None:
@@ -353,8 +482,11 @@ class McapLog:
         first_log_ns = 0  # log time of that message
         try:
             while True:
-                wait = (self._flush_interval_s if opened is None
-                        else max(0.0, opened + interval_s - time.monotonic()))
+                wait = (
+                    self._flush_interval_s
+                    if opened is None
+                    else max(0.0, opened + interval_s - time.monotonic())
+                )
                 try:
                     item = self._queue.get(timeout=wait)
                 except queue.Empty:
@@ -366,9 +498,15 @@ class McapLog:
                     continue
                 topic, log_time_ns, data = item
                 if data is _STOP:
-                    self._add(topic, log_time_ns, {"written": self.written + 1,
-                                                   "dropped": self.dropped,
-                                                   "queue_capacity": self.queue_size})
+                    self._add(
+                        topic,
+                        log_time_ns,
+                        {
+                            "written": self.written + 1,
+                            "dropped": self.dropped,
+                            "queue_capacity": self.queue_size,
+                        },
+                    )
                     break
                 self._add(topic, log_time_ns, data)
                 now = time.monotonic()
@@ -391,6 +529,7 @@ class McapLog:
 
 
 # --------------------------------------------------------------------------- reading
+
 
 @dataclass(frozen=True)
 class LoggedMessage:
@@ -435,8 +574,9 @@ def read_log(path: str | Path) -> LogContents:
                     out.channel_schema[record.topic] = name
                 elif isinstance(record, McapMessage):
                     topic, name = channels.get(record.channel_id, ("?", ""))
-                    out.messages.append(LoggedMessage(topic, name, record.log_time,
-                                                      record.sequence, record.data))
+                    out.messages.append(
+                        LoggedMessage(topic, name, record.log_time, record.sequence, record.data)
+                    )
                 elif isinstance(record, Metadata):
                     out.metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Footer):

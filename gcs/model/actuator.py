@@ -76,8 +76,10 @@ class AgeSelector:
                 self._last_fresh_sample = sample
                 return ApplyMode.FRESH, age, u
         age_now = None if stamp is None else sample - stamp
-        if (self._last_fresh_sample is not None
-                and sample - self._last_fresh_sample < self.timeout_samples):
+        if (
+            self._last_fresh_sample is not None
+            and sample - self._last_fresh_sample < self.timeout_samples
+        ):
             return ApplyMode.HOLD, age_now, self._last_u.copy()
         self._last_u = np.zeros(self.n_inputs)
         return ApplyMode.SAFE, age_now, self._last_u.copy()

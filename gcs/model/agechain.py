@@ -127,8 +127,9 @@ def build_age_chain(delay_matrix: NDArray[np.float64], arrival: float, n_ages: i
     return AgeChain(tuple(states), mat, ages, n_ages)
 
 
-def _successors(state: State, p: NDArray[np.float64], arrival: float, hold: int,
-                tau_max: int) -> Iterable[tuple[State, float]]:
+def _successors(
+    state: State, p: NDArray[np.float64], arrival: float, hold: int, tau_max: int
+) -> Iterable[tuple[State, float]]:
     d_prev, age, flight = state
     for d in range(tau_max + 1):
         pd = p[d_prev, d]

@@ -50,24 +50,28 @@ class NetGainBox:
     @property
     def actuator_center(self) -> tuple[float, ...]:
         """Geometric centre per input: equal gain margins up and down, as ratios."""
-        return tuple(math.sqrt(a * b) for a, b in zip(self.actuator_min, self.actuator_max,
-                                                       strict=True))
+        return tuple(
+            math.sqrt(a * b) for a, b in zip(self.actuator_min, self.actuator_max, strict=True)
+        )
 
     @property
     def sensor_center(self) -> float:
         return math.sqrt(self.sensor_min * self.sensor_max)
 
 
-def requested_box(scenario: Scenario, fault_scale: float = 1.0, sector_scale: float = 1.0
-                  ) -> NetGainBox:
+def requested_box(
+    scenario: Scenario, fault_scale: float = 1.0, sector_scale: float = 1.0
+) -> NetGainBox:
     """The net gain box of the scenario's design section, scaled (module docstring)."""
     d = scenario.design
     g_lo, g_hi = scenario.faults.actuator_nonlinearity.sector(d.input_bound)
     f_lo, f_hi = scenario.faults.sensor_nonlinearity.sector(d.output_bound_rad)
     g = (sector_scale * min(0.0, g_lo), sector_scale * max(0.0, g_hi))
     f = (sector_scale * min(0.0, f_lo), sector_scale * max(0.0, f_hi))
-    theta_min = tuple(hi - fault_scale * (hi - lo)
-                      for lo, hi in zip(d.theta_min, d.theta_max, strict=True))
+    theta_min = tuple(
+        hi - fault_scale * (hi - lo) for lo, hi in zip(d.theta_min, d.theta_max, strict=True)
+    )
     omega_min = d.omega_max - fault_scale * (d.omega_max - d.omega_min)
-    return NetGainBox(fault_scale, sector_scale, theta_min, d.theta_max, omega_min,
-                      d.omega_max, g, f)
+    return NetGainBox(
+        fault_scale, sector_scale, theta_min, d.theta_max, omega_min, d.omega_max, g, f
+    )

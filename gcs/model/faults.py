@@ -66,7 +66,6 @@ class Nonlinearity:
         lo, hi = sorted((self.gain * c, self.gain))
         return (lo, hi)
 
-
     def sector_amplitude(self, lo: float, hi: float) -> float | None:
         """Largest ``A`` with ``n(v)/v`` in ``[lo, hi]`` for every ``|v| <= A``.
 

@@ -196,13 +196,13 @@ class LinkModel:
         if rng.random() >= settings.arrival:
             return mode, 1, False
         duplicate = (
-            settings.duplicate_probability > 0
-            and rng.random() < settings.duplicate_probability
+            settings.duplicate_probability > 0 and rng.random() < settings.duplicate_probability
         )
         return mode, 0, duplicate
 
     def decide(self, now_s: float) -> Decision:
         """The fate of a packet offered to the link at ``now_s``."""
         mode, code, duplicate = self.draw(now_s)
-        return Decision(self._sample, mode, code != 0, REASONS[code], mode * self.config.dt_s,
-                        duplicate)
+        return Decision(
+            self._sample, mode, code != 0, REASONS[code], mode * self.config.dt_s, duplicate
+        )

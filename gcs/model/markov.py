@@ -50,9 +50,7 @@ class PartialTransitionMatrix:
             known = self.known_sum(i)
             n_unknown = sum(v is None for v in row)
             if known > 1.0 + ROW_SUM_TOLERANCE:
-                raise TransitionMatrixError(
-                    i, f"row {i + 1} known entries sum to {known:g} > 1"
-                )
+                raise TransitionMatrixError(i, f"row {i + 1} known entries sum to {known:g} > 1")
             if n_unknown == 0 and abs(known - 1.0) > 1e-6:
                 raise TransitionMatrixError(
                     i, f"row {i + 1} sums to {known:g}, not 1, and has no unknown entry"
@@ -129,7 +127,7 @@ def parse_entries(rows: Sequence[Sequence[object]]) -> tuple[tuple[float | None,
                 cells.append(float(value))
             else:
                 raise TransitionMatrixError(
-                    i, f"row {i + 1} has entry {value!r}; expected a number or \"?\""
+                    i, f'row {i + 1} has entry {value!r}; expected a number or "?"'
                 )
         parsed.append(tuple(cells))
     return tuple(parsed)
@@ -138,7 +136,8 @@ def parse_entries(rows: Sequence[Sequence[object]]) -> tuple[tuple[float | None,
 def is_stochastic(matrix: NDArray[np.float64], tol: float = 1e-9) -> bool:
     """True when every entry is in [0, 1] and every row sums to 1."""
     return bool(
-        np.all(matrix >= -tol) and np.all(matrix <= 1 + tol)
+        np.all(matrix >= -tol)
+        and np.all(matrix <= 1 + tol)
         and np.allclose(matrix.sum(axis=1), 1.0, atol=1e-6)
     )
 

@@ -18,9 +18,13 @@ from gcs.model.plant import PlantModel
 class GimbalPhysics:
     """State of the true plant, advanced one sample at a time."""
 
-    def __init__(self, plant: PlantModel, faults: FaultModel,
-                 input_limit: NDArray[np.float64] | None = None,
-                 x0: NDArray[np.float64] | None = None) -> None:
+    def __init__(
+        self,
+        plant: PlantModel,
+        faults: FaultModel,
+        input_limit: NDArray[np.float64] | None = None,
+        x0: NDArray[np.float64] | None = None,
+    ) -> None:
         self.plant = plant
         self.faults = faults
         self.ad, self.bd = plant.discrete()

@@ -150,8 +150,9 @@ class _Reader:
     def fail(self, name: str, message: str) -> ScenarioError:
         return ScenarioError(self.path, name, message)
 
-    def table(self, data: Mapping[str, Any], key: str, prefix: str, required: bool = True
-              ) -> dict[str, Any]:
+    def table(
+        self, data: Mapping[str, Any], key: str, prefix: str, required: bool = True
+    ) -> dict[str, Any]:
         name = f"{prefix}{key}"
         if key not in data:
             if required:
@@ -168,9 +169,17 @@ class _Reader:
                 allowed_list = ", ".join(sorted(allowed))
                 raise self.fail(f"{prefix}{key}", f"unknown key (allowed: {allowed_list})")
 
-    def number(self, data: Mapping[str, Any], key: str, prefix: str, *,
-               default: float | None = None, lo: float | None = None, hi: float | None = None,
-               lo_open: bool = False) -> float:
+    def number(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        prefix: str,
+        *,
+        default: float | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> float:
         name = f"{prefix}{key}"
         if key not in data:
             if default is None:
@@ -191,18 +200,39 @@ class _Reader:
             raise self.fail(name, f"must be <= {hi:g}, got {x:g}")
         return x
 
-    def integer(self, data: Mapping[str, Any], key: str, prefix: str, *,
-                default: int | None = None, lo: int | None = None, hi: int | None = None
-                ) -> int:
+    def integer(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        prefix: str,
+        *,
+        default: int | None = None,
+        lo: int | None = None,
+        hi: int | None = None,
+    ) -> int:
         """A whole number (an integer, or a float with no fraction such as ``2.0``)."""
-        x = self.number(data, key, prefix, default=None if default is None else float(default),
-                        lo=None if lo is None else float(lo), hi=None if hi is None else float(hi))
+        x = self.number(
+            data,
+            key,
+            prefix,
+            default=None if default is None else float(default),
+            lo=None if lo is None else float(lo),
+            hi=None if hi is None else float(hi),
+        )
         if x != int(x):
             raise self.fail(f"{prefix}{key}", f"must be a whole number, got {x:g}")
         return int(x)
 
-    def vector(self, data: Mapping[str, Any], key: str, prefix: str, length: int, *,
-               lo: float | None = None, hi: float | None = None) -> tuple[float, ...]:
+    def vector(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        prefix: str,
+        length: int,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+    ) -> tuple[float, ...]:
         name = f"{prefix}{key}"
         if key not in data:
             raise self.fail(name, "missing value")
@@ -214,8 +244,9 @@ class _Reader:
     def _element(self, value: Any, name: str, lo: float | None, hi: float | None) -> float:
         return self.number({"": value}, "", name, lo=lo, hi=hi)
 
-    def matrix(self, data: Mapping[str, Any], key: str, prefix: str, rows: int | None,
-               cols: int | None) -> tuple[tuple[float, ...], ...]:
+    def matrix(
+        self, data: Mapping[str, Any], key: str, prefix: str, rows: int | None, cols: int | None
+    ) -> tuple[tuple[float, ...], ...]:
         name = f"{prefix}{key}"
         value = data.get(key)
         if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
@@ -227,12 +258,19 @@ class _Reader:
         for i, row in enumerate(value):
             if len(row) != width:
                 raise self.fail(name, f"row {i + 1} has {len(row)} entries, expected {width}")
-            out.append(tuple(self._element(v, f"{name}[{i}][{j}]", None, None)
-                             for j, v in enumerate(row)))
+            out.append(
+                tuple(self._element(v, f"{name}[{i}][{j}]", None, None) for j, v in enumerate(row))
+            )
         return tuple(out)
 
-    def string(self, data: Mapping[str, Any], key: str, prefix: str, default: str | None = None,
-               choices: tuple[str, ...] | None = None) -> str:
+    def string(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        prefix: str,
+        default: str | None = None,
+        choices: tuple[str, ...] | None = None,
+    ) -> str:
         name = f"{prefix}{key}"
         if key not in data:
             if default is None:
@@ -245,26 +283,38 @@ class _Reader:
             raise self.fail(name, f"must be one of {', '.join(choices)}, got {short_repr(value)}")
         return value
 
-    def array_of_tables(self, data: Mapping[str, Any], key: str, prefix: str
-                        ) -> list[dict[str, Any]]:
+    def array_of_tables(
+        self, data: Mapping[str, Any], key: str, prefix: str
+    ) -> list[dict[str, Any]]:
         value = data.get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.fail(f"{prefix}{key}", "expected an array of tables ([[...]])")
         return value
 
 
-def _nonlinearity(r: _Reader, data: Mapping[str, Any], prefix: str,
-                  channels: tuple[int, ...] | None) -> Nonlinearity:
+def _nonlinearity(
+    r: _Reader, data: Mapping[str, Any], prefix: str, channels: tuple[int, ...] | None
+) -> Nonlinearity:
     r.keys(data, {"kind", "gain"}, prefix)
     kind = r.string(data, "kind", prefix, default="none", choices=("none", "v_cos_v"))
     gain = r.number(data, "gain", prefix, default=0.0, lo=-10.0, hi=10.0)
     return Nonlinearity(kind=cast(Any, kind), gain=gain, channels=channels)
 
 
-def _fault_state(r: _Reader, data: Mapping[str, Any], prefix: str, n_inputs: int,
-                 n_outputs: int, camera: int, default: FaultState | None) -> FaultState:
-    theta = (r.vector(data, "theta", prefix, n_inputs, lo=0.0, hi=1.0) if "theta" in data
-             else (default.theta if default else tuple([1.0] * n_inputs)))
+def _fault_state(
+    r: _Reader,
+    data: Mapping[str, Any],
+    prefix: str,
+    n_inputs: int,
+    n_outputs: int,
+    camera: int,
+    default: FaultState | None,
+) -> FaultState:
+    theta = (
+        r.vector(data, "theta", prefix, n_inputs, lo=0.0, hi=1.0)
+        if "theta" in data
+        else (default.theta if default else tuple([1.0] * n_inputs))
+    )
     if "omega" in data:
         raw = data["omega"]
         if isinstance(raw, list):
@@ -277,10 +327,12 @@ def _fault_state(r: _Reader, data: Mapping[str, Any], prefix: str, n_inputs: int
     return FaultState(theta=theta, omega=omega)
 
 
-def _link_settings(r: _Reader, data: Mapping[str, Any], prefix: str,
-                   base: LinkSettings | None) -> LinkSettings:
-    arrival = r.number(data, "arrival", prefix, default=base.arrival if base else None,
-                       lo=0.0, hi=1.0)
+def _link_settings(
+    r: _Reader, data: Mapping[str, Any], prefix: str, base: LinkSettings | None
+) -> LinkSettings:
+    arrival = r.number(
+        data, "arrival", prefix, default=base.arrival if base else None, lo=0.0, hi=1.0
+    )
     if "delay_modes" in data:
         raw = data["delay_modes"]
         if not isinstance(raw, list) or not all(isinstance(row, list) for row in raw):
@@ -309,10 +361,17 @@ def _link_settings(r: _Reader, data: Mapping[str, Any], prefix: str,
             loss_good=r.number(b, "loss_good", bp, default=0.0, lo=0.0, hi=1.0),
             loss_bad=r.number(b, "loss_bad", bp, default=1.0, lo=0.0, hi=1.0),
         )
-    dup = r.number(data, "duplicate_probability", prefix,
-                   default=base.duplicate_probability if base else 0.0, lo=0.0, hi=1.0)
-    return LinkSettings(arrival=arrival, delay_modes=modes, bursts=bursts,
-                        duplicate_probability=dup)
+    dup = r.number(
+        data,
+        "duplicate_probability",
+        prefix,
+        default=base.duplicate_probability if base else 0.0,
+        lo=0.0,
+        hi=1.0,
+    )
+    return LinkSettings(
+        arrival=arrival, delay_modes=modes, bursts=bursts, duplicate_probability=dup
+    )
 
 
 _LINK_KEYS = {"arrival", "delay_modes", "bursts", "duplicate_probability"}
@@ -339,14 +398,34 @@ def _link(r: _Reader, data: Mapping[str, Any], name: str, dt_s: float) -> LinkCo
     for i, item in enumerate(r.array_of_tables(data, "blackouts", prefix)):
         p = f"{prefix}blackouts[{i}]."
         r.keys(item, {"start_s", "duration_s"}, p)
-        blackouts.append(Blackout(r.number(item, "start_s", p, lo=0.0),
-                                  r.number(item, "duration_s", p, lo=0.0, lo_open=True)))
-    return LinkConfig(name=name, dt_s=dt_s, settings=settings, initial_mode=initial,
-                      timeline=tuple(timeline), blackouts=tuple(blackouts))
+        blackouts.append(
+            Blackout(
+                r.number(item, "start_s", p, lo=0.0),
+                r.number(item, "duration_s", p, lo=0.0, lo_open=True),
+            )
+        )
+    return LinkConfig(
+        name=name,
+        dt_s=dt_s,
+        settings=settings,
+        initial_mode=initial,
+        timeline=tuple(timeline),
+        blackouts=tuple(blackouts),
+    )
 
 
-_TOP_KEYS = {"name", "description", "duration_s", "plant", "faults", "links", "reference",
-             "design", "vehicle", "gcs"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "duration_s",
+    "plant",
+    "faults",
+    "links",
+    "reference",
+    "design",
+    "vehicle",
+    "gcs",
+}
 
 
 def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
@@ -356,8 +435,9 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     name = r.string(data, "name", "", default=Path(path).stem)
     if not name or not name.isprintable() or any(c in name for c in "/\\"):
         # it names log records and the cached gains' file
-        raise r.fail("name", f"must be a non-empty printable name without / or \\, "
-                             f"got {short_repr(name)}")
+        raise r.fail(
+            "name", f"must be a non-empty printable name without / or \\, got {short_repr(name)}"
+        )
     description = r.string(data, "description", "", default="")
     duration_s = r.number(data, "duration_s", "", default=20.0, lo=0.0, lo_open=True)
 
@@ -370,23 +450,27 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         raise r.fail("plant.a", "the gimbal model has 4 states (angle 1, rate 1, angle 2, rate 2)")
     b = r.matrix(p, "b", "plant.", len(a), 2)
     dt_s = r.number(p, "dt_s", "plant.", lo=1e-4, hi=1.0)
-    sensor_set = cast(SensorSet, r.string(p, "sensors", "plant.", default="camera",
-                                          choices=("camera", "full")))
+    sensor_set = cast(
+        SensorSet, r.string(p, "sensors", "plant.", default="camera", choices=("camera", "full"))
+    )
     plant = PlantModel(a_cont=a, b_cont=b, sensor_rows=SENSOR_ROWS[sensor_set], dt_s=dt_s)
     # |exp(M)| <= exp(|M|) for the zero-order-hold exponent M = [[A, B], [0, 0]] dt: a
     # bound past 700 (exp(709) is the largest float) could make the sampled plant infinite
     norm = dt_s * max(sum(abs(v) for v in (*ra, *rb)) for ra, rb in zip(a, b, strict=True))
     if norm > 700.0:
         big_a = max(abs(v) for row in a for v in row) >= max(abs(v) for row in b for v in row)
-        raise r.fail("plant.a" if big_a else "plant.b",
-                     f"too large for dt_s = {dt_s:g} (the sampled plant would grow by up to "
-                     f"exp({norm:.3g}) in one sample)")
+        raise r.fail(
+            "plant.a" if big_a else "plant.b",
+            f"too large for dt_s = {dt_s:g} (the sampled plant would grow by up to "
+            f"exp({norm:.3g}) in one sample)",
+        )
     n_in, n_out = plant.n_inputs, plant.n_outputs
     camera = plant.camera_output_index
 
     f = r.table(data, "faults", "", required=False)
-    r.keys(f, {"theta", "omega", "actuator_nonlinearity", "sensor_nonlinearity", "timeline"},
-           "faults.")
+    r.keys(
+        f, {"theta", "omega", "actuator_nonlinearity", "sensor_nonlinearity", "timeline"}, "faults."
+    )
     initial = _fault_state(r, f, "faults.", n_in, n_out, camera, None)
     events: list[FaultEvent] = []
     state = initial
@@ -402,11 +486,17 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         initial=initial,
         timeline=tuple(events),
         actuator_nonlinearity=_nonlinearity(
-            r, r.table(f, "actuator_nonlinearity", "faults.", required=False),
-            "faults.actuator_nonlinearity.", None),
+            r,
+            r.table(f, "actuator_nonlinearity", "faults.", required=False),
+            "faults.actuator_nonlinearity.",
+            None,
+        ),
         sensor_nonlinearity=_nonlinearity(
-            r, r.table(f, "sensor_nonlinearity", "faults.", required=False),
-            "faults.sensor_nonlinearity.", (camera,)),
+            r,
+            r.table(f, "sensor_nonlinearity", "faults.", required=False),
+            "faults.sensor_nonlinearity.",
+            (camera,),
+        ),
     )
 
     links = r.table(data, "links", "")
@@ -420,29 +510,55 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     for i, item in enumerate(r.array_of_tables(ref, "steps", "reference.")):
         pre = f"reference.steps[{i}]."
         r.keys(item, {"at_s", "value_rad"}, pre)
-        steps.append(Step(r.number(item, "at_s", pre, lo=0.0),
-                          r.number(item, "value_rad", pre, lo=-1.0, hi=1.0)))
+        steps.append(
+            Step(
+                r.number(item, "at_s", pre, lo=0.0),
+                r.number(item, "value_rad", pre, lo=-1.0, hi=1.0),
+            )
+        )
     sine = None
     if "sine" in ref:
         s = r.table(ref, "sine", "reference.")
         pre = "reference.sine."
         r.keys(s, {"amplitude_rad", "frequency_hz", "start_s"}, pre)
-        sine = Sine(r.number(s, "amplitude_rad", pre, lo=0.0, hi=1.0),
-                    r.number(s, "frequency_hz", pre, lo=0.0, hi=10.0),
-                    r.number(s, "start_s", pre, default=0.0, lo=0.0))
-    reference = Reference(steps=tuple(sorted(steps, key=lambda st: st.at_s)), sine=sine,
-                          smoothing_s=r.number(ref, "smoothing_s", "reference.", default=0.0,
-                                               lo=0.0, hi=60.0))
+        sine = Sine(
+            r.number(s, "amplitude_rad", pre, lo=0.0, hi=1.0),
+            r.number(s, "frequency_hz", pre, lo=0.0, hi=10.0),
+            r.number(s, "start_s", pre, default=0.0, lo=0.0),
+        )
+    reference = Reference(
+        steps=tuple(sorted(steps, key=lambda st: st.at_s)),
+        sine=sine,
+        smoothing_s=r.number(ref, "smoothing_s", "reference.", default=0.0, lo=0.0, hi=60.0),
+    )
 
     d = r.table(data, "design", "", required=False)
     pre = "design."
-    r.keys(d, {"theta_min", "theta_max", "omega_min", "omega_max", "input_bound",
-               "output_bound_rad", "estimator_lag_samples", "state_weights",
-               "input_weights"}, pre)
-    theta_min = r.vector(d, "theta_min", pre, n_in, lo=0.0, hi=1.0) if "theta_min" in d \
+    r.keys(
+        d,
+        {
+            "theta_min",
+            "theta_max",
+            "omega_min",
+            "omega_max",
+            "input_bound",
+            "output_bound_rad",
+            "estimator_lag_samples",
+            "state_weights",
+            "input_weights",
+        },
+        pre,
+    )
+    theta_min = (
+        r.vector(d, "theta_min", pre, n_in, lo=0.0, hi=1.0)
+        if "theta_min" in d
         else tuple([1.0] * n_in)
-    theta_max = r.vector(d, "theta_max", pre, n_in, lo=0.0, hi=1.0) if "theta_max" in d \
+    )
+    theta_max = (
+        r.vector(d, "theta_max", pre, n_in, lo=0.0, hi=1.0)
+        if "theta_max" in d
         else tuple([1.0] * n_in)
+    )
     for i, (lo, hi) in enumerate(zip(theta_min, theta_max, strict=True)):
         if lo > hi:
             raise r.fail(f"design.theta_min[{i}]", f"{lo:g} exceeds theta_max {hi:g}")
@@ -451,41 +567,65 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
     if omega_min > omega_max:
         raise r.fail("design.omega_min", f"{omega_min:g} exceeds omega_max {omega_max:g}")
     design = DesignSet(
-        theta_min=theta_min, theta_max=theta_max, omega_min=omega_min, omega_max=omega_max,
+        theta_min=theta_min,
+        theta_max=theta_max,
+        omega_min=omega_min,
+        omega_max=omega_max,
         input_bound=r.number(d, "input_bound", pre, lo=0.0, lo_open=True)
-        if "input_bound" in d else None,
+        if "input_bound" in d
+        else None,
         output_bound_rad=r.number(d, "output_bound_rad", pre, lo=0.0, lo_open=True)
-        if "output_bound_rad" in d else None,
+        if "output_bound_rad" in d
+        else None,
         estimator_lag_samples=r.integer(d, "estimator_lag_samples", pre, lo=0, hi=50)
-        if "estimator_lag_samples" in d else None,
+        if "estimator_lag_samples" in d
+        else None,
         state_weights=r.vector(d, "state_weights", pre, plant.n_states + n_in + 1, lo=1e-9)
-        if "state_weights" in d else None,
+        if "state_weights" in d
+        else None,
         input_weights=r.vector(d, "input_weights", pre, n_in, lo=1e-9)
-        if "input_weights" in d else None,
+        if "input_weights" in d
+        else None,
     )
 
     v = r.table(data, "vehicle", "", required=False)
     r.keys(v, {"command_timeout_s", "input_full_scale"}, "vehicle.")
     vehicle = VehicleSettings(
-        command_timeout_s=r.number(v, "command_timeout_s", "vehicle.", default=0.2, lo=0.0,
-                                   lo_open=True),
+        command_timeout_s=r.number(
+            v, "command_timeout_s", "vehicle.", default=0.2, lo=0.0, lo_open=True
+        ),
         input_full_scale=r.vector(v, "input_full_scale", "vehicle.", n_in, lo=1e-6)
-        if "input_full_scale" in v else tuple([1.0] * n_in),
+        if "input_full_scale" in v
+        else tuple([1.0] * n_in),
     )
     g = r.table(data, "gcs", "", required=False)
     r.keys(g, {"telemetry_timeout_s", "sync_timeout_s", "loss_margin"}, "gcs.")
     gcs = GcsSettings(
-        telemetry_timeout_s=r.number(g, "telemetry_timeout_s", "gcs.", default=0.3, lo=0.0,
-                                     lo_open=True),
+        telemetry_timeout_s=r.number(
+            g, "telemetry_timeout_s", "gcs.", default=0.3, lo=0.0, lo_open=True
+        ),
         sync_timeout_s=r.number(g, "sync_timeout_s", "gcs.", default=2.0, lo=0.0, lo_open=True),
         loss_margin=r.number(g, "loss_margin", "gcs.", default=0.05, lo=0.0, hi=1.0),
     )
     fingerprint = hashlib.sha256(
-        json.dumps(_design_relevant(data), sort_keys=True).encode()).hexdigest()[:16]
-    return Scenario(name=name, path=path, description=description, plant=plant,
-                    sensor_set=sensor_set, faults=faults, sc=sc, ca=ca, reference=reference,
-                    design=design, vehicle=vehicle, gcs=gcs, duration_s=duration_s,
-                    fingerprint=fingerprint)
+        json.dumps(_design_relevant(data), sort_keys=True).encode()
+    ).hexdigest()[:16]
+    return Scenario(
+        name=name,
+        path=path,
+        description=description,
+        plant=plant,
+        sensor_set=sensor_set,
+        faults=faults,
+        sc=sc,
+        ca=ca,
+        reference=reference,
+        design=design,
+        vehicle=vehicle,
+        gcs=gcs,
+        duration_s=duration_s,
+        fingerprint=fingerprint,
+    )
 
 
 def _design_relevant(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -495,11 +635,15 @@ def _design_relevant(data: Mapping[str, Any]) -> dict[str, Any]:
         "plant": data.get("plant"),
         "design": data.get("design"),
         # the sectors of the nonlinearities shape the certified box
-        "nonlinearities": {k: data.get("faults", {}).get(k)
-                           for k in ("actuator_nonlinearity", "sensor_nonlinearity")},
+        "nonlinearities": {
+            k: data.get("faults", {}).get(k)
+            for k in ("actuator_nonlinearity", "sensor_nonlinearity")
+        },
         "vehicle": data.get("vehicle"),
-        "links": {k: {kk: links.get(k, {}).get(kk) for kk in ("arrival", "delay_modes")}
-                  for k in ("sc", "ca")},
+        "links": {
+            k: {kk: links.get(k, {}).get(kk) for kk in ("arrival", "delay_modes")}
+            for k in ("sc", "ca")
+        },
     }
 
 

@@ -47,12 +47,15 @@ CODEC_LOG_INTERVAL_S = 1.0
 DISPLAY_HZ = 10.0
 
 
-def _in_ns(on_datagram: Callable[[bytes, tuple[str, int], int], None]
-           ) -> Callable[[bytes, tuple[str, int], float], None]:
+def _in_ns(
+    on_datagram: Callable[[bytes, tuple[str, int], int], None],
+) -> Callable[[bytes, tuple[str, int], float], None]:
     """The endpoint reports arrival in seconds on the loop's (monotonic) clock; the station
     counts monotonic nanoseconds."""
+
     def forward(data: bytes, addr: tuple[str, int], arrival_s: float) -> None:
         on_datagram(data, addr, round(arrival_s * NS))
+
     return forward
 
 
@@ -75,18 +78,30 @@ class _Vehicle:
 def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
     c = codec.counters
     return CodecSnapshot(
-        signing=codec.signing is not None, datagrams=c.datagrams, messages=c.messages,
-        garbage=c.garbage, bad_crc=c.bad_crc, unknown=c.unknown, other_system=c.other_system,
-        unsigned=c.unsigned, bad_signature=c.bad_signature, replayed=c.replayed)
+        signing=codec.signing is not None,
+        datagrams=c.datagrams,
+        messages=c.messages,
+        garbage=c.garbage,
+        bad_crc=c.bad_crc,
+        unknown=c.unknown,
+        other_system=c.other_system,
+        unsigned=c.unsigned,
+        bad_signature=c.bad_signature,
+        replayed=c.replayed,
+    )
 
 
-def codec_record(codec: protocol.MavlinkCodec,
-                 station_rejected: dict[str, int] | None = None) -> dict[str, Any]:
+def codec_record(
+    codec: protocol.MavlinkCodec, station_rejected: dict[str, int] | None = None
+) -> dict[str, Any]:
     """The ``/V/codec`` log record (schema ``gcs.Codec``), with what the station's input
     checks refused after the codec (``Station.rejected``)."""
-    return {"signing": codec.signing is not None, **codec.counters.as_dict(),
-            "rejected": codec.counters.rejected,
-            "station_rejected": dict(station_rejected or {})}
+    return {
+        "signing": codec.signing is not None,
+        **codec.counters.as_dict(),
+        "rejected": codec.counters.rejected,
+        "station_rejected": dict(station_rejected or {}),
+    }
 
 
 @dataclass
@@ -108,13 +123,18 @@ class RunSummary:
                 f"sc_loss={_fmt(v['sc_loss'])} ca_loss={_fmt(v['ca_loss'])} "
                 f"proc_ms_median={_fmt(v['proc_ms_median'], 3)} "
                 f"proc_ms_p99={_fmt(v['proc_ms_p99'], 3)}"
-                + ("" if "rejected" not in v else
-                   f" rejected={v['rejected']} (unsigned={v['unsigned']} "
-                   f"bad_signature={v['bad_signature']} replayed={v['replayed']})")
-                + ";")
+                + (
+                    ""
+                    if "rejected" not in v
+                    else f" rejected={v['rejected']} (unsigned={v['unsigned']} "
+                    f"bad_signature={v['bad_signature']} replayed={v['replayed']})"
+                )
+                + ";"
+            )
         if self.log_path:
-            parts.append(f"log={self.log_path} written={self.log_written} "
-                         f"dropped={self.log_dropped}")
+            parts.append(
+                f"log={self.log_path} written={self.log_written} dropped={self.log_dropped}"
+            )
         if self.log_error:
             parts.append(f"log_error={self.log_error}")
         return " ".join(parts)
@@ -198,36 +218,62 @@ def minimal_render(snapshot: StationSnapshot) -> Any:
     """A small Rich table of the snapshot (used until the full TUI is available)."""
     from rich.table import Table
 
-    table = Table(title=f"gcs run - {snapshot.scenario} at {snapshot.rate_hz:.0f} Hz"
-                        + (f" - log {snapshot.log_path}" if snapshot.log_path else ""))
-    for col in ("vehicle", "state", "S/C delay", "S/C loss", "C/A age", "C/A loss",
-                "reference", "output", "error", "proc ms", "in set"):
+    table = Table(
+        title=f"gcs run - {snapshot.scenario} at {snapshot.rate_hz:.0f} Hz"
+        + (f" - log {snapshot.log_path}" if snapshot.log_path else "")
+    )
+    for col in (
+        "vehicle",
+        "state",
+        "S/C delay",
+        "S/C loss",
+        "C/A age",
+        "C/A loss",
+        "reference",
+        "output",
+        "error",
+        "proc ms",
+        "in set",
+    ):
         table.add_column(col)
     for v in snapshot.vehicles:
+
         def pct(x: float | None) -> str:
             return "-" if x is None else f"{100 * x:.1f}%"
 
         inside = [s.inside_certified_set for s in (v.sc, v.ca)]
         table.add_row(
-            v.name, v.supervisor.state,
+            v.name,
+            v.supervisor.state,
             "-" if v.sc.delay_now_samples is None else str(v.sc.delay_now_samples),
-            pct(v.sc.loss_rate), "-" if v.gimbal.applied_age is None else str(
-                v.gimbal.applied_age), pct(v.ca.loss_rate),
-            _fmt(v.gimbal.reference_rad), _fmt(v.gimbal.output_rad),
-            _fmt(v.gimbal.tracking_error_rad), _fmt(v.timing.processing_ms_median),
-            "/".join("?" if i is None else ("yes" if i else "NO") for i in inside))
+            pct(v.sc.loss_rate),
+            "-" if v.gimbal.applied_age is None else str(v.gimbal.applied_age),
+            pct(v.ca.loss_rate),
+            _fmt(v.gimbal.reference_rad),
+            _fmt(v.gimbal.output_rad),
+            _fmt(v.gimbal.tracking_error_rad),
+            _fmt(v.timing.processing_ms_median),
+            "/".join("?" if i is None else ("yes" if i else "NO") for i in inside),
+        )
     return table
 
 
-async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
-                      masters: Sequence[ConnectionSpec], *, log_path: str | None = None,
-                      duration_s: float | None = None, display: bool = False,
-                      kind: str = "ftc",
-                      certified_arrival: tuple[float, float] | None = None,
-                      announce: Callable[[str], None] = print,
-                      stop: asyncio.Event | None = None, handle_signals: bool = True,
-                      metadata: dict[str, str] | None = None,
-                      signing_key: bytes | None = None) -> RunSummary:
+async def run_station(
+    scenario: Scenario,
+    controllers: Sequence[ControllerLike],
+    masters: Sequence[ConnectionSpec],
+    *,
+    log_path: str | None = None,
+    duration_s: float | None = None,
+    display: bool = False,
+    kind: str = "ftc",
+    certified_arrival: tuple[float, float] | None = None,
+    announce: Callable[[str], None] = print,
+    stop: asyncio.Event | None = None,
+    handle_signals: bool = True,
+    metadata: dict[str, str] | None = None,
+    signing_key: bytes | None = None,
+) -> RunSummary:
     """Serve every vehicle until stopped; returns the run's summary.
 
     With ``signing_key`` every link is signed (each vehicle its own link id): only authentic
@@ -239,10 +285,20 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
     clock_shift_ns = time.time_ns() - time.monotonic_ns()
-    log = McapLog(log_path, metadata={
-        "scenario": scenario.name, "fingerprint": scenario.fingerprint,
-        "controller": kind, "masters": " ".join(str(m) for m in masters),
-        **(metadata or {})}) if log_path else None
+    log = (
+        McapLog(
+            log_path,
+            metadata={
+                "scenario": scenario.name,
+                "fingerprint": scenario.fingerprint,
+                "controller": kind,
+                "masters": " ".join(str(m) for m in masters),
+                **(metadata or {}),
+            },
+        )
+        if log_path
+        else None
+    )
     vehicles: list[_Vehicle] = []
     start_ns = time.monotonic_ns()
 
@@ -270,6 +326,7 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
             v.receive_ns += time.monotonic_ns() - begin
             if v.next_sample is None and v.station.synced:
                 start_ticks(v)
+
         return on_datagram
 
     def start_ticks(v: _Vehicle) -> None:
@@ -316,31 +373,44 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
     for i, master in enumerate(masters):
         name = f"v{i + 1}"
         ref: list[_Vehicle] = []
-        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)),
-                               learn_peer=signing_key is None)
+        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)), learn_peer=signing_key is None)
         await endpoint.open()
-        station = Station(scenario, controllers[i],
-                          StationConfig(name=name, kind=kind, vehicle_ids=(
-                              protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)),
-                          now_ns=start_ns,
-                          certified_arrival=certified_arrival)
-        signing = (None if signing_key is None
-                   else SigningConfig(signing_key, GCS_FIRST_LINK_ID + i))
-        v = _Vehicle(station, endpoint,
-                     protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID,
-                                           signing=signing))
+        station = Station(
+            scenario,
+            controllers[i],
+            StationConfig(
+                name=name,
+                kind=kind,
+                vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID),
+            ),
+            now_ns=start_ns,
+            certified_arrival=certified_arrival,
+        )
+        signing = None if signing_key is None else SigningConfig(signing_key, GCS_FIRST_LINK_ID + i)
+        v = _Vehicle(
+            station,
+            endpoint,
+            protocol.MavlinkCodec(
+                protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=signing
+            ),
+        )
         ref.append(v)
         vehicles.append(v)
         signed = "" if signing_key is None else f" signing=on key={key_id(signing_key)}"
-        announce(f"gcs run: {name} master={endpoint.describe()} scenario={scenario.name} "
-                 f"controller={kind}{signed}")
+        announce(
+            f"gcs run: {name} master={endpoint.describe()} scenario={scenario.name} "
+            f"controller={kind}{signed}"
+        )
 
     def log_codecs() -> None:
         if log is not None:
             t_ns = time.time_ns()
             for v in vehicles:
-                log.write(f"/{v.station.config.name}/codec", t_ns,
-                          codec_record(v.codec, v.station.rejected))
+                log.write(
+                    f"/{v.station.config.name}/codec",
+                    t_ns,
+                    codec_record(v.codec, v.station.rejected),
+                )
 
     async def poller() -> None:
         next_codec_log = time.monotonic_ns()
@@ -402,16 +472,28 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
     summary = RunSummary(duration_s=(time.monotonic_ns() - start_ns) / NS, log_path=log_path)
     for v in vehicles:
         snap = v.station.snapshot(time.monotonic_ns())
-        summary.vehicles.append({
-            "name": snap.name, "state": snap.supervisor.state, "ticks": v.ticks,
-            "skipped": snap.timing.skipped_ticks, "sc_loss": snap.sc.loss_rate,
-            "ca_loss": v.station.ca.loss_rate(),
-            "proc_ms_median": snap.timing.processing_ms_median,
-            "proc_ms_p99": snap.timing.processing_ms_p99,
-            **({} if signing_key is None else {
-                "rejected": v.codec.counters.rejected, "unsigned": v.codec.counters.unsigned,
-                "bad_signature": v.codec.counters.bad_signature,
-                "replayed": v.codec.counters.replayed})})
+        summary.vehicles.append(
+            {
+                "name": snap.name,
+                "state": snap.supervisor.state,
+                "ticks": v.ticks,
+                "skipped": snap.timing.skipped_ticks,
+                "sc_loss": snap.sc.loss_rate,
+                "ca_loss": v.station.ca.loss_rate(),
+                "proc_ms_median": snap.timing.processing_ms_median,
+                "proc_ms_p99": snap.timing.processing_ms_p99,
+                **(
+                    {}
+                    if signing_key is None
+                    else {
+                        "rejected": v.codec.counters.rejected,
+                        "unsigned": v.codec.counters.unsigned,
+                        "bad_signature": v.codec.counters.bad_signature,
+                        "replayed": v.codec.counters.replayed,
+                    }
+                ),
+            }
+        )
     if log is not None:
         summary.log_written = log.written
         summary.log_dropped = log.dropped
@@ -419,12 +501,17 @@ async def run_station(scenario: Scenario, controllers: Sequence[ControllerLike],
     return summary
 
 
-def snapshot_of(scenario: Scenario, vehicles: Sequence[_Vehicle], log: McapLog | None
-                ) -> StationSnapshot:
+def snapshot_of(
+    scenario: Scenario, vehicles: Sequence[_Vehicle], log: McapLog | None
+) -> StationSnapshot:
     now = time.monotonic_ns()
     return StationSnapshot(
-        now_s=now / NS, scenario=scenario.name, rate_hz=scenario.rate_hz,
-        vehicles=tuple(replace(v.station.snapshot(now), codec=codec_snapshot(v.codec))
-                       for v in vehicles),
+        now_s=now / NS,
+        scenario=scenario.name,
+        rate_hz=scenario.rate_hz,
+        vehicles=tuple(
+            replace(v.station.snapshot(now), codec=codec_snapshot(v.codec)) for v in vehicles
+        ),
         log_path=None if log is None else log.path,
-        log_dropped=0 if log is None else log.dropped)
+        log_dropped=0 if log is None else log.dropped,
+    )

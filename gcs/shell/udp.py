@@ -69,8 +69,9 @@ class UdpEndpoint:
     timestamp a busy loop does not make a packet look younger than it is.
     """
 
-    def __init__(self, spec: ConnectionSpec, on_datagram: OnDatagram,
-                 learn_peer: bool = True) -> None:
+    def __init__(
+        self, spec: ConnectionSpec, on_datagram: OnDatagram, learn_peer: bool = True
+    ) -> None:
         """``learn_peer`` False: a ``udpin`` endpoint does not answer whoever sent last, but
         whom the caller names with :meth:`adopt_peer` (e.g. after a frame's signature was
         checked, so that forged datagrams cannot redirect our traffic)."""
@@ -92,11 +93,13 @@ class UdpEndpoint:
             local: Address = (self.spec.host, self.spec.port)
         else:
             try:
-                target = socket.getaddrinfo(self.spec.host, self.spec.port, socket.AF_INET,
-                                            socket.SOCK_DGRAM)[0][4]
+                target = socket.getaddrinfo(
+                    self.spec.host, self.spec.port, socket.AF_INET, socket.SOCK_DGRAM
+                )[0][4]
             except OSError as exc:
-                raise UsageError(f"{self.spec}: cannot resolve {self.spec.host}: "
-                                 f"{exc.strerror or exc}") from None
+                raise UsageError(
+                    f"{self.spec}: cannot resolve {self.spec.host}: {exc.strerror or exc}"
+                ) from None
             self.peer = (str(target[0]), int(target[1]))
             local = ("127.0.0.1" if _is_loopback(self.peer[0]) else "0.0.0.0", 0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -104,8 +107,9 @@ class UdpEndpoint:
             sock.bind(local)
         except OSError as exc:
             sock.close()
-            raise UsageError(f"{self.spec}: cannot bind {local[0]}:{local[1]}: "
-                             f"{exc.strerror or exc}") from None
+            raise UsageError(
+                f"{self.spec}: cannot bind {local[0]}:{local[1]}: {exc.strerror or exc}"
+            ) from None
         sock.setblocking(False)
         if sys.platform.startswith("linux"):
             try:
@@ -137,9 +141,12 @@ class UdpEndpoint:
         arrivals stay in order; a float wall clock would jitter them by hundreds of ns.
         """
         for level, kind, data in ancdata:
-            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS \
-                    and len(data) >= _TIMESPEC.size:
-                sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
+            if (
+                level == socket.SOL_SOCKET
+                and kind == _SO_TIMESTAMPNS
+                and len(data) >= _TIMESPEC.size
+            ):
+                sec, nsec = _TIMESPEC.unpack(data[: _TIMESPEC.size])
                 arrival = int(sec) * 1_000_000_000 + int(nsec) - shift_ns
                 if now_ns - 1_000_000_000 < arrival:  # a wall-clock step: meaningless
                     return min(now_ns, arrival)

@@ -131,8 +131,9 @@ class ClockWatch(Generic[T]):
         # the smallest delay of each is the link's fastest mode, on either clock
         baseline = min(self._inside) if self._inside else 0
         shift = baseline - min(delays)
-        change = ClockChange(shift, self._suspects[0][0], self._newest,
-                             tuple(i for _, _, i in self._suspects))
+        change = ClockChange(
+            shift, self._suspects[0][0], self._newest, tuple(i for _, _, i in self._suspects)
+        )
         self.changes += 1
         self.clear()
         return Observation(ClockVerdict.CHANGED, tuple(dropped), change)

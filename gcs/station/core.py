@@ -96,7 +96,8 @@ PAST_LIMIT_S = 1.0
 _FLAG_NAMES: tuple[tuple[int, str], ...] = tuple(
     (int(value), entry.name.removeprefix("GIMBAL_DEVICE_ERROR_FLAGS_"))
     for value, entry in sorted(mavlink2.enums["GIMBAL_DEVICE_ERROR_FLAGS"].items())
-    if not entry.name.endswith("ENUM_END"))
+    if not entry.name.endswith("ENUM_END")
+)
 
 
 #: A packet waiting for the clock: the parsed sensor packet or echo, and its receive time.
@@ -129,8 +130,7 @@ class ControllerLike(Protocol):
 
     def on_measurement(self, stamp_sample: int, y: NDArray[np.float64]) -> None: ...
 
-    def on_echo(self, sample: int, age: int | None,
-                u: NDArray[np.float64] | None) -> None: ...
+    def on_echo(self, sample: int, age: int | None, u: NDArray[np.float64] | None) -> None: ...
 
     def step(self, sample: int, reference_rad: float) -> Any: ...
 
@@ -179,10 +179,15 @@ class TimedEvent:
 class Station:
     """One vehicle's loop: time sync, link statistics, controller, supervisor, log records."""
 
-    def __init__(self, scenario: Scenario, controller: ControllerLike,
-                 config: StationConfig | None = None, now_ns: int = 0,
-                 timesync: TimeSyncConfig | None = None,
-                 certified_arrival: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        controller: ControllerLike,
+        config: StationConfig | None = None,
+        now_ns: int = 0,
+        timesync: TimeSyncConfig | None = None,
+        certified_arrival: tuple[float, float] | None = None,
+    ) -> None:
         """``certified_arrival`` is (S/C, C/A) arrival the gains were certified for (from the
         gain schedule); by default the scenario's designed arrivals."""
         self.scenario = scenario
@@ -207,9 +212,13 @@ class Station:
         self.clock_epoch = 0
         self.clock_changes = 0
         self._start_clock(now_ns)
-        self.supervisor = Supervisor(SupervisorConfig(
-            telemetry_timeout_s=scenario.gcs.telemetry_timeout_s,
-            sync_timeout_s=scenario.gcs.sync_timeout_s), now_s=now_ns / NS)
+        self.supervisor = Supervisor(
+            SupervisorConfig(
+                telemetry_timeout_s=scenario.gcs.telemetry_timeout_s,
+                sync_timeout_s=scenario.gcs.sync_timeout_s,
+            ),
+            now_s=now_ns / NS,
+        )
         self.outbox: list[Any] = []
         self.records: list[tuple[str, int, dict[str, Any]]] = []
         self.events: deque[TimedEvent] = deque(maxlen=cfg.recent_events)
@@ -254,11 +263,14 @@ class Station:
         self.sc = LinkStats(sc_design, cfg.link_stats)
         ca_cfg = replace(cfg.link_stats, overtaking=True, check_transitions=False)
         self.ca = LinkStats(ca_design, ca_cfg)
-        self.uses = CommandUseTracker(self.scenario.ca.settings.tau_max,
-                                      self.scenario.sc.settings.tau_max)
-        self.receipts = CommandReceipts(cfg.link_stats.window_samples,
-                                        report_every=protocol.RECEIPTS_EVERY,
-                                        settle_samples=protocol.N_AGES)
+        self.uses = CommandUseTracker(
+            self.scenario.ca.settings.tau_max, self.scenario.sc.settings.tau_max
+        )
+        self.receipts = CommandReceipts(
+            cfg.link_stats.window_samples,
+            report_every=protocol.RECEIPTS_EVERY,
+            settle_samples=protocol.N_AGES,
+        )
         self.sync = TimeSync(self._timesync_config)
         self.phase = SamplePhase(self.dt_ns)
         #: Stamps the sample phase has seen (it takes each stamp's first arrival only).
@@ -266,8 +278,7 @@ class Station:
         self._phase_seen: set[int] = set()
         #: MAVLink sequence number of each stamp's first sensor packet (tells copies).
         self._first_seq: dict[int, int | None] = {}
-        self.watch: ClockWatch[tuple[protocol.StatusReport, int]] = ClockWatch(
-            self._watch_config)
+        self.watch: ClockWatch[tuple[protocol.StatusReport, int]] = ClockWatch(self._watch_config)
         self._status: list[tuple[protocol.StatusReport, int]] = []
         self._echoes: list[tuple[protocol.Echo, tuple[int | None, ...], int]] = []
         #: Echoes outside the clock's window, held while the sensor packets decide.
@@ -282,7 +293,8 @@ class Station:
         self._announced_offset: float | None = None
         #: The clock is trusted and ticks run (see :attr:`synced`).
         self._synced = False
-        #: This clock was trusted once: packets are checked against it (:mod:`gcs.station.clockwatch`).
+        #: This clock was trusted once: packets are checked against it
+        #: (:mod:`gcs.station.clockwatch`).
         self._established = False
         #: After a silence: trusted again once enough packets agree with it.
         self._verifying = False
@@ -304,9 +316,17 @@ class Station:
 
     def _transition(self, t: Transition, now_ns: int) -> None:
         self.events.append(TimedEvent(t.at_s, "transition", t.source, t.target, t.reason))
-        self._log("supervisor/events", now_ns, {
-            "at_s": t.at_s, "kind": "transition", "source": t.source.value,
-            "target": t.target.value, "reason": t.reason})
+        self._log(
+            "supervisor/events",
+            now_ns,
+            {
+                "at_s": t.at_s,
+                "kind": "transition",
+                "source": t.source.value,
+                "target": t.target.value,
+                "reason": t.reason,
+            },
+        )
         if t.target is State.LINK_LOST and self._synced:
             # Stop commanding (the vehicle goes to its safe state on its own timeout) and
             # trust the clock again only once the vehicle's stamps agree with it.
@@ -318,15 +338,23 @@ class Station:
 
     def _notice(self, now_ns: int, kind: str, reason: str) -> None:
         self.events.append(TimedEvent(now_ns / NS, kind, None, self.supervisor.state, reason))
-        self._log("supervisor/events", now_ns, {"at_s": now_ns / NS, "kind": kind,
-                                                "source": None, "target": None,
-                                                "reason": reason})
+        self._log(
+            "supervisor/events",
+            now_ns,
+            {"at_s": now_ns / NS, "kind": kind, "source": None, "target": None, "reason": reason},
+        )
 
     def _log_state(self, now_ns: int) -> None:
         self._last_state_log_ns = now_ns
-        self._log("supervisor/state", now_ns, {"state": self.supervisor.state.value,
-                                               "since_s": self.supervisor.since_s,
-                                               "synced": self._synced})
+        self._log(
+            "supervisor/state",
+            now_ns,
+            {
+                "state": self.supervisor.state.value,
+                "since_s": self.supervisor.since_s,
+                "synced": self._synced,
+            },
+        )
 
     def drain(self) -> tuple[list[Any], list[tuple[str, int, dict[str, Any]]]]:
         """Take the messages to send and the log records produced so far."""
@@ -442,8 +470,9 @@ class Station:
                 return
         self._accept_echo(entry)
 
-    def _on_status(self, report: protocol.StatusReport, now_ns: int,
-                   seq: int | None = None) -> None:
+    def _on_status(
+        self, report: protocol.StatusReport, now_ns: int, seq: int | None = None
+    ) -> None:
         """A sensor packet: checked against the clock once it was trusted, then taken.
 
         ``seq`` is its MAVLink sequence number: a copy (link duplicate, replay) repeats the
@@ -453,8 +482,11 @@ class Station:
             return
         first_seq = self._first_seq.setdefault(report.sample, seq)
         if len(self._first_seq) > 2 * self.phase.window:
-            self._first_seq = {k: v for k, v in self._first_seq.items()
-                               if k in self._phase_seen or k == report.sample}
+            self._first_seq = {
+                k: v
+                for k, v in self._first_seq.items()
+                if k in self._phase_seen or k == report.sample
+            }
         copy = report.sample in self._phase_seen and (seq is None or first_seq in (None, seq))
         if not self._established or copy:
             # (a copy of a packet already taken, a link duplicate or a replay, is counted by
@@ -562,13 +594,19 @@ class Station:
         """After a silence, the vehicle's stamps agree with the clock again: close the loop."""
         self._verifying = False
         self._synced = True
-        self._notice(now_ns, "sync", (
-            f"clock checked after the silence: {self.watch.inside_run} sensor packets agree "
-            f"with the offset {(self.clock_offset_ns or 0.0) / 1e6:.3f} ms"))
+        self._notice(
+            now_ns,
+            "sync",
+            (
+                f"clock checked after the silence: {self.watch.inside_run} sensor packets agree "
+                f"with the offset {(self.clock_offset_ns or 0.0) / 1e6:.3f} ms"
+            ),
+        )
         self._feed(Synced(now_ns / NS), now_ns)
 
-    def _clock_changed(self, change: ClockChange[tuple[protocol.StatusReport, int]],
-                       now_ns: int) -> None:
+    def _clock_changed(
+        self, change: ClockChange[tuple[protocol.StatusReport, int]], now_ns: int
+    ) -> None:
         """The vehicle's clock moved (restart or jump): measure it anew, as at the start of a
         run. The packets that showed it are not used: they came before the new clock could
         place them, as the first packets of a run do (their stamps would otherwise open the
@@ -576,11 +614,15 @@ class Station:
         shift_ms = change.shift_samples * self.dt_s * 1e3
         before = "-" if change.newest_before is None else str(change.newest_before)
         if change.restarted:
-            reason = (f"vehicle restarted: its stamps began again at {change.first_stamp} "
-                      f"(after {before})")
+            reason = (
+                f"vehicle restarted: its stamps began again at {change.first_stamp} "
+                f"(after {before})"
+            )
         else:
-            reason = (f"vehicle clock jumped by {shift_ms:+.0f} ms (stamps {before} -> "
-                      f"{change.first_stamp})")
+            reason = (
+                f"vehicle clock jumped by {shift_ms:+.0f} ms (stamps {before} -> "
+                f"{change.first_stamp})"
+            )
         self.clock_epoch += 1
         self.clock_changes += 1
         self._notice(now_ns, "clock", reason + "; measuring the clock again")
@@ -594,23 +636,37 @@ class Station:
             return
         result = self.sync.on_reply(int(msg.tc1), int(msg.ts1), now_ns)
         offset = self.sync.offset_ns
-        self._log("timesync", now_ns, {
-            "rtt_ms": result.rtt_ns / 1e6, "offset_ms": result.offset_ns / 1e6,
-            "accepted": result.accepted, "reason": result.reason,
-            "offset_estimate_ms": None if offset is None else offset / 1e6})
-        if (self._synced and result.accepted and offset is not None
-                and self._announced_offset is not None
-                and abs(offset - self._announced_offset) > 1e6):
-            self._notice(now_ns, "sync", f"TIMESYNC offset refined to {offset / 1e6:.3f} ms "
-                                         f"(round trip {result.rtt_ns / 1e6:.2f} ms)")
+        self._log(
+            "timesync",
+            now_ns,
+            {
+                "rtt_ms": result.rtt_ns / 1e6,
+                "offset_ms": result.offset_ns / 1e6,
+                "accepted": result.accepted,
+                "reason": result.reason,
+                "offset_estimate_ms": None if offset is None else offset / 1e6,
+            },
+        )
+        if (
+            self._synced
+            and result.accepted
+            and offset is not None
+            and self._announced_offset is not None
+            and abs(offset - self._announced_offset) > 1e6
+        ):
+            self._notice(
+                now_ns,
+                "sync",
+                f"TIMESYNC offset refined to {offset / 1e6:.3f} ms "
+                f"(round trip {result.rtt_ns / 1e6:.2f} ms)",
+            )
             self._announced_offset = offset
         self._check_synced(now_ns)
 
     def _check_synced(self, now_ns: int) -> None:
         """Announce (once per clock) that ticks can run: TIMESYNC agreed and sample instants
         placed."""
-        if (self._synced or self._verifying or not self.sync.synced
-                or self.phase.offset_ns is None):
+        if self._synced or self._verifying or not self.sync.synced or self.phase.offset_ns is None:
             return
         self._synced = True
         self._established = True
@@ -618,10 +674,15 @@ class Station:
         self._announced_offset = offset
         placed = self.clock_offset_ns
         rtt = self.sync.last_rtt_ns
-        self._notice(now_ns, "sync", (
-            f"clock offset {(placed or 0.0) / 1e6:.3f} ms from the sensor packets' earliest "
-            f"arrivals, TIMESYNC {(offset or 0.0) / 1e6:.3f} ms, round trip "
-            f"{(rtt or 0) / 1e6:.2f} ms"))
+        self._notice(
+            now_ns,
+            "sync",
+            (
+                f"clock offset {(placed or 0.0) / 1e6:.3f} ms from the sensor packets' earliest "
+                f"arrivals, TIMESYNC {(offset or 0.0) / 1e6:.3f} ms, round trip "
+                f"{(rtt or 0) / 1e6:.2f} ms"
+            ),
+        )
         self._feed(Synced(now_ns / NS), now_ns)
 
     def poll(self, now_ns: int) -> None:
@@ -632,8 +693,7 @@ class Station:
         if now_ns >= self._next_sync_ns:
             ts1 = self.sync.request(now_ns)
             self.outbox.append(protocol.build_timesync_request(ts1))
-            period = (self.config.resync_interval_s if self._synced
-                      else self.config.sync_interval_s)
+            period = self.config.resync_interval_s if self._synced else self.config.sync_interval_s
             self._next_sync_ns = now_ns + round(period * NS)
         self._feed(Clock(now_ns / NS), now_ns)
         if now_ns - self._last_state_log_ns >= NS:
@@ -680,12 +740,21 @@ class Station:
                 if newest is None or report.sample > newest.sample:
                     self._newest_status = report
                     self._newest_y = y
-            self._log("sensor", now_ns, {
-                "stamp": report.sample, "time_boot_ms": report.time_boot_ms,
-                "tick_sample": sample, "delay_samples": delay,
-                "delay_ms": delay * self.dt_s * 1e3, "kind": kind_name,
-                "measured": None if y is None else y.tolist(),
-                "failure_flags": report.failure_flags, "receive_s": recv_ns / NS})
+            self._log(
+                "sensor",
+                now_ns,
+                {
+                    "stamp": report.sample,
+                    "time_boot_ms": report.time_boot_ms,
+                    "tick_sample": sample,
+                    "delay_samples": delay,
+                    "delay_ms": delay * self.dt_s * 1e3,
+                    "kind": kind_name,
+                    "measured": None if y is None else y.tolist(),
+                    "failure_flags": report.failure_flags,
+                    "receive_s": recv_ns / NS,
+                },
+            )
         echoes, self._echoes = self._echoes, []
         self._tick_counts = (len(status), len(echoes))
         for echo, history, recv_ns in echoes:
@@ -700,8 +769,12 @@ class Station:
                     self._note_gain(echo, now_ns)
             for back, age in enumerate(history, start=1):
                 t = echo.sample - back
-                if (age is None or t in self._echo_samples or t in self._age_known
-                        or t <= self._echo_floor):
+                if (
+                    age is None
+                    or t in self._echo_samples
+                    or t in self._age_known
+                    or t <= self._echo_floor
+                ):
                     continue
                 self._age_known.add(t)
                 if age == protocol.HELD:  # held the last command: no packet in use
@@ -710,16 +783,25 @@ class Station:
                 else:
                     self.controller.on_echo(t, age, None)
                     self.uses.on_echo(t, age, True)
-            self._log("echo", now_ns, {
-                "sample": echo.sample, "age": echo.age, "stamp": echo.stamp,
-                "mode": echo.mode, "u_nm": echo.u.tolist(), "tick_sample": sample,
-                "history": list(history), "receive_s": recv_ns / NS})
+            self._log(
+                "echo",
+                now_ns,
+                {
+                    "sample": echo.sample,
+                    "age": echo.age,
+                    "stamp": echo.stamp,
+                    "mode": echo.mode,
+                    "u_nm": echo.u.tolist(),
+                    "tick_sample": sample,
+                    "history": list(history),
+                    "receive_s": recv_ns / NS,
+                },
+            )
         if len(self._echo_samples) > 4000:
             self._echo_floor = sample - 2000
             self._echo_samples = {s for s in self._echo_samples if s > self._echo_floor}
             self._age_known = {s for s in self._age_known if s > self._echo_floor}
-            self._gain_tables = {s: g for s, g in self._gain_tables.items()
-                                 if s > self._echo_floor}
+            self._gain_tables = {s: g for s, g in self._gain_tables.items() if s > self._echo_floor}
         first_uses = self.uses.settle_into(sample, self.ca)
 
         reference = self.scenario.reference.at(sample * self.dt_s)
@@ -732,34 +814,69 @@ class Station:
         self._last_command = cmd
         gain_modes = tuple(int(g) for g in cmd.gain_modes)
         self._gain_tables[int(cmd.stamp)] = gain_modes
-        self._log("command", now_ns, {
-            "stamp": int(cmd.stamp), "tick_sample": sample,
-            "u_by_age_nm": np.asarray(cmd.u_by_age, dtype=float).tolist(),
-            "controls": [float(c) for c in msg.controls], "gain_modes": list(gain_modes),
-            "reference_rad": reference})
+        self._log(
+            "command",
+            now_ns,
+            {
+                "stamp": int(cmd.stamp),
+                "tick_sample": sample,
+                "u_by_age_nm": np.asarray(cmd.u_by_age, dtype=float).tolist(),
+                "controls": [float(c) for c in msg.controls],
+                "gain_modes": list(gain_modes),
+                "reference_rad": reference,
+            },
+        )
         if gain_modes != self._last_gain_modes:
-            self._log("gains", now_ns, {
-                "tick_sample": sample, "stamp": int(cmd.stamp), "gain_modes": list(gain_modes),
-                "previous": None if self._last_gain_modes is None
-                else list(self._last_gain_modes)})
+            self._log(
+                "gains",
+                now_ns,
+                {
+                    "tick_sample": sample,
+                    "stamp": int(cmd.stamp),
+                    "gain_modes": list(gain_modes),
+                    "previous": None
+                    if self._last_gain_modes is None
+                    else list(self._last_gain_modes),
+                },
+            )
             self._last_gain_modes = gain_modes
         state = getattr(self.controller, "state", None)  # optional: shown when present
         estimate = np.asarray(getattr(state, "estimate", ()), dtype=float)
-        self._log("estimator", now_ns, {
-            "tick_sample": sample, "estimate": estimate.tolist(),
-            "sc_age": getattr(state, "sc_age", None),
-            "fused_stamp": getattr(state, "fused_stamp", None),
-            "finite": bool(np.all(np.isfinite(estimate)))})
+        self._log(
+            "estimator",
+            now_ns,
+            {
+                "tick_sample": sample,
+                "estimate": estimate.tolist(),
+                "sc_age": getattr(state, "sc_age", None),
+                "fused_stamp": getattr(state, "fused_stamp", None),
+                "finite": bool(np.all(np.isfinite(estimate))),
+            },
+        )
         echo_now = self._newest_echo
-        self._log("delay_modes", now_ns, {
-            "tick_sample": sample, "sc_delays": sc_delays,
-            "sc_mode": self.sc.last_delay,
-            "ca_age": None if echo_now is None else echo_now.age,
-            "ca_first_use": [[s, d] for s, d in first_uses]})
+        self._log(
+            "delay_modes",
+            now_ns,
+            {
+                "tick_sample": sample,
+                "sc_delays": sc_delays,
+                "sc_mode": self.sc.last_delay,
+                "ca_age": None if echo_now is None else echo_now.age,
+                "ca_first_use": [[s, d] for s, d in first_uses],
+            },
+        )
         output, output_stamp, error = self._tracking()
-        self._log("reference", now_ns, {
-            "tick_sample": sample, "reference_rad": reference, "output_rad": output,
-            "output_stamp": output_stamp, "error_rad": error})
+        self._log(
+            "reference",
+            now_ns,
+            {
+                "tick_sample": sample,
+                "reference_rad": reference,
+                "output_rad": output,
+                "output_stamp": output_stamp,
+                "error_rad": error,
+            },
+        )
         if sample % self.config.stats_every == 0:
             self._assess(sample, now_ns)
         self._feed(Clock(now_ns / NS), now_ns)
@@ -774,9 +891,18 @@ class Station:
             table = self._gain_tables.get(stamp)
             gain = table[echo.age] if table is not None and echo.age < len(table) else None
         if gain != self._gain_in_use:
-            self._log("gain_in_use", now_ns, {
-                "sample": echo.sample, "stamp": stamp, "age": echo.age, "mode": echo.mode,
-                "gain": gain, "previous": self._gain_in_use})
+            self._log(
+                "gain_in_use",
+                now_ns,
+                {
+                    "sample": echo.sample,
+                    "stamp": stamp,
+                    "age": echo.age,
+                    "mode": echo.mode,
+                    "gain": gain,
+                    "previous": self._gain_in_use,
+                },
+            )
             self._gain_in_use = gain
 
     def _tracking(self) -> tuple[float | None, int | None, float | None]:
@@ -830,8 +956,15 @@ class Station:
             inside = True
         self._feed(LinkAssessed(now_ns / NS, inside, tuple(reasons)), now_ns)
 
-    def record_timing(self, sample: int, due_ns: int, start_ns: int, end_ns: int,
-                      skipped: int = 0, receive_ns: int = 0) -> None:
+    def record_timing(
+        self,
+        sample: int,
+        due_ns: int,
+        start_ns: int,
+        end_ns: int,
+        skipped: int = 0,
+        receive_ns: int = 0,
+    ) -> None:
         """The shell's measurement of one tick: due time, start (lateness), end (command
         sent), and ``receive_ns`` spent parsing and taking this tick's packets as they came.
 
@@ -842,11 +975,21 @@ class Station:
         self._processing_ms.append(processing_ms)
         self._last_lateness_ms = lateness_ms
         self.skipped_ticks += skipped
-        self._log("timing", end_ns, {
-            "tick_sample": sample, "due_s": due_ns / NS, "lateness_ms": lateness_ms,
-            "processing_ms": processing_ms, "tick_ms": (end_ns - start_ns) / 1e6,
-            "receive_ms": receive_ns / 1e6, "sensor_packets": self._tick_counts[0],
-            "echoes": self._tick_counts[1], "skipped": skipped})
+        self._log(
+            "timing",
+            end_ns,
+            {
+                "tick_sample": sample,
+                "due_s": due_ns / NS,
+                "lateness_ms": lateness_ms,
+                "processing_ms": processing_ms,
+                "tick_ms": (end_ns - start_ns) / 1e6,
+                "receive_ms": receive_ns / 1e6,
+                "sensor_packets": self._tick_counts[0],
+                "echoes": self._tick_counts[1],
+                "skipped": skipped,
+            },
+        )
 
     # ------------------------------------------------------------------ snapshot
 
@@ -854,73 +997,101 @@ class Station:
         """Everything the operator screen shows for this vehicle, now."""
         state = getattr(self.controller, "state", None)  # optional: shown when present
         cmd = self._last_command
-        estimate = tuple(float(v) for v in np.asarray(getattr(state, "estimate", ()),
-                                                      dtype=float))
+        estimate = tuple(float(v) for v in np.asarray(getattr(state, "estimate", ()), dtype=float))
         innovation = getattr(state, "innovation", None)
         controller = ControllerSnapshot(
             kind=self.config.kind,
             gain_modes=() if cmd is None else tuple(int(g) for g in cmd.gain_modes),
             last_stamp=None if cmd is None else int(cmd.stamp),
-            u_by_age=() if cmd is None else tuple(
-                tuple(float(v) for v in row) for row in np.asarray(cmd.u_by_age, dtype=float)),
-            estimate=estimate, sc_age=getattr(state, "sc_age", None),
+            u_by_age=()
+            if cmd is None
+            else tuple(
+                tuple(float(v) for v in row) for row in np.asarray(cmd.u_by_age, dtype=float)
+            ),
+            estimate=estimate,
+            sc_age=getattr(state, "sc_age", None),
             fused_stamp=getattr(state, "fused_stamp", None),
             innovation_rad=None if innovation is None else float(innovation),
             estimate_finite=all(math.isfinite(v) for v in estimate),
-            commands_sent=self.commands_sent, gain_in_use=self._gain_in_use)
+            commands_sent=self.commands_sent,
+            gain_in_use=self._gain_in_use,
+        )
         report = self._newest_status
         y = self._newest_y
         echo = self._newest_echo
         output = None if y is None else float(y[self.scenario.plant.camera_output_index])
         ref = self._reference_now
-        rms = (math.sqrt(statistics.fmean(e * e for e in self._errors))
-               if self._errors else None)
+        rms = math.sqrt(statistics.fmean(e * e for e in self._errors)) if self._errors else None
         gimbal = GimbalSnapshot(
-            reference_rad=ref, output_rad=output,
+            reference_rad=ref,
+            output_rad=output,
             output_stamp=None if report is None else report.sample,
-            tracking_error_rad=(None if output is None or report is None else
-                                self.scenario.reference.at(report.sample * self.dt_s) - output),
+            tracking_error_rad=(
+                None
+                if output is None or report is None
+                else self.scenario.reference.at(report.sample * self.dt_s) - output
+            ),
             rms_error_rad=rms,
             applied_u=None if echo is None else tuple(float(v) for v in echo.u),
             applied_sample=None if echo is None else echo.sample,
             applied_age=None if echo is None else echo.age,
             apply_mode=None if echo is None else echo.mode,
-            measured=None if y is None else tuple(float(v) for v in y))
+            measured=None if y is None else tuple(float(v) for v in y),
+        )
         design = self.scenario.design
         flags = None if report is None else report.failure_flags
         faults = FaultSnapshot(
-            failure_flags=flags, reported=() if flags is None else flag_names(flags),
+            failure_flags=flags,
+            reported=() if flags is None else flag_names(flags),
             theta_range=tuple(zip(design.theta_min, design.theta_max, strict=True)),
             omega_range=(design.omega_min, design.omega_max),
-            sensor_set=self.scenario.sensor_set)
+            sensor_set=self.scenario.sensor_set,
+        )
         sup = self.supervisor
         supervisor = SupervisorSnapshot(
-            state=sup.state.value, since_s=sup.since_s,
-            recent_events=tuple(EventSnapshot(
-                e.at_s, e.kind, (e.target or sup.state).value, e.reason) for e in self.events))
+            state=sup.state.value,
+            since_s=sup.since_s,
+            recent_events=tuple(
+                EventSnapshot(e.at_s, e.kind, (e.target or sup.state).value, e.reason)
+                for e in self.events
+            ),
+        )
         offset = self.sync.offset_ns
         min_rtt = self.sync.min_rtt_ns
         timesync = TimeSyncSnapshot(
-            synced=self.sync.synced, offset_ms=None if offset is None else offset / 1e6,
+            synced=self.sync.synced,
+            offset_ms=None if offset is None else offset / 1e6,
             rtt_ms=None if self.sync.last_rtt_ns is None else self.sync.last_rtt_ns / 1e6,
             min_rtt_ms=None if min_rtt is None else min_rtt / 1e6,
-            accepted=self.sync.accepted, rejected=self.sync.rejected,
-            sample_offset_ms=None if self.clock_offset_ns is None
-            else self.clock_offset_ns / 1e6)
+            accepted=self.sync.accepted,
+            rejected=self.sync.rejected,
+            sample_offset_ms=None if self.clock_offset_ns is None else self.clock_offset_ns / 1e6,
+        )
         proc = sorted(self._processing_ms)
         timing = TimingSnapshot(
             tick_sample=self.last_tick_sample,
             processing_ms_last=self._processing_ms[-1] if self._processing_ms else None,
             processing_ms_median=statistics.median(proc) if proc else None,
             processing_ms_p99=proc[min(len(proc) - 1, int(0.99 * len(proc)))] if proc else None,
-            lateness_ms_last=self._last_lateness_ms, skipped_ticks=self.skipped_ticks)
+            lateness_ms_last=self._last_lateness_ms,
+            skipped_ticks=self.skipped_ticks,
+        )
         hb = self.last_heartbeat_ns
         return VehicleSnapshot(
-            name=self.config.name, system_id=self.system_id, address=self.address,
+            name=self.config.name,
+            system_id=self.system_id,
+            address=self.address,
             vehicle_sample=None if report is None else report.sample,
             heartbeat_age_s=None if hb is None else (now_ns - hb) / NS,
-            sc=self._sc_snap, ca=self._ca_snap, controller=controller, gimbal=gimbal,
-            faults=faults, supervisor=supervisor, timesync=timesync, timing=timing)
+            sc=self._sc_snap,
+            ca=self._ca_snap,
+            controller=controller,
+            gimbal=gimbal,
+            faults=faults,
+            supervisor=supervisor,
+            timesync=timesync,
+            timing=timing,
+        )
 
 
 def _ages_possible(echo: protocol.Echo) -> bool:
@@ -929,22 +1100,32 @@ def _ages_possible(echo: protocol.Echo) -> bool:
     any age, even a negative one while a newer packet waits for its sample."""
     if echo.mode == "fresh" and (echo.age is None or not 0 <= echo.age < protocol.N_AGES):
         return False
-    return all(a is None or a == protocol.HELD or 0 <= a < protocol.N_AGES
-               for a in echo.history)
+    return all(a is None or a == protocol.HELD or 0 <= a < protocol.N_AGES for a in echo.history)
 
 
 def _link_record(snap: LinkSnapshot, sample: int) -> dict[str, Any]:
     ci = snap.loss_ci
     return {
-        "link": snap.name, "tick_sample": sample, "delay_now_samples": snap.delay_now_samples,
-        "delay_now_ms": snap.delay_now_ms, "delay_histogram": list(snap.delay_histogram),
-        "received": snap.received, "duplicates": snap.duplicates, "reordered": snap.reordered,
-        "stale": snap.stale, "unobserved": snap.unobserved, "expected": snap.expected,
+        "link": snap.name,
+        "tick_sample": sample,
+        "delay_now_samples": snap.delay_now_samples,
+        "delay_now_ms": snap.delay_now_ms,
+        "delay_histogram": list(snap.delay_histogram),
+        "received": snap.received,
+        "duplicates": snap.duplicates,
+        "reordered": snap.reordered,
+        "stale": snap.stale,
+        "unobserved": snap.unobserved,
+        "expected": snap.expected,
         "lost": snap.lost,
-        "loss_rate": snap.loss_rate, "loss_ci_low": None if ci is None else ci[0],
+        "loss_rate": snap.loss_rate,
+        "loss_ci_low": None if ci is None else ci[0],
         "loss_ci_high": None if ci is None else ci[1],
-        "window_loss_rate": snap.window_loss_rate, "window_samples": snap.window_samples,
+        "window_loss_rate": snap.window_loss_rate,
+        "window_samples": snap.window_samples,
         "transition_counts": [list(r) for r in snap.transition_counts],
         "inside_certified_set": snap.inside_certified_set,
-        "violations": list(snap.violations), "designed_arrival": snap.designed_arrival,
-        "tau_max": snap.tau_max}
+        "violations": list(snap.violations),
+        "designed_arrival": snap.designed_arrival,
+        "tau_max": snap.tau_max,
+    }

@@ -107,9 +107,14 @@ class LinkDesign:
     def from_config(cls, config: LinkConfig, loss_margin: float) -> LinkDesign:
         """The design of a scenario link: its base settings (timeline changes are what the
         link does, not what was designed)."""
-        return cls(name=config.name, tau_max=config.settings.tau_max,
-                   arrival=config.settings.arrival, modes=config.settings.delay_modes,
-                   dt_s=config.dt_s, loss_margin=loss_margin)
+        return cls(
+            name=config.name,
+            tau_max=config.settings.tau_max,
+            arrival=config.settings.arrival,
+            modes=config.settings.delay_modes,
+            dt_s=config.dt_s,
+            loss_margin=loss_margin,
+        )
 
 
 @dataclass(frozen=True)
@@ -172,8 +177,9 @@ class TransitionTest:
     back to the design takes to test inside.
     """
 
-    def __init__(self, modes: PartialTransitionMatrix, shift: float, threshold: float,
-                 margin: float) -> None:
+    def __init__(
+        self, modes: PartialTransitionMatrix, shift: float, threshold: float, margin: float
+    ) -> None:
         self.threshold = threshold
         self._cap = threshold + margin
         #: per row: [j, log-ratio when the trial hits j, when it misses, evidence]
@@ -187,8 +193,9 @@ class TransitionTest:
                 p0 = min(max(p, 0.005), 0.995)
                 for p1 in (p0 + shift, p0 - shift):
                     if 0.0 < p1 < 1.0:
-                        sides.append([float(j), math.log(p1 / p0),
-                                      math.log((1.0 - p1) / (1.0 - p0)), 0.0])
+                        sides.append(
+                            [float(j), math.log(p1 / p0), math.log((1.0 - p1) / (1.0 - p0)), 0.0]
+                        )
             self._rows.append(sides)
 
     def observe(self, source: int, target: int) -> None:
@@ -226,13 +233,19 @@ class OvertakingFilter:
     unused stamp's posterior probability of having been lost is returned.
     """
 
-    def __init__(self, modes: PartialTransitionMatrix, arrival: float,
-                 transition_weight: float, arrival_weight: float) -> None:
+    def __init__(
+        self,
+        modes: PartialTransitionMatrix,
+        arrival: float,
+        transition_weight: float,
+        arrival_weight: float,
+    ) -> None:
         n = modes.size
         self.n = n
         prior = modes.uniform_completion()
-        self.counts = [[transition_weight * float(prior[i][j]) + 1e-6 for j in range(n)]
-                       for i in range(n)]
+        self.counts = [
+            [transition_weight * float(prior[i][j]) + 1e-6 for j in range(n)] for i in range(n)
+        ]
         self._prior = [row[:] for row in self.counts]
         self.p = min(1.0 - 1e-3, max(1e-3, arrival))
         self._lost = arrival_weight * (1.0 - arrival)
@@ -246,8 +259,10 @@ class OvertakingFilter:
 
     def transition_counts(self) -> list[list[float]]:
         """Expected transition counts learnt from the data (prior removed)."""
-        return [[max(0.0, c - q) for c, q in zip(row, prow, strict=True)]
-                for row, prow in zip(self.counts, self._prior, strict=True)]
+        return [
+            [max(0.0, c - q) for c, q in zip(row, prow, strict=True)]
+            for row, prow in zip(self.counts, self._prior, strict=True)
+        ]
 
     def matrix(self) -> list[list[float]]:
         return [row[:] for row in self._matrix]
@@ -342,13 +357,27 @@ class LinkStats:
         #: loss inferred from which packets were used.
         self._receipts_total: ReceiptCounts | None = None
         self._receipts_window: ReceiptCounts | None = None
-        self._filter = OvertakingFilter(
-            self.design.modes, self.design.arrival, self.config.prior_transition_weight,
-            self.config.prior_arrival_weight) if self.config.overtaking else None
+        self._filter = (
+            OvertakingFilter(
+                self.design.modes,
+                self.design.arrival,
+                self.config.prior_transition_weight,
+                self.config.prior_arrival_weight,
+            )
+            if self.config.overtaking
+            else None
+        )
         cfg = self.config
-        self._transition_test = TransitionTest(
-            self.design.modes, cfg.transition_shift, cfg.transition_evidence,
-            cfg.transition_evidence_margin) if cfg.check_transitions else None
+        self._transition_test = (
+            TransitionTest(
+                self.design.modes,
+                cfg.transition_shift,
+                cfg.transition_evidence,
+                cfg.transition_evidence_margin,
+            )
+            if cfg.check_transitions
+            else None
+        )
 
     # ------------------------------------------------------------------ input
 
@@ -595,8 +624,9 @@ class LinkStats:
         expected, received, late, counts, loss = self.window_counts()
         return self._assess(expected, received, late, counts, loss)
 
-    def _assess(self, expected: int, received: int, late: int, counts: list[list[int]],
-                loss: float | None) -> Assessment:
+    def _assess(
+        self, expected: int, received: int, late: int, counts: list[list[int]], loss: float | None
+    ) -> Assessment:
         cfg = self.config
         if expected < cfg.min_window_packets or loss is None:
             return Assessment(None, ())
@@ -604,18 +634,23 @@ class LinkStats:
         allowed = (1.0 - self.design.arrival) + self.design.loss_margin
         lo, _ = wilson_interval(round(loss * expected), expected, cfg.test_z)
         if lo > allowed:
-            violations.append(f"loss {loss:.0%} above certified {1 - self.design.arrival:.0%}"
-                              f" + margin {self.design.loss_margin:.0%}")
+            violations.append(
+                f"loss {loss:.0%} above certified {1 - self.design.arrival:.0%}"
+                f" + margin {self.design.loss_margin:.0%}"
+            )
         if received and late > cfg.late_tolerance * received and late >= cfg.min_late:
-            violations.append(f"{late} of {received} packets later than tau_max "
-                              f"{self.design.tau_max}")
+            violations.append(
+                f"{late} of {received} packets later than tau_max {self.design.tau_max}"
+            )
         if self._transition_test is not None:
             entries = self.design.modes.entries
             for i, j, evidence in self._transition_test.changed():
                 n_i = sum(counts[i])
                 seen = f"{counts[i][j] / n_i:.2f} ({counts[i][j]}/{n_i})" if n_i else "-"
-                violations.append(f"transition {i}->{j}: {seen} vs designed "
-                                  f"{entries[i][j]:.2f} (evidence {evidence:.1f})")
+                violations.append(
+                    f"transition {i}->{j}: {seen} vs designed "
+                    f"{entries[i][j]:.2f} (evidence {evidence:.1f})"
+                )
         return Assessment(not violations, tuple(violations))
 
     # ------------------------------------------------------------------ snapshot
@@ -628,23 +663,33 @@ class LinkStats:
         dt_ms = self.design.dt_s * 1e3
         # C/A: the filter's expected counts (downward transitions are hidden from the echoes)
         total = [[round(c) for c in row] for row in self.estimated_transition_counts()]
-        matrix = tuple(
-            tuple((c / sum(row)) if sum(row) else 0.0 for c in row) for row in total)
+        matrix = tuple(tuple((c / sum(row)) if sum(row) else 0.0 for c in row) for row in total)
         return LinkSnapshot(
-            name=self.design.name, tau_max=self.design.tau_max, dt_ms=dt_ms,
+            name=self.design.name,
+            tau_max=self.design.tau_max,
+            dt_ms=dt_ms,
             delay_now_samples=self.last_delay,
             delay_now_ms=None if self.last_delay is None else self.last_delay * dt_ms,
-            delay_histogram=tuple(self.histogram), received=self.received,
-            duplicates=self.duplicates, reordered=self.reordered,
+            delay_histogram=tuple(self.histogram),
+            received=self.received,
+            duplicates=self.duplicates,
+            reordered=self.reordered,
             expected=self.expected if receipts is None else receipts.sent,
             lost=self.lost if receipts is None else receipts.lost,
-            loss_rate=self.loss_rate(), loss_ci=self.loss_interval(),
-            window_loss_rate=window_loss, window_samples=expected,
-            transition_counts=tuple(tuple(r) for r in total), transition_matrix=matrix,
-            designed_arrival=self.design.arrival, designed_matrix=self.design.modes.entries,
+            loss_rate=self.loss_rate(),
+            loss_ci=self.loss_interval(),
+            window_loss_rate=window_loss,
+            window_samples=expected,
+            transition_counts=tuple(tuple(r) for r in total),
+            transition_matrix=matrix,
+            designed_arrival=self.design.arrival,
+            designed_matrix=self.design.modes.entries,
             loss_margin=self.design.loss_margin,
-            inside_certified_set=assessment.inside, violations=assessment.violations,
-            stale=self.stale, unobserved=self.unobserved)
+            inside_certified_set=assessment.inside,
+            violations=assessment.violations,
+            stale=self.stale,
+            unobserved=self.unobserved,
+        )
 
 
 class CommandUseTracker:

@@ -47,8 +47,13 @@ class _Report:
 class CommandReceipts:
     """Pairs the station's sent command stamps with the vehicle's receipt reports."""
 
-    def __init__(self, window_samples: int, keep_sent: int = 4000,
-                 report_every: int = 10, settle_samples: int = 0) -> None:
+    def __init__(
+        self,
+        window_samples: int,
+        keep_sent: int = 4000,
+        report_every: int = 10,
+        settle_samples: int = 0,
+    ) -> None:
         """``settle_samples``: a report at sample ``k`` counts the stamps up to
         ``k - settle_samples``."""
         self.window_samples = window_samples
@@ -105,8 +110,10 @@ class CommandReceipts:
         if len(self._recent) < 2:
             return None
         last = self._recent[-1]
-        start = next((r for r in self._recent
-                      if r.sample >= last.sample - self.window_samples), self._recent[0])
+        start = next(
+            (r for r in self._recent if r.sample >= last.sample - self.window_samples),
+            self._recent[0],
+        )
         if start is last:
             start = self._recent[-2]
         return self._between(start, last)

@@ -141,8 +141,12 @@ def _outside(_s: Supervisor, e: Event) -> bool:
 
 
 def _recovered(s: Supervisor, e: Event) -> bool:
-    return (isinstance(e, LinkAssessed) and e.inside is True and s.inside_since_s is not None
-            and e.now_s - s.inside_since_s >= s.config.recover_s)
+    return (
+        isinstance(e, LinkAssessed)
+        and e.inside is True
+        and s.inside_since_s is not None
+        and e.now_s - s.inside_since_s >= s.config.recover_s
+    )
 
 
 def _text(message: str) -> Reason:
@@ -195,8 +199,12 @@ RULES: tuple[Rule, ...] = (
 class Supervisor:
     """Feeds events through :data:`RULES`; keeps the state and its recent history."""
 
-    def __init__(self, config: SupervisorConfig | None = None, now_s: float = 0.0,
-                 rules: tuple[Rule, ...] = RULES) -> None:
+    def __init__(
+        self,
+        config: SupervisorConfig | None = None,
+        now_s: float = 0.0,
+        rules: tuple[Rule, ...] = RULES,
+    ) -> None:
         self.config = config or SupervisorConfig()
         self.rules = rules
         self.state = State.WAITING
@@ -235,10 +243,14 @@ class Supervisor:
         """Apply one event; returns the transitions it caused (zero or one)."""
         self._bookkeep(event)
         for rule in self.rules:
-            if (rule.state is self.state and isinstance(event, rule.event)
-                    and rule.guard(self, event)):
-                transition = Transition(event.now_s, self.state, rule.target,
-                                        rule.reason(self, event))
+            if (
+                rule.state is self.state
+                and isinstance(event, rule.event)
+                and rule.guard(self, event)
+            ):
+                transition = Transition(
+                    event.now_s, self.state, rule.target, rule.reason(self, event)
+                )
                 self.state = rule.target
                 self.since_s = event.now_s
                 if rule.target is State.LINK_LOST:

@@ -117,8 +117,10 @@ class TimeSync:
         un-synchronise the clock.
         """
         if not self._latched:
-            self._latched = (len(self._usable) >= self.config.min_samples
-                             and self.replies >= self.config.min_replies)
+            self._latched = (
+                len(self._usable) >= self.config.min_samples
+                and self.replies >= self.config.min_replies
+            )
         return self._latched
 
     @property

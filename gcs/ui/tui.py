@@ -61,13 +61,19 @@ WIDE_MIN_HEIGHT = 46
 SPARK = "▁▂▃▄▅▆▇█"
 DASH = "–"
 
-_STATE_STYLE = {"ACTIVE": "bold green", "DEGRADED": "bold yellow", "LINK_LOST": "bold red",
-                "SYNCING": "cyan", "WAITING": "dim"}
+_STATE_STYLE = {
+    "ACTIVE": "bold green",
+    "DEGRADED": "bold yellow",
+    "LINK_LOST": "bold red",
+    "SYNCING": "cyan",
+    "WAITING": "dim",
+}
 
 SnapshotInput = StationSnapshot | Sequence[StationSnapshot]
 
 
 # --------------------------------------------------------------------------- formatting
+
 
 def fmt(value: float | int | None, spec: str = ".3f", unit: str = "") -> str:
     """``value`` formatted with ``spec`` and its unit; a dash when unknown or not finite."""
@@ -132,9 +138,15 @@ def _designed_loss(link: LinkSnapshot) -> float:
 
 # --------------------------------------------------------------------------- panels
 
+
 def _link_title(link: LinkSnapshot) -> str:
-    return ("S/C link (sensor → GCS)" if link.name == "sc"
-            else "C/A link (GCS → actuator)" if link.name == "ca" else f"{link.name} link")
+    return (
+        "S/C link (sensor → GCS)"
+        if link.name == "sc"
+        else "C/A link (GCS → actuator)"
+        if link.name == "ca"
+        else f"{link.name} link"
+    )
 
 
 def _delay_now(link: LinkSnapshot) -> str:
@@ -163,24 +175,31 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
     total = sum(hist)
     labels = [str(d) for d in range(len(hist) - 1)] + [f">{link.tau_max}"]
     if wide:
-        lines.append(f"delay now  {_delay_now(link)[4:]}   "
-                     f"(design bound {link.tau_max} smp = {link.tau_max * link.dt_ms:.0f} ms)")
+        lines.append(
+            f"delay now  {_delay_now(link)[4:]}   "
+            f"(design bound {link.tau_max} smp = {link.tau_max * link.dt_ms:.0f} ms)"
+        )
         ci = link.loss_ci
         ci_text = DASH if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
-        lines.append(f"loss       {pct(link.loss_rate)}  95% CI {ci_text}  "
-                     f"window {pct(link.window_loss_rate)} of {link.window_samples}")
-        lines.append(f"           designed {pct(_designed_loss(link))} "
-                     f"+ margin {pct(link.loss_margin)}")
-        lines.append(f"packets    recv {link.received}  expected {link.expected}  "
-                     f"lost {link.lost}  reord {link.reordered}  dup {link.duplicates}"
-                     + (f"  unobserved {link.unobserved}" if link.name == "ca" else
-                        f"  stale {link.stale}"))
+        lines.append(
+            f"loss       {pct(link.loss_rate)}  95% CI {ci_text}  "
+            f"window {pct(link.window_loss_rate)} of {link.window_samples}"
+        )
+        lines.append(
+            f"           designed {pct(_designed_loss(link))} + margin {pct(link.loss_margin)}"
+        )
+        lines.append(
+            f"packets    recv {link.received}  expected {link.expected}  "
+            f"lost {link.lost}  reord {link.reordered}  dup {link.duplicates}"
+            + (f"  unobserved {link.unobserved}" if link.name == "ca" else f"  stale {link.stale}")
+        )
         lines.append("delay histogram (samples, ms, packets):")
         for label, count in zip(labels, hist, strict=False):
             ms = "" if label.startswith(">") else f"{int(label) * link.dt_ms:3.0f} ms"
             share = pct(count / total, 0) if total else DASH
-            lines.append(f" {label:>3} {ms:>6} {bar(count, max(hist) or 1, 30):<30} "
-                         f"{count:6d} {share:>5}")
+            lines.append(
+                f" {label:>3} {ms:>6} {bar(count, max(hist) or 1, 30):<30} {count:6d} {share:>5}"
+            )
         lines.append("transitions  measured (row count)   │ designed (? unknown)")
         lines.extend(_matrix_rows(link, counts=True))
     else:
@@ -188,38 +207,54 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
         ci = link.loss_ci
         ci_text = "" if ci is None else f" CI {100 * ci[0]:.0f}–{100 * ci[1]:.0f} %"
         lines.append(f"loss {pct(link.loss_rate)}{ci_text} design {pct(_designed_loss(link), 0)}")
-        lines.append("hist " + " ".join(f"{lab}:{c}" for lab, c in zip(labels, hist,
-                                                                         strict=False)))
+        lines.append("hist " + " ".join(f"{lab}:{c}" for lab, c in zip(labels, hist, strict=False)))
         lines.append(" P measured      │ P designed")
         lines.extend(_matrix_rows(link, counts=False))
     verdict = _verdict(link)
     if wide:
         lines.append(verdict)
-    border = ("green" if link.inside_certified_set else
-              "red" if link.inside_certified_set is False else "white")
+    border = (
+        "green"
+        if link.inside_certified_set
+        else "red"
+        if link.inside_certified_set is False
+        else "white"
+    )
     # compact: the verdict is the panel's bottom line (its reasons are in the events)
-    short = ("certified set: not known yet" if link.inside_certified_set is None else
-             "INSIDE certified set" if link.inside_certified_set else "OUTSIDE certified set")
+    short = (
+        "certified set: not known yet"
+        if link.inside_certified_set is None
+        else "INSIDE certified set"
+        if link.inside_certified_set
+        else "OUTSIDE certified set"
+    )
     subtitle = None if wide else Text(short, style=verdict.style)
-    return Panel(Group(*lines), title=_link_title(link), title_align="left",
-                 subtitle=subtitle, subtitle_align="left", border_style=border,
-                 box=box.ROUNDED, padding=(0, 0 if not wide else 1))
+    return Panel(
+        Group(*lines),
+        title=_link_title(link),
+        title_align="left",
+        subtitle=subtitle,
+        subtitle_align="left",
+        border_style=border,
+        box=box.ROUNDED,
+        padding=(0, 0 if not wide else 1),
+    )
 
 
 def controller_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     c = v.controller
     g = v.gimbal
     t = v.timing
-    health = Text("OK", style="green") if c.estimate_finite else Text("DIVERGED",
-                                                                        style="bold red")
+    health = Text("OK", style="green") if c.estimate_finite else Text("DIVERGED", style="bold red")
     age = DASH if g.applied_age is None else str(g.applied_age)
     mode = g.apply_mode or DASH
     gain = DASH if c.gain_in_use is None else f"K{c.gain_in_use}"
     rows: list[Text | str] = [
         f"law {c.kind}  S/C mode {fmt(v.sc.delay_now_samples, 'd')}  C/A age {age} ({mode})",
         f"gain in use {gain}  rows " + (" ".join(f"K{m}" for m in c.gain_modes) or DASH),
-        Text.assemble("estimator ", health, f"  fused @{fmt(c.fused_stamp, 'd')}"
-                      f" S/C age {fmt(c.sc_age, 'd')}"),
+        Text.assemble(
+            "estimator ", health, f"  fused @{fmt(c.fused_stamp, 'd')} S/C age {fmt(c.sc_age, 'd')}"
+        ),
         f"loop {fmt(t.processing_ms_median, '.2f', 'ms')} med "
         f"p99 {fmt(t.processing_ms_p99, '.1f', 'ms')} skip {t.skipped_ticks}",
     ]
@@ -228,11 +263,20 @@ def controller_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     if wide:
         rows.insert(2, f"commands sent {c.commands_sent}  last stamp {fmt(c.last_stamp, 'd')}")
         for a, u in enumerate(c.u_by_age):
-            rows.append(f"  age {a}: u = " + ", ".join(f"{x:+.3f}" for x in u) + " N m"
-                        + (f"  (K{c.gain_modes[a]})" if a < len(c.gain_modes) else ""))
+            rows.append(
+                f"  age {a}: u = "
+                + ", ".join(f"{x:+.3f}" for x in u)
+                + " N m"
+                + (f"  (K{c.gain_modes[a]})" if a < len(c.gain_modes) else "")
+            )
         rows.append(f"innovation {fmt(c.innovation_rad, '+.4f', 'rad')}")
-    return Panel(Group(*rows), title="controller", title_align="left", box=box.ROUNDED,
-                 padding=(0, 0 if not wide else 1))
+    return Panel(
+        Group(*rows),
+        title="controller",
+        title_align="left",
+        box=box.ROUNDED,
+        padding=(0, 0 if not wide else 1),
+    )
 
 
 def _camera_estimate(v: VehicleSnapshot) -> float | None:
@@ -240,8 +284,9 @@ def _camera_estimate(v: VehicleSnapshot) -> float | None:
     return est[2] if len(est) > 2 else None
 
 
-def gimbal_panel(v: VehicleSnapshot, history: Sequence[VehicleSnapshot], wide: bool,
-                 width: int) -> Panel:
+def gimbal_panel(
+    v: VehicleSnapshot, history: Sequence[VehicleSnapshot], wide: bool, width: int
+) -> Panel:
     g = v.gimbal
     est = _camera_estimate(v)
     rows: list[Text | str] = [
@@ -253,30 +298,41 @@ def gimbal_panel(v: VehicleSnapshot, history: Sequence[VehicleSnapshot], wide: b
     ]
     if wide:
         u = g.applied_u
-        rows.append("applied u " + (DASH if u is None else
-                                    ", ".join(f"{x:+.3f}" for x in u) + " N m"))
-        rows.append(f"  at sample {fmt(g.applied_sample, 'd')}, age {fmt(g.applied_age, 'd')}"
-                    f" ({g.apply_mode or DASH})")
+        rows.append(
+            "applied u " + (DASH if u is None else ", ".join(f"{x:+.3f}" for x in u) + " N m")
+        )
+        rows.append(
+            f"  at sample {fmt(g.applied_sample, 'd')}, age {fmt(g.applied_age, 'd')}"
+            f" ({g.apply_mode or DASH})"
+        )
         rows.append(f"measured at sample {fmt(g.output_stamp, 'd')}")
         m = g.measured
         if m is not None and len(m) == 4:
             rows.append(f"sensors angle1 {m[0]:+.3f} rad  rate1 {m[1]:+.3f} rad/s")
             rows.append(f"        angle2 {m[2]:+.3f} rad  rate2 {m[3]:+.3f} rad/s")
     else:
-        rows.append(_trend_line("trend", [h.gimbal.output_rad for h in history],
-                                max(6, width - 25)))
-    return Panel(Group(*rows), title="gimbal (camera channel)", title_align="left",
-                 box=box.ROUNDED, padding=(0, 0 if not wide else 1))
+        rows.append(
+            _trend_line("trend", [h.gimbal.output_rad for h in history], max(6, width - 25))
+        )
+    return Panel(
+        Group(*rows),
+        title="gimbal (camera channel)",
+        title_align="left",
+        box=box.ROUNDED,
+        padding=(0, 0 if not wide else 1),
+    )
 
 
-def _trend_line(label: str, values: Sequence[float | None], width: int,
-                unit: str = "rad") -> Text:
+def _trend_line(label: str, values: Sequence[float | None], width: int, unit: str = "rad") -> Text:
     finite = [x for x in values if x is not None and math.isfinite(x)][-width:]
     spark = sparkline(finite, width)
     if not spark:
         return Text(f"{label} {DASH}", no_wrap=True)
-    return Text(f"{label} {spark} {min(finite):+.2f}..{max(finite):+.2f} {unit}",
-                no_wrap=True, overflow="ellipsis")
+    return Text(
+        f"{label} {spark} {min(finite):+.2f}..{max(finite):+.2f} {unit}",
+        no_wrap=True,
+        overflow="ellipsis",
+    )
 
 
 def trend_panel(history: Sequence[VehicleSnapshot], width: int) -> Panel:
@@ -287,16 +343,23 @@ def trend_panel(history: Sequence[VehicleSnapshot], width: int) -> Panel:
         _trend_line("reference ", [h.gimbal.reference_rad for h in history], spark_w),
         _trend_line("error     ", [h.gimbal.tracking_error_rad for h in history], spark_w),
     ]
-    return Panel(Group(*rows), title=f"trend (last {len(history)} screens, each scaled to "
-                                     f"its own range)", title_align="left", box=box.ROUNDED,
-                 padding=(0, 1))
+    return Panel(
+        Group(*rows),
+        title=f"trend (last {len(history)} screens, each scaled to its own range)",
+        title_align="left",
+        box=box.ROUNDED,
+        padding=(0, 1),
+    )
 
 
 def _flag_words(reported: Sequence[str], short: bool) -> str:
     if not short:
         return ", ".join(reported)
-    return " ".join(r.removesuffix("_ERROR") for r in reported) + " error" + (
-        "s" if len(reported) > 1 else "")
+    return (
+        " ".join(r.removesuffix("_ERROR") for r in reported)
+        + " error"
+        + ("s" if len(reported) > 1 else "")
+    )
 
 
 def _range(lo: float, hi: float) -> str:
@@ -329,8 +392,7 @@ def faults_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     omega = _range(*f.omega_range)
     rows: list[Text | str] = [
         Text(f"device: {reported}{flags}", no_wrap=True, overflow="ellipsis"),
-        Text("GCS: " + ("; ".join(inferred) if inferred else "nothing abnormal"),
-             overflow="fold"),
+        Text("GCS: " + ("; ".join(inferred) if inferred else "nothing abnormal"), overflow="fold"),
         Text(f"certified for θ {theta}", no_wrap=True, overflow="ellipsis"),
         Text(f"  ω {omega}, {f.sensor_set} sensors", no_wrap=True, overflow="ellipsis"),
     ]
@@ -339,8 +401,13 @@ def faults_panel(v: VehicleSnapshot, wide: bool) -> Panel:
         rows.append("θ: motor effectiveness (per motor)")
         rows.append("ω: camera-sensor effectiveness")
         rows.append("the gains hold for every θ, ω in the box")
-    return Panel(Group(*rows), title="faults", title_align="left", box=box.ROUNDED,
-                 padding=(0, 0 if not wide else 1))
+    return Panel(
+        Group(*rows),
+        title="faults",
+        title_align="left",
+        box=box.ROUNDED,
+        padding=(0, 0 if not wide else 1),
+    )
 
 
 def _residual(v: VehicleSnapshot) -> float | None:
@@ -353,23 +420,27 @@ def _residual(v: VehicleSnapshot) -> float | None:
     return meas - est
 
 
-def supervisor_panel(v: VehicleSnapshot, now_s: float, lines: int,
-                     messages: Sequence[str] = ()) -> Panel:
+def supervisor_panel(
+    v: VehicleSnapshot, now_s: float, lines: int, messages: Sequence[str] = ()
+) -> Panel:
     s = v.supervisor
     state = Text(s.state, style=_STATE_STYLE.get(s.state, ""))
-    rows: list[Text | str] = [Text.assemble("state ", state,
-                                            f" for {max(0.0, now_s - s.since_s):.1f} s")]
+    rows: list[Text | str] = [
+        Text.assemble("state ", state, f" for {max(0.0, now_s - s.since_s):.1f} s")
+    ]
     # process-wide notices first (newest), then as many events as fit
-    notes = list(messages)[-max(0, min(2, lines - 2)):] if lines > 2 else []
+    notes = list(messages)[-max(0, min(2, lines - 2)) :] if lines > 2 else []
     rows += [Text(f"notice: {m}", no_wrap=True, overflow="ellipsis") for m in notes]
     room = lines - 1 - len(notes)
     for e in list(s.recent_events)[-room:] if room > 0 else []:
         ago = max(0.0, now_s - e.at_s)
         label = e.kind if e.kind != "transition" else f"→{e.state}"
-        rows.append(Text(f"{ago:5.1f} s ago {label}: {e.reason}", no_wrap=True,
-                         overflow="ellipsis"))
-    return Panel(Group(*rows), title="supervisor", title_align="left", box=box.ROUNDED,
-                 padding=(0, 0))
+        rows.append(
+            Text(f"{ago:5.1f} s ago {label}: {e.reason}", no_wrap=True, overflow="ellipsis")
+        )
+    return Panel(
+        Group(*rows), title="supervisor", title_align="left", box=box.ROUNDED, padding=(0, 0)
+    )
 
 
 def timing_panel(v: VehicleSnapshot) -> Panel:
@@ -388,8 +459,13 @@ def timing_panel(v: VehicleSnapshot) -> Panel:
     ]
     if v.codec is not None:
         rows.append(rejected_line(v))
-    return Panel(Group(*rows), title="loop timing and clock", title_align="left",
-                 box=box.ROUNDED, padding=(0, 1))
+    return Panel(
+        Group(*rows),
+        title="loop timing and clock",
+        title_align="left",
+        box=box.ROUNDED,
+        padding=(0, 1),
+    )
 
 
 def rejected_line(v: VehicleSnapshot) -> str:
@@ -398,8 +474,10 @@ def rejected_line(v: VehicleSnapshot) -> str:
     c = v.codec
     if c is None or not c.signing:
         return "signing off"
-    return (f"rejected {c.rejected} (unsigned {c.unsigned}, bad sig {c.bad_signature}, "
-            f"replay {c.replayed})")
+    return (
+        f"rejected {c.rejected} (unsigned {c.unsigned}, bad sig {c.bad_signature}, "
+        f"replay {c.replayed})"
+    )
 
 
 def vehicles_table(snapshot: StationSnapshot, selected: int) -> Table:
@@ -407,12 +485,19 @@ def vehicles_table(snapshot: StationSnapshot, selected: int) -> Table:
     for col in ("", "vehicle", "state", "S/C loss", "C/A loss", "RMS error", "in set S/C,C/A"):
         table.add_column(col, no_wrap=True)
     for i, v in enumerate(snapshot.vehicles):
-        inside = ",".join("?" if x is None else ("in" if x else "OUT")
-                          for x in (v.sc.inside_certified_set, v.ca.inside_certified_set))
-        table.add_row(">" if i == selected else "", v.name,
-                      Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, "")),
-                      pct(v.sc.loss_rate), pct(v.ca.loss_rate),
-                      fmt(v.gimbal.rms_error_rad, ".3f", "rad"), inside)
+        inside = ",".join(
+            "?" if x is None else ("in" if x else "OUT")
+            for x in (v.sc.inside_certified_set, v.ca.inside_certified_set)
+        )
+        table.add_row(
+            ">" if i == selected else "",
+            v.name,
+            Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, "")),
+            pct(v.sc.loss_rate),
+            pct(v.ca.loss_rate),
+            fmt(v.gimbal.rms_error_rad, ".3f", "rad"),
+            inside,
+        )
     return table
 
 
@@ -422,20 +507,30 @@ def header(snapshot: StationSnapshot, v: VehicleSnapshot | None, wide: bool = Fa
     parts: list[Text | str] = [Text("q", style="bold"), " quits"]
     if v is not None:
         sys_id = f" sys {fmt(v.system_id, 'd')}" if wide else ""
-        parts += [f" │ {v.name}{sys_id} ",
-                  Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, ""))]
+        parts += [
+            f" │ {v.name}{sys_id} ",
+            Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, "")),
+        ]
         if len(snapshot.vehicles) > 1:
-            parts.append(" │ " + " ".join(f"{o.name}:{o.supervisor.state}"
-                                           for o in snapshot.vehicles if o is not v))
+            parts.append(
+                " │ "
+                + " ".join(
+                    f"{o.name}:{o.supervisor.state}" for o in snapshot.vehicles if o is not v
+                )
+            )
     parts.append(f" │ {snapshot.scenario} {snapshot.rate_hz:.0f} Hz")
     if v is not None:
         parts.append(f" │ sample {fmt(v.vehicle_sample, 'd')}")
-    parts.append(f" │ log {os.path.basename(snapshot.log_path)} ({snapshot.log_dropped} dropped)"
-                 if snapshot.log_path else " │ no log")
+    parts.append(
+        f" │ log {os.path.basename(snapshot.log_path)} ({snapshot.log_dropped} dropped)"
+        if snapshot.log_path
+        else " │ no log"
+    )
     return Text.assemble(*parts, no_wrap=True, overflow="ellipsis")
 
 
 # --------------------------------------------------------------------------- render
+
 
 def _history(snapshots: SnapshotInput) -> list[StationSnapshot]:
     if isinstance(snapshots, StationSnapshot):
@@ -446,8 +541,9 @@ def _history(snapshots: SnapshotInput) -> list[StationSnapshot]:
     return out
 
 
-def render(snapshots: SnapshotInput, width: int | None = None, height: int | None = None,
-           selected: int = 0) -> RenderableType:
+def render(
+    snapshots: SnapshotInput, width: int | None = None, height: int | None = None, selected: int = 0
+) -> RenderableType:
     """The whole screen for the newest snapshot, sized ``width`` x ``height``.
 
     Parameters
@@ -464,11 +560,18 @@ def render(snapshots: SnapshotInput, width: int | None = None, height: int | Non
     last = history[-1]
     if last.log_dropped and not any("log" in m for m in last.messages):
         # the header may be cut at 80 columns: say it where it cannot be missed
-        history = [*history[:-1], replace(last, messages=(
-            *last.messages, f"log writer dropped {last.log_dropped} records"))]
-    refused = tuple(f"{v.name} rejected {c.rejected}: unsigned {c.unsigned}, bad sig "
-                    f"{c.bad_signature}, replay {c.replayed}" for v in last.vehicles
-                    if (c := v.codec) is not None and c.signing and c.rejected)
+        history = [
+            *history[:-1],
+            replace(
+                last, messages=(*last.messages, f"log writer dropped {last.log_dropped} records")
+            ),
+        ]
+    refused = tuple(
+        f"{v.name} rejected {c.rejected}: unsigned {c.unsigned}, bad sig "
+        f"{c.bad_signature}, replay {c.replayed}"
+        for v in last.vehicles
+        if (c := v.codec) is not None and c.signing and c.rejected
+    )
     if refused:
         # frames refused by signing: an attack, a wrong key, or link duplicates (the total
         # comes first: a compact screen cuts the line)
@@ -482,8 +585,9 @@ def render(snapshots: SnapshotInput, width: int | None = None, height: int | Non
 class _Deferred:
     """:func:`render` without a size: laid out for the console it is printed on."""
 
-    def __init__(self, history: list[StationSnapshot], width: int | None, height: int | None,
-                 selected: int) -> None:
+    def __init__(
+        self, history: list[StationSnapshot], width: int | None, height: int | None, selected: int
+    ) -> None:
         self.history = history
         self.width = width
         self.height = height
@@ -495,16 +599,23 @@ class _Deferred:
         yield _screen(self.history, width, height, self.selected)
 
 
-def _screen(history: list[StationSnapshot], width: int, height: int,
-            selected: int) -> RenderableType:
+def _screen(
+    history: list[StationSnapshot], width: int, height: int, selected: int
+) -> RenderableType:
     snap = history[-1]
     wide = width >= WIDE_MIN_WIDTH and height >= WIDE_MIN_HEIGHT
     root = Layout(name="root", size=height)
     if not snap.vehicles:
         root.split_column(
             Layout(header(snap, None), name="header", size=1),
-            Layout(Panel("waiting for a vehicle (no telemetry yet)"
-                         + "".join(f"\n{m}" for m in snap.messages)), name="body"))
+            Layout(
+                Panel(
+                    "waiting for a vehicle (no telemetry yet)"
+                    + "".join(f"\n{m}" for m in snap.messages)
+                ),
+                name="body",
+            ),
+        )
         return _sized(root, width, height)
     index = min(max(selected, 0), len(snap.vehicles) - 1)
     v = snap.vehicles[index]
@@ -520,19 +631,27 @@ def _screen(history: list[StationSnapshot], width: int, height: int,
             Layout(name="links", size=links_h),
             Layout(name="middle", size=middle_h),
             Layout(trend_panel(vhist, width), name="trend", size=trend_h),
-            Layout(name="bottom"))
-        root["links"].split_row(Layout(link_panel(v.sc, True), name="sc"),
-                                Layout(link_panel(v.ca, True), name="ca"))
+            Layout(name="bottom"),
+        )
+        root["links"].split_row(
+            Layout(link_panel(v.sc, True), name="sc"), Layout(link_panel(v.ca, True), name="ca")
+        )
         root["middle"].split_row(
             Layout(gimbal_panel(v, vhist, True, width // 3), name="gimbal"),
             Layout(controller_panel(v, True), name="controller"),
-            Layout(faults_panel(v, True), name="faults"))
+            Layout(faults_panel(v, True), name="faults"),
+        )
         bottom_h = height - 1 - links_h - middle_h - trend_h
-        sup = Layout(supervisor_panel(v, snap.now_s, bottom_h - 2, snap.messages),
-                     name="supervisor",
-                     ratio=1 if several else 2)
-        right: RenderableType = (Panel(vehicles_table(snap, index), title="vehicles",
-                                       title_align="left") if several else timing_panel(v))
+        sup = Layout(
+            supervisor_panel(v, snap.now_s, bottom_h - 2, snap.messages),
+            name="supervisor",
+            ratio=1 if several else 2,
+        )
+        right: RenderableType = (
+            Panel(vehicles_table(snap, index), title="vehicles", title_align="left")
+            if several
+            else timing_panel(v)
+        )
         root["bottom"].split_row(sup, Layout(right, name="vehicles" if several else "timing"))
     else:
         links_h = 6 + len(v.sc.designed_matrix)
@@ -540,18 +659,21 @@ def _screen(history: list[StationSnapshot], width: int, height: int,
             Layout(header(snap, v), name="header", size=1),
             Layout(name="links", size=links_h),
             Layout(name="middle", size=7),
-            Layout(name="bottom"))
-        root["links"].split_row(Layout(link_panel(v.sc, False), name="sc"),
-                                Layout(link_panel(v.ca, False), name="ca"))
+            Layout(name="bottom"),
+        )
+        root["links"].split_row(
+            Layout(link_panel(v.sc, False), name="sc"), Layout(link_panel(v.ca, False), name="ca")
+        )
         half = width // 2
         root["middle"].split_row(
             Layout(gimbal_panel(v, vhist, False, half - 2), name="gimbal"),
-            Layout(controller_panel(v, False), name="controller"))
+            Layout(controller_panel(v, False), name="controller"),
+        )
         bottom_h = max(3, height - 1 - links_h - 7)
         root["bottom"].split_row(
             Layout(faults_panel(v, False), name="faults"),
-            Layout(supervisor_panel(v, snap.now_s, bottom_h - 2, snap.messages),
-                   name="supervisor"))
+            Layout(supervisor_panel(v, snap.now_s, bottom_h - 2, snap.messages), name="supervisor"),
+        )
     return _sized(root, width, height)
 
 
@@ -565,8 +687,7 @@ class _Sized:
         self.height = height
 
     def __rich_console__(self, console: Console, options: Any) -> Any:
-        yield from console.render(self.inner, options.update(width=self.width,
-                                                             height=self.height))
+        yield from console.render(self.inner, options.update(width=self.width, height=self.height))
 
 
 def _sized(root: Layout, width: int, height: int) -> RenderableType:
@@ -593,10 +714,18 @@ class LiveView:
     when it stops.
     """
 
-    def __init__(self, provider: Provider, *, on_quit: Callable[[], None] | None = None,
-                 rate_hz: float = 10.0, history: int = 120, console: Console | None = None,
-                 screen: bool = True, switch_interval_s: float | None = 0.0005,
-                 keep_last: bool = True) -> None:
+    def __init__(
+        self,
+        provider: Provider,
+        *,
+        on_quit: Callable[[], None] | None = None,
+        rate_hz: float = 10.0,
+        history: int = 120,
+        console: Console | None = None,
+        screen: bool = True,
+        switch_interval_s: float | None = 0.0005,
+        keep_last: bool = True,
+    ) -> None:
         self.provider = provider
         self.on_quit = on_quit
         self.period_s = 1.0 / rate_hz
@@ -618,8 +747,7 @@ class LiveView:
             sys.setswitchinterval(min(self._saved_switch_s, self._switch_interval_s))
         self._threads = [threading.Thread(target=self._draw, name="gcs-tui", daemon=True)]
         if _stdin_is_tty():
-            self._threads.append(threading.Thread(target=self._keys, name="gcs-keys",
-                                                  daemon=True))
+            self._threads.append(threading.Thread(target=self._keys, name="gcs-keys", daemon=True))
         for t in self._threads:
             t.start()
 
@@ -654,8 +782,14 @@ class LiveView:
         try:
             from rich.live import Live
 
-            with Live(console=self.console, auto_refresh=False, screen=self.screen,
-                      transient=False, redirect_stdout=False, redirect_stderr=False) as live:
+            with Live(
+                console=self.console,
+                auto_refresh=False,
+                screen=self.screen,
+                transient=False,
+                redirect_stdout=False,
+                redirect_stderr=False,
+            ) as live:
                 while not self._stop.is_set():
                     frame = self._frame()
                     if frame is not None:
@@ -665,8 +799,7 @@ class LiveView:
             if self.screen and self.keep_last and self._history:
                 # the alternate screen is gone: leave the final state in the terminal
                 size = self.console.size
-                self.console.print(render(list(self._history), size.width,
-                                          max(1, size.height - 1)))
+                self.console.print(render(list(self._history), size.width, max(1, size.height - 1)))
         except BaseException as exc:  # the screen must never take the loop down
             self.error = exc
 

@@ -34,31 +34,52 @@ CONTROLLERS = ("ftc", "conventional", "ideal")
 Progress = Callable[[str, int, int], None]
 
 
-def exact_mss(schedule: GainSchedule, scenario: Scenario, progress: Progress | None = None,
-              warmup: int = 300, window: int = 900, workers: int | None = None
-              ) -> dict[str, Any]:
+def exact_mss(
+    schedule: GainSchedule,
+    scenario: Scenario,
+    progress: Progress | None = None,
+    warmup: int = 300,
+    window: int = 900,
+    workers: int | None = None,
+) -> dict[str, Any]:
     """Radius over (gain vertex, completion) pairs on the exact age chains."""
     completions = list(scenario.ca.settings.delay_modes.vertices())
-    chains = [build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages)
-              for p in completions]
+    chains = [
+        build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages) for p in completions
+    ]
     results = check_vertices(
-        schedule, scenario, schedule.certified.box, chains, aggregated=False,
+        schedule,
+        scenario,
+        schedule.certified.box,
+        chains,
+        aggregated=False,
         progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
-        warmup=warmup, window=window, workers=workers or min(2, os.cpu_count() or 1))
+        warmup=warmup,
+        window=window,
+        workers=workers or min(2, os.cpu_count() or 1),
+    )
     worst = max(results, key=lambda r: r.radius)
     return {
         "radius_max": worst.radius,
         "cases": len(results),
         "stable": worst.radius < 1.0,
-        "worst": {"actuator_gain": list(worst.actuator_gain), "sensor_gain": worst.sensor_gain,
-                  "completion": worst.completion},
+        "worst": {
+            "actuator_gain": list(worst.actuator_gain),
+            "sensor_gain": worst.sensor_gain,
+            "completion": worst.completion,
+        },
         "chain_states_max": max(c.size for c in chains),
     }
 
 
 def _perfect(link: LinkConfig) -> LinkConfig:
-    return replace(link, settings=LinkSettings(1.0, PartialTransitionMatrix(((1.0,),))),
-                   timeline=(), blackouts=(), initial_mode=0)
+    return replace(
+        link,
+        settings=LinkSettings(1.0, PartialTransitionMatrix(((1.0,),))),
+        timeline=(),
+        blackouts=(),
+        initial_mode=0,
+    )
 
 
 def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> LoopSetup:
@@ -67,12 +88,21 @@ def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> Loop
     sc, ca = scenario.sc, scenario.ca
     if ideal:
         n_out = scenario.plant.n_outputs
-        faults = FaultModel(FaultState(tuple([1.0] * scenario.plant.n_inputs),
-                                       tuple([1.0] * n_out)))
+        faults = FaultModel(
+            FaultState(tuple([1.0] * scenario.plant.n_inputs), tuple([1.0] * n_out))
+        )
         sc, ca = _perfect(sc), _perfect(ca)
     timeout = max(1, round(scenario.vehicle.command_timeout_s / scenario.dt_s))
-    return LoopSetup(scenario.plant, faults, sc, ca, scenario.reference.at,
-                     np.array(scenario.vehicle.input_full_scale), n_ages, timeout)
+    return LoopSetup(
+        scenario.plant,
+        faults,
+        sc,
+        ca,
+        scenario.reference.at,
+        np.array(scenario.vehicle.input_full_scale),
+        n_ages,
+        timeout,
+    )
 
 
 @dataclass(frozen=True)
@@ -100,14 +130,26 @@ def _run_job(job: _Job) -> tuple[str, int, bool, float | None, float, float]:
     else:
         controller = RemoteController(schedule)
     res = run_loop(setup, controller, job.duration_s, job.seed)
-    return (job.controller, job.seed, res.diverged, res.rms_error_rad,
-            float(max(res.max_abs_input)), res.max_abs_output_rad)
+    return (
+        job.controller,
+        job.seed,
+        res.diverged,
+        res.rms_error_rad,
+        float(max(res.max_abs_input)),
+        res.max_abs_output_rad,
+    )
 
 
-def monte_carlo(schedule: GainSchedule, scenario: Scenario, runs: int, seed: int,
-                duration_s: float = 20.0, workers: int | None = None,
-                progress: Progress | None = None,
-                controllers: tuple[str, ...] = CONTROLLERS) -> dict[str, Any]:
+def monte_carlo(
+    schedule: GainSchedule,
+    scenario: Scenario,
+    runs: int,
+    seed: int,
+    duration_s: float = 20.0,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    controllers: tuple[str, ...] = CONTROLLERS,
+) -> dict[str, Any]:
     """``runs`` seeded runs per controller; RMS over the runs that did not diverge."""
     jobs = [_Job(c, seed + i, duration_s) for i in range(runs) for c in controllers]
     workers = workers or min(2, os.cpu_count() or 1)

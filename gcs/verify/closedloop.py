@@ -55,8 +55,13 @@ class Layout:
 
     @property
     def sizes(self) -> dict[str, int]:
-        return {"x": (self.lag + 1) * self.n, "u": (self.lag + 1) * self.m, "xf": self.n,
-                "q": 1, "plans": self.n_plans * self.plan_size}
+        return {
+            "x": (self.lag + 1) * self.n,
+            "u": (self.lag + 1) * self.m,
+            "xf": self.n,
+            "q": 1,
+            "plans": self.n_plans * self.plan_size,
+        }
 
     @property
     def offsets(self) -> dict[str, int]:
@@ -74,8 +79,7 @@ class Layout:
 class ClosedLoop:
     """Jump matrices ``M[a][gamma]`` of the linear closed loop for one vertex of gains."""
 
-    def __init__(self, schedule: GainSchedule, ad: Matrix, bd_true: Matrix, c_true: Matrix
-                 ) -> None:
+    def __init__(self, schedule: GainSchedule, ad: Matrix, bd_true: Matrix, c_true: Matrix) -> None:
         self.s = schedule
         self.a_hat = schedule.a
         self.b_hat = schedule.b
@@ -102,10 +106,10 @@ class ClosedLoop:
         cols = z.shape[1]
 
         def block(name: str) -> Matrix:
-            return z[off[name]:off[name] + lay.sizes[name]]
+            return z[off[name] : off[name] + lay.sizes[name]]
 
-        xh = block("x").reshape(d + 1, n, cols)       # xh[i] = x(k - i)
-        uh = block("u").reshape(d + 1, m, cols)       # uh[i] = u(k - 1 - i)
+        xh = block("x").reshape(d + 1, n, cols)  # xh[i] = x(k - i)
+        uh = block("u").reshape(d + 1, m, cols)  # uh[i] = u(k - 1 - i)
         xf = block("xf")
         q = block("q")[0]
         plans = block("plans").reshape(lay.n_plans, na, m, cols)  # plans[j] = packet k - j
@@ -137,12 +141,15 @@ class ClosedLoop:
         x_next = self.ad @ xh[0] + self.bd @ u_k
 
         out = np.empty_like(z)
-        out[off["x"]:off["x"] + lay.sizes["x"]] = np.concatenate(
-            [x_next[None], xh[:d]]).reshape(-1, cols)
-        out[off["u"]:off["u"] + lay.sizes["u"]] = np.concatenate(
-            [u_k[None], uh[:d]]).reshape(-1, cols)
-        out[off["xf"]:off["xf"] + n] = xf_new
+        out[off["x"] : off["x"] + lay.sizes["x"]] = np.concatenate([x_next[None], xh[:d]]).reshape(
+            -1, cols
+        )
+        out[off["u"] : off["u"] + lay.sizes["u"]] = np.concatenate([u_k[None], uh[:d]]).reshape(
+            -1, cols
+        )
+        out[off["xf"] : off["xf"] + n] = xf_new
         out[off["q"]] = q_new
-        out[off["plans"]:] = np.concatenate(
-            [new_plan[None], plans[:lay.n_plans - 1]]).reshape(-1, cols)
+        out[off["plans"] :] = np.concatenate([new_plan[None], plans[: lay.n_plans - 1]]).reshape(
+            -1, cols
+        )
         return out

@@ -22,10 +22,14 @@ from numpy.typing import NDArray
 Matrix = NDArray[np.float64]
 
 
-def second_moment_radius(matrices: list[list[Matrix]], sub_weights: NDArray[np.float64],
-                         transition: sp.spmatrix | NDArray[np.float64],
-                         state_modes: NDArray[np.int64], warmup: int = 500,
-                         window: int = 2000) -> float:
+def second_moment_radius(
+    matrices: list[list[Matrix]],
+    sub_weights: NDArray[np.float64],
+    transition: sp.spmatrix | NDArray[np.float64],
+    state_modes: NDArray[np.int64],
+    warmup: int = 500,
+    window: int = 2000,
+) -> float:
     """Spectral radius of the second-moment operator (see the module docstring).
 
     Parameters
@@ -48,8 +52,10 @@ def second_moment_radius(matrices: list[list[Matrix]], sub_weights: NDArray[np.f
     pt = p.T.tocsr()
     weights = np.asarray(sub_weights, dtype=float)
     # sqrt(w) M, so that sum_g (sqrt(w) M) Q (sqrt(w) M)^T needs no extra scaling
-    scaled = [[np.sqrt(w) * np.asarray(matrices[a][g]) for g, w in enumerate(weights) if w > 0]
-              for a in range(len(matrices))]
+    scaled = [
+        [np.sqrt(w) * np.asarray(matrices[a][g]) for g, w in enumerate(weights) if w > 0]
+        for a in range(len(matrices))
+    ]
     by_mode = [(a, np.flatnonzero(modes == a)) for a in range(len(matrices))]
     by_mode = [(a, idx) for a, idx in by_mode if idx.size]
 
@@ -72,8 +78,13 @@ def second_moment_radius(matrices: list[list[Matrix]], sub_weights: NDArray[np.f
     return _growth_rate(apply, n_states, dim, warmup, window)
 
 
-def _growth_rate(apply: Callable[[NDArray[np.float64]], NDArray[np.float64]], n_states: int,
-                 dim: int, warmup: int, window: int) -> float:
+def _growth_rate(
+    apply: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    n_states: int,
+    dim: int,
+    warmup: int,
+    window: int,
+) -> float:
     """Spectral radius of a cone-preserving operator as the growth rate of its iterates.
 
     Starting inside the cone (identity second moments), ``||T^k Q||^(1/k)`` tends to the

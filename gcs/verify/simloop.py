@@ -64,8 +64,14 @@ class LoopSetup:
     divergence_bound: float = 10.0
 
 
-def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: int,
-             keep_trace: bool = False, x0: NDArray[np.float64] | None = None) -> RunResult:
+def run_loop(
+    setup: LoopSetup,
+    controller: Controller,
+    duration_s: float,
+    seed: int,
+    keep_trace: bool = False,
+    x0: NDArray[np.float64] | None = None,
+) -> RunResult:
     """Run one seeded closed loop for ``duration_s`` and report its tracking error."""
     dt = setup.plant.dt_s
     n_samples = round(duration_s / dt)
@@ -107,8 +113,9 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
         y = measure()
         age_now = age if mode is fresh else None
         echo = (u, age_now, tuple(recent_ages))
-        recent_ages.appendleft(age_now if age_now is not None
-                               else _HELD if mode is hold else _UNKNOWN)
+        recent_ages.appendleft(
+            age_now if age_now is not None else _HELD if mode is hold else _UNKNOWN
+        )
         t_send = now + send_offset
         for kind, item in (("status", y), ("echo", echo)):
             delay, why, duplicate = sc_draw(t_send)
@@ -145,8 +152,10 @@ def run_loop(setup: LoopSetup, controller: Controller, duration_s: float, seed: 
         max_y = max(max_y, abs(cam_rad))
         step(u)
         if diverged(bound):
-            return RunResult(True, None, k + 1, tuple(max_u), max_y, holds / (k + 1), safe,
-                             cam, refs)
+            return RunResult(
+                True, None, k + 1, tuple(max_u), max_y, holds / (k + 1), safe, cam, refs
+            )
     rms = math.sqrt(err_sq / max(1, n_samples))
-    return RunResult(False, rms, n_samples, tuple(max_u), max_y, holds / max(1, n_samples),
-                     safe, cam, refs)
+    return RunResult(
+        False, rms, n_samples, tuple(max_u), max_y, holds / max(1, n_samples), safe, cam, refs
+    )

@@ -56,6 +56,7 @@ _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 # --------------------------------------------------------------------------- NaN boundary
 
+
 def to_wire(value: float | None) -> float:
     """A value as a MAVLink float: None -> NaN; beyond float32 range -> +/-inf."""
     if value is None:
@@ -73,6 +74,7 @@ def from_wire(value: float) -> float | None:
 
 
 # --------------------------------------------------------------------------- clocks
+
 
 def sample_to_ms(sample: int, dt_s: float) -> int:
     """``time_boot_ms`` of vehicle sample ``sample``."""
@@ -94,8 +96,10 @@ def usec_to_sample(time_usec: int, dt_s: float) -> int:
 
 # --------------------------------------------------------------------------- attitude
 
-def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float
-                        ) -> tuple[float, float, float, float]:
+
+def euler_to_quaternion(
+    roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float, float, float]:
     """Quaternion ``(w, x, y, z)`` of the Z-Y-X (yaw, pitch, roll) rotation, MAVLink order.
 
     Parameters
@@ -111,10 +115,12 @@ def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float
     cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
     cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-    return (cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
 
 
 def quaternion_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
@@ -143,20 +149,21 @@ def quaternion_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
 
 # --------------------------------------------------------------------------- normalisation
 
+
 def normalise(u: NDArray[np.float64], full_scale: Sequence[float]) -> NDArray[np.float64]:
     """Torques in plant units -> normalised controls in [-1, 1] (clipped)."""
     scaled = np.asarray(u, dtype=float) / np.asarray(full_scale, dtype=float)
     return np.asarray(np.clip(scaled, -1.0, 1.0), dtype=float)
 
 
-def denormalise(controls: NDArray[np.float64], full_scale: Sequence[float]
-                ) -> NDArray[np.float64]:
+def denormalise(controls: NDArray[np.float64], full_scale: Sequence[float]) -> NDArray[np.float64]:
     """Normalised controls (clipped to [-1, 1]) -> torques in plant units."""
     clipped = np.clip(np.asarray(controls, dtype=float), -1.0, 1.0)
     return np.asarray(clipped * np.asarray(full_scale, dtype=float), dtype=float)
 
 
 # --------------------------------------------------------------------------- STATUS (285)
+
 
 @dataclass(frozen=True)
 class StatusReport:
@@ -195,9 +202,15 @@ def failure_flags_for(theta: Sequence[float], omega: Sequence[float], safe: bool
     return flags
 
 
-def build_status(sample: int, dt_s: float, y: NDArray[np.float64], sensor_set: str,
-                 failure_flags: int, target_system: int = 0, target_component: int = 0
-                 ) -> mavlink2.MAVLink_gimbal_device_attitude_status_message:
+def build_status(
+    sample: int,
+    dt_s: float,
+    y: NDArray[np.float64],
+    sensor_set: str,
+    failure_flags: int,
+    target_system: int = 0,
+    target_component: int = 0,
+) -> mavlink2.MAVLink_gimbal_device_attitude_status_message:
     """GIMBAL_DEVICE_ATTITUDE_STATUS for the measurement ``y`` taken at ``sample``.
 
     ``camera``: q from (0, y, 0), all angular velocities NaN. ``full``: q from
@@ -217,9 +230,19 @@ def build_status(sample: int, dt_s: float, y: NDArray[np.float64], sensor_set: s
     else:
         q = [math.nan] * 4
     return mavlink2.MAVLink_gimbal_device_attitude_status_message(
-        target_system, target_component, sample_to_ms(sample, dt_s),
-        mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME, q,
-        to_wire(rate_x), to_wire(rate_y), math.nan, failure_flags, math.nan, math.nan, 0)
+        target_system,
+        target_component,
+        sample_to_ms(sample, dt_s),
+        mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
+        q,
+        to_wire(rate_x),
+        to_wire(rate_y),
+        math.nan,
+        failure_flags,
+        math.nan,
+        math.nan,
+        0,
+    )
 
 
 def parse_status(msg: Any, dt_s: float) -> StatusReport:
@@ -233,12 +256,18 @@ def parse_status(msg: Any, dt_s: float) -> StatusReport:
     else:
         roll = pitch = None
     return StatusReport(
-        sample=ms_to_sample(int(msg.time_boot_ms), dt_s), time_boot_ms=int(msg.time_boot_ms),
-        roll_rad=roll, pitch_rad=pitch, rate_x_rad_s=from_wire(msg.angular_velocity_x),
-        rate_y_rad_s=from_wire(msg.angular_velocity_y), failure_flags=int(msg.failure_flags))
+        sample=ms_to_sample(int(msg.time_boot_ms), dt_s),
+        time_boot_ms=int(msg.time_boot_ms),
+        roll_rad=roll,
+        pitch_rad=pitch,
+        rate_x_rad_s=from_wire(msg.angular_velocity_x),
+        rate_y_rad_s=from_wire(msg.angular_velocity_y),
+        failure_flags=int(msg.failure_flags),
+    )
 
 
 # --------------------------------------------------------------------------- commands (139)
+
 
 @dataclass(frozen=True)
 class Command:
@@ -252,10 +281,14 @@ class Command:
     u_by_age: NDArray[np.float64]
 
 
-def build_command(stamp: int, u_by_age: NDArray[np.float64], full_scale: Sequence[float],
-                  dt_s: float, target_system: int = VEHICLE_SYSTEM_ID,
-                  target_component: int = VEHICLE_COMPONENT_ID
-                  ) -> mavlink2.MAVLink_set_actuator_control_target_message:
+def build_command(
+    stamp: int,
+    u_by_age: NDArray[np.float64],
+    full_scale: Sequence[float],
+    dt_s: float,
+    target_system: int = VEHICLE_SYSTEM_ID,
+    target_component: int = VEHICLE_COMPONENT_ID,
+) -> mavlink2.MAVLink_set_actuator_control_target_message:
     """SET_ACTUATOR_CONTROL_TARGET (group 2) carrying the pair for each age 0..3.
 
     Rows beyond those given, or rows containing None/NaN, are sent as NaN.
@@ -270,8 +303,8 @@ def build_command(stamp: int, u_by_age: NDArray[np.float64], full_scale: Sequenc
         controls[2 * age] = float(pair[0])
         controls[2 * age + 1] = float(pair[1])
     return mavlink2.MAVLink_set_actuator_control_target_message(
-        sample_to_usec(stamp, dt_s), GIMBAL_CONTROL_GROUP, target_system, target_component,
-        controls)
+        sample_to_usec(stamp, dt_s), GIMBAL_CONTROL_GROUP, target_system, target_component, controls
+    )
 
 
 def parse_command(msg: Any, full_scale: Sequence[float], dt_s: float) -> Command | None:
@@ -282,7 +315,7 @@ def parse_command(msg: Any, full_scale: Sequence[float], dt_s: float) -> Command
     controls = np.asarray([float(v) for v in msg.controls], dtype=float)
     rows: list[NDArray[np.float64]] = []
     for age in range(N_AGES):
-        pair = controls[2 * age: 2 * age + 2]
+        pair = controls[2 * age : 2 * age + 2]
         if not np.all(np.isfinite(pair)):
             break
         rows.append(denormalise(pair, full_scale))
@@ -292,6 +325,7 @@ def parse_command(msg: Any, full_scale: Sequence[float], dt_s: float) -> Command
 
 
 # --------------------------------------------------------------------------- echo (140)
+
 
 @dataclass(frozen=True)
 class Echo:
@@ -316,10 +350,15 @@ ECHO_HISTORY = 4
 HELD = -1
 
 
-def build_echo(sample: int, age: int | None, mode: str, u: NDArray[np.float64],
-               full_scale: Sequence[float], dt_s: float,
-               history: Sequence[int | None] = ()
-               ) -> mavlink2.MAVLink_actuator_control_target_message:
+def build_echo(
+    sample: int,
+    age: int | None,
+    mode: str,
+    u: NDArray[np.float64],
+    full_scale: Sequence[float],
+    dt_s: float,
+    history: Sequence[int | None] = (),
+) -> mavlink2.MAVLink_actuator_control_target_message:
     """ACTUATOR_CONTROL_TARGET (group 2): the torques applied at ``sample``, normalised.
 
     ``history[i]`` is what was applied at ``sample - 1 - i``: the packet's age, ``HELD``, or
@@ -328,10 +367,16 @@ def build_echo(sample: int, age: int | None, mode: str, u: NDArray[np.float64],
     pair = normalise(u, full_scale)
     past = [to_wire(None if h is None else float(h)) for h in list(history)[:ECHO_HISTORY]]
     past += [math.nan] * (ECHO_HISTORY - len(past))
-    controls = [float(pair[0]), float(pair[1]), to_wire(None if age is None else float(age)),
-                float(APPLY_MODE_CODES[mode]), *past]
+    controls = [
+        float(pair[0]),
+        float(pair[1]),
+        to_wire(None if age is None else float(age)),
+        float(APPLY_MODE_CODES[mode]),
+        *past,
+    ]
     return mavlink2.MAVLink_actuator_control_target_message(
-        sample_to_usec(sample, dt_s), GIMBAL_CONTROL_GROUP, controls)
+        sample_to_usec(sample, dt_s), GIMBAL_CONTROL_GROUP, controls
+    )
 
 
 def parse_echo(msg: Any, full_scale: Sequence[float], dt_s: float) -> Echo | None:
@@ -345,23 +390,30 @@ def parse_echo(msg: Any, full_scale: Sequence[float], dt_s: float) -> Echo | Non
     mode_code = from_wire(controls[3])
     mode = APPLY_MODE_NAMES.get(int(mode_code), "fresh") if mode_code is not None else "fresh"
     history: list[int | None] = []
-    for value in controls[4:4 + ECHO_HISTORY]:
+    for value in controls[4 : 4 + ECHO_HISTORY]:
         v = from_wire(value)
         history.append(None if v is None or v < HELD else round(v))
-    return Echo(sample=usec_to_sample(int(msg.time_usec), dt_s),
-                age=None if age_value is None else round(age_value), mode=mode,
-                u=denormalise(np.array(controls[:2]), full_scale), history=tuple(history))
+    return Echo(
+        sample=usec_to_sample(int(msg.time_usec), dt_s),
+        age=None if age_value is None else round(age_value),
+        mode=mode,
+        u=denormalise(np.array(controls[:2]), full_scale),
+        history=tuple(history),
+    )
 
 
 # --------------------------------------------------------------------------- receipts
 
-def build_receipts(sample: int, dt_s: float, received: int
-                   ) -> mavlink2.MAVLink_named_value_int_message:
+
+def build_receipts(
+    sample: int, dt_s: float, received: int
+) -> mavlink2.MAVLink_named_value_int_message:
     """NAMED_VALUE_INT ``CMD_RX`` sent at vehicle sample ``sample`` (``time_boot_ms``): how
     many distinct command stamps up to ``sample - N_AGES`` (those that can no longer come
     in time) were received in time to be used, since boot (see :mod:`gcs.station.receipts`)."""
     return mavlink2.MAVLink_named_value_int_message(
-        sample_to_ms(sample, dt_s), RECEIPTS_NAME.encode(), received & 0x7FFFFFFF)
+        sample_to_ms(sample, dt_s), RECEIPTS_NAME.encode(), received & 0x7FFFFFFF
+    )
 
 
 def parse_receipts(msg: Any, dt_s: float) -> tuple[int, int] | None:
@@ -376,10 +428,12 @@ def parse_receipts(msg: Any, dt_s: float) -> tuple[int, int] | None:
 
 # --------------------------------------------------------------------------- others
 
+
 def build_heartbeat(mav_type: int) -> mavlink2.MAVLink_heartbeat_message:
     """HEARTBEAT of a component with no autopilot (gimbal or ground station)."""
     return mavlink2.MAVLink_heartbeat_message(
-        mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3)
+        mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+    )
 
 
 def build_timesync_request(now_ns: int) -> mavlink2.MAVLink_timesync_message:
@@ -416,6 +470,7 @@ def stamp_of(msg: Any) -> int | None:
 
 
 # --------------------------------------------------------------------------- codec
+
 
 @dataclass
 class CodecCounters:
@@ -463,10 +518,8 @@ class MavlinkCodec:
     signing: SigningConfig | None = None
 
     def __post_init__(self) -> None:
-        self._tx = mavlink2.MAVLink(None, srcSystem=self.system_id,
-                                    srcComponent=self.component_id)
-        self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id,
-                                    srcComponent=self.component_id)
+        self._tx = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx.robust_parsing = True
         self.signing_state = None if self.signing is None else SigningState(self.signing)
         if self.signing is not None:
@@ -524,8 +577,9 @@ class MavlinkCodec:
 
     def _authentic(self, msg: MAVLinkMessage, now_unix_ns: int | None) -> bool:
         assert self.signing_state is not None
-        verdict = self.signing_state.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(),
-                                           msg.get_srcComponent(), now_unix_ns)
+        verdict = self.signing_state.check(
+            bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent(), now_unix_ns
+        )
         if verdict is Verdict.ACCEPTED:
             return True
         if verdict is Verdict.UNSIGNED:
@@ -541,8 +595,9 @@ class MavlinkCodec:
         out = []
         for m in self.parse(datagram, now_unix_ns):
             target = target_of(m)
-            if target is not None and (target[0] not in (0, self.system_id)
-                                       or target[1] not in (0, self.component_id)):
+            if target is not None and (
+                target[0] not in (0, self.system_id) or target[1] not in (0, self.component_id)
+            ):
                 self.counters.other_system += 1
                 continue
             self.counters.messages += 1

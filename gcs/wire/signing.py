@@ -58,12 +58,15 @@ DEFAULT_REPLAY_WINDOW = 128
 VEHICLE_LINK_ID = 1
 GCS_FIRST_LINK_ID = 0
 
-KEY_FILE_HELP = ("file holding the 32-byte MAVLink 2 signing key (64 hex characters, as "
-                 "written by gcs keygen, or 32 raw bytes); sign everything sent and refuse "
-                 "unsigned, badly signed and replayed frames (default: no signing)")
+KEY_FILE_HELP = (
+    "file holding the 32-byte MAVLink 2 signing key (64 hex characters, as "
+    "written by gcs keygen, or 32 raw bytes); sign everything sent and refuse "
+    "unsigned, badly signed and replayed frames (default: no signing)"
+)
 
 
 # --------------------------------------------------------------------------- keys
+
 
 def parse_key(data: bytes, where: str) -> bytes:
     """The secret key held by a key file's contents.
@@ -74,17 +77,20 @@ def parse_key(data: bytes, where: str) -> bytes:
     text = data.strip()
     if text and all(c in b"0123456789abcdefABCDEF" for c in text):
         if len(text) != 2 * KEY_BYTES:
-            raise UsageError(f"{where}: signing key: expected {2 * KEY_BYTES} hex characters, "
-                             f"found {len(text)}")
+            raise UsageError(
+                f"{where}: signing key: expected {2 * KEY_BYTES} hex characters, found {len(text)}"
+            )
         key = bytes.fromhex(text.decode("ascii"))
     elif len(data) == KEY_BYTES:
         key = bytes(data)
     elif not text:
         raise UsageError(f"{where}: signing key: file is empty")
     else:
-        raise UsageError(f"{where}: signing key: expected {2 * KEY_BYTES} hex characters "
-                         f"(gcs keygen) or {KEY_BYTES} raw bytes, found {len(data)} bytes "
-                         "that are neither")
+        raise UsageError(
+            f"{where}: signing key: expected {2 * KEY_BYTES} hex characters "
+            f"(gcs keygen) or {KEY_BYTES} raw bytes, found {len(data)} bytes "
+            "that are neither"
+        )
     if not any(key):
         # SETUP_SIGNING uses an all-zero key to mean "signing off"
         raise UsageError(f"{where}: signing key: all zeros (not a key)")
@@ -127,6 +133,7 @@ def key_id(key: bytes) -> str:
 
 # --------------------------------------------------------------------------- frames
 
+
 def timestamp_of(unix_ns: int) -> int:
     """Signing timestamp (10 us units since 2015-01-01 GMT) of a Unix time in ns."""
     return max(0, (int(unix_ns) - MAVLINK_EPOCH_UNIX_S * 1_000_000_000) // TIMESTAMP_UNIT_NS)
@@ -156,12 +163,15 @@ def signature_block(frame: bytes) -> SignatureBlock | None:
     """The signature block of a signed frame (None when the frame is not signed)."""
     if not is_signed(frame) or len(frame) < 10 + 2 + SIGNATURE_BLOCK_BYTES:
         return None
-    return SignatureBlock(link_id=frame[-13],
-                          timestamp=int.from_bytes(frame[-12:-6], "little"),
-                          signature=bytes(frame[-6:]))
+    return SignatureBlock(
+        link_id=frame[-13],
+        timestamp=int.from_bytes(frame[-12:-6], "little"),
+        signature=bytes(frame[-6:]),
+    )
 
 
 # --------------------------------------------------------------------------- replay window
+
 
 class ReplayWindow:
     """Accepted timestamps of one stream: the ``size`` most recent, and the floor below
@@ -197,6 +207,7 @@ class ReplayWindow:
 
 
 # --------------------------------------------------------------------------- endpoint state
+
 
 @dataclass(frozen=True)
 class SigningConfig:
@@ -250,8 +261,9 @@ class SigningState:
         self._timestamp = ts
         return ts
 
-    def check(self, frame: bytes, system: int, component: int,
-              now_unix_ns: int | None = None) -> Verdict:
+    def check(
+        self, frame: bytes, system: int, component: int, now_unix_ns: int | None = None
+    ) -> Verdict:
         """Verify one received frame (whole, as parsed) from ``system``/``component``.
 
         The signature is checked first, and only a frame with a good one changes any state:

@@ -58,10 +58,13 @@ def compose(case: str, where: Path) -> str:
     duration) of ``tests/data/degrade_CASE.toml``."""
     device = DEVICE.read_text()
     text = (DATA / f"degrade_{case}.toml").read_text()
-    links = text[text.index("[links.sc]"):text.index("[reference]")]
-    top = {line.split(" = ")[0]: line for line in text.splitlines()
-           if line.startswith(("name = ", "description = ", "duration_s = "))}
-    body = device[:device.index("[links.sc]")] + links + device[device.index("[reference]"):]
+    links = text[text.index("[links.sc]") : text.index("[reference]")]
+    top = {
+        line.split(" = ")[0]: line
+        for line in text.splitlines()
+        if line.startswith(("name = ", "description = ", "duration_s = "))
+    }
+    body = device[: device.index("[links.sc]")] + links + device[device.index("[reference]") :]
     lines = [top.get(line.split(" = ")[0], line) for line in body.splitlines()]
     path = where / f"{case}.toml"
     path.write_text("\n".join(lines) + "\n")
@@ -69,6 +72,7 @@ def compose(case: str, where: Path) -> str:
 
 
 # --------------------------------------------------------------------------- fixtures
+
 
 @pytest.fixture(scope="module")
 def device_gains() -> str:
@@ -122,6 +126,7 @@ def nominal(device_gains: str) -> Nominal:
 
 # --------------------------------------------------------------------------- one run
 
+
 def records(path: str, topic: str) -> list[dict[str, Any]]:
     return [json.loads(m.data) for m in read_log(path).messages if m.topic == topic]
 
@@ -151,46 +156,67 @@ class Outcome:
         return [(round(t.at_s, 2), t.target, t.reason) for t in self.transitions]
 
     def first(self, target: str, after_s: float = 0.0, reason: str = "") -> Transition | None:
-        return next((t for t in self.transitions if t.target == target
-                     and t.at_s >= after_s and reason in t.reason), None)
+        return next(
+            (
+                t
+                for t in self.transitions
+                if t.target == target and t.at_s >= after_s and reason in t.reason
+            ),
+            None,
+        )
 
     def leaves_active(self, after_s: float, before_s: float) -> list[Transition]:
         """Transitions out of ACTIVE in ``[after_s, before_s)``."""
-        return [t for t in self.transitions if t.source == "ACTIVE"
-                and after_s <= t.at_s < before_s]
+        return [
+            t for t in self.transitions if t.source == "ACTIVE" and after_s <= t.at_s < before_s
+        ]
 
     def final_state(self) -> str:
         return self.transitions[-1].target if self.transitions else "WAITING"
 
     def biggest_angle(self, to_s: float | None = None) -> float:
-        return max(max(abs(s["angle1_rad"]), abs(s["angle2_rad"])) for s in self.truth
-                   if to_s is None or s["time_s"] < to_s)
+        return max(
+            max(abs(s["angle1_rad"]), abs(s["angle2_rad"]))
+            for s in self.truth
+            if to_s is None or s["time_s"] < to_s
+        )
 
     def tracking_rms(self, from_s: float, to_s: float) -> float:
         from gcs.model.scenario import load_scenario
 
         reference = load_scenario(DEVICE).reference
-        e = [s["angle2_rad"] - reference.at(s["time_s"]) for s in self.truth
-             if from_s <= s["time_s"] < to_s]
+        e = [
+            s["angle2_rad"] - reference.at(s["time_s"])
+            for s in self.truth
+            if from_s <= s["time_s"] < to_s
+        ]
         assert len(e) > 0.9 * (to_s - from_s) / DT_S, (from_s, to_s, len(e))
         return (sum(x * x for x in e) / len(e)) ** 0.5
 
     def dropped(self, direction: str, reason: str, from_s: float, to_s: float) -> int:
-        return sum(1 for d in self.decisions[direction]
-                   if d["reason"] == reason and from_s <= d["link_time_s"] < to_s)
+        return sum(
+            1
+            for d in self.decisions[direction]
+            if d["reason"] == reason and from_s <= d["link_time_s"] < to_s
+        )
 
     def offered(self, direction: str, from_s: float, to_s: float) -> int:
         return sum(1 for d in self.decisions[direction] if from_s <= d["link_time_s"] < to_s)
 
     def outside_at(self, link: str) -> list[tuple[float, tuple[str, ...]]]:
         stats = self.sc_stats if link == "sc" else self.ca_stats
-        return [(r["tick_sample"] * DT_S, tuple(r["violations"])) for r in stats
-                if r["inside_certified_set"] is False]
+        return [
+            (r["tick_sample"] * DT_S, tuple(r["violations"]))
+            for r in stats
+            if r["inside_certified_set"] is False
+        ]
 
     def summary(self) -> str:
-        return (f"states {self.states()}; max angle {self.biggest_angle():.3g} rad; "
-                f"S/C loss {self.sc_stats[-1]['loss_rate']:.3f}, C/A loss "
-                f"{self.ca_stats[-1]['loss_rate']:.3f}")
+        return (
+            f"states {self.states()}; max angle {self.biggest_angle():.3g} rad; "
+            f"S/C loss {self.sc_stats[-1]['loss_rate']:.3f}, C/A loss "
+            f"{self.ca_stats[-1]['loss_rate']:.3f}"
+        )
 
 
 def vehicle_time_offset(gcs_log: str) -> float:
@@ -212,8 +238,10 @@ def run_case(case: str, tmp_path: Path, gains: str, closed_by_s: float) -> Outco
     out = _run_case_once(case, tmp_path / "run", gains)
     active = out.first("ACTIVE")
     if active is None or active.at_s >= closed_by_s:
-        print(f"{case}: loop closed only at {None if active is None else round(active.at_s, 2)}"
-              f" s, after {closed_by_s:g} s ({out.states()[:3]}): running the case again")
+        print(
+            f"{case}: loop closed only at {None if active is None else round(active.at_s, 2)}"
+            f" s, after {closed_by_s:g} s ({out.states()[:3]}): running the case again"
+        )
         out = _run_case_once(case, tmp_path / "again", gains)
     return out
 
@@ -231,20 +259,31 @@ def _run_case_once(case: str, work: Path, gains: str) -> Outcome:
     assert result.ok and result.contents.finished, result.problems[:5]
     assert check_log(run.link_log).ok and check_log(run.vehicle_log).ok
     offset = vehicle_time_offset(run.gcs_log)
-    transitions = [Transition(r["at_s"] + offset, r["source"], r["target"], r["reason"])
-                   for r in records(run.gcs_log, "/v1/supervisor/events")
-                   if r["kind"] == "transition"]
+    transitions = [
+        Transition(r["at_s"] + offset, r["source"], r["target"], r["reason"])
+        for r in records(run.gcs_log, "/v1/supervisor/events")
+        if r["kind"] == "transition"
+    ]
     ticks = records(run.gcs_log, "/v1/timing")
     last_tick_s = min(duration_s, max(t["tick_sample"] for t in ticks) * DT_S)
     # once the vehicle has ended, the ground station hears nothing: not part of the case
     transitions = [t for t in transitions if t.at_s <= last_tick_s]
     # the vehicle's record up to the last sample the ground station ticked for
     truth = [s for s in records(run.vehicle_log, "/truth/state") if s["time_s"] <= last_tick_s]
-    applied = [a for a in records(run.vehicle_log, "/truth/applied")
-               if a["sample"] * DT_S <= last_tick_s]
+    applied = [
+        a for a in records(run.vehicle_log, "/truth/applied") if a["sample"] * DT_S <= last_tick_s
+    ]
     decisions = {d: records(run.link_log, f"/link/{d}/decision") for d in ("sc", "ca")}
-    return Outcome(run, transitions, records(run.gcs_log, "/v1/link/sc"),
-                   records(run.gcs_log, "/v1/link/ca"), truth, applied, decisions, last_tick_s)
+    return Outcome(
+        run,
+        transitions,
+        records(run.gcs_log, "/v1/link/sc"),
+        records(run.gcs_log, "/v1/link/ca"),
+        truth,
+        applied,
+        decisions,
+        last_tick_s,
+    )
 
 
 def assert_closes_loop(out: Outcome, before_s: float) -> None:
@@ -270,6 +309,7 @@ def report(request: pytest.FixtureRequest) -> Iterator[list[str]]:
 
 # --------------------------------------------------------------------------- cases
 
+
 def test_case_links_keep_the_device_fingerprint(tmp_path: Path) -> None:
     """Timelines, blackouts, bursts and duplicates are not part of the design: a case whose
     base links are device.toml's has its fingerprint, so the gains are accepted for it."""
@@ -284,7 +324,8 @@ def test_case_links_keep_the_device_fingerprint(tmp_path: Path) -> None:
 
 
 def test_delay_to_the_bound_stays_active_and_past_it_degrades(
-        tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]) -> None:
+    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+) -> None:
     """Delays grow to the bound (3 samples, the worst completion) from 2.5 s: a vertex of
     the certified set, so ACTIVE, bounded and tracking as designed. From 5 s to 6.5 s 30 %
     of packets take 4 or 5 samples: DEGRADED ("later than tau_max"), ACTIVE again once the
@@ -305,18 +346,23 @@ def test_delay_to_the_bound_stays_active_and_past_it_degrades(
     assert degraded is not None and degraded.at_s < 7.0, out.states()
     recovered = out.first("ACTIVE", degraded.at_s)
     assert recovered is not None and out.final_state() == "ACTIVE", out.states()
-    report.append(f"DEGRADED at {degraded.at_s:.2f} s, ACTIVE again at {recovered.at_s:.2f} s; "
-                  f"{beyond} S/C packets counted past tau_max (emulator: {truth})")
+    report.append(
+        f"DEGRADED at {degraded.at_s:.2f} s, ACTIVE again at {recovered.at_s:.2f} s; "
+        f"{beyond} S/C packets counted past tau_max (emulator: {truth})"
+    )
     assert out.biggest_angle(5.0) < BOUNDED_RAD, out.biggest_angle(5.0)
     assert_tracks(out, nominal, 2.0, 5.0)
-    report.append(f"past the bound and after: max angle {out.biggest_angle():.3g} rad, "
-                  f"tracking rms [8, {out.last_tick_s - 0.5:g}) s "
-                  f"{out.tracking_rms(8.0, out.last_tick_s - 0.5):.4f} rad "
-                  f"(model on the designed link {nominal.rms(8.0, out.last_tick_s - 0.5):.4f})")
+    report.append(
+        f"past the bound and after: max angle {out.biggest_angle():.3g} rad, "
+        f"tracking rms [8, {out.last_tick_s - 0.5:g}) s "
+        f"{out.tracking_rms(8.0, out.last_tick_s - 0.5):.4f} rad "
+        f"(model on the designed link {nominal.rms(8.0, out.last_tick_s - 0.5):.4f})"
+    )
 
 
 def test_arrival_falling_to_0_3_degrades_and_recovers(
-        tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]) -> None:
+    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+) -> None:
     """Arrival on both links 0.7 (designed), 0.5 from 2.5 s, 0.3 from 4 s, 0.7 again from
     5.5 s: DEGRADED for loss while the window holds the losses, ACTIVE again after. Past
     the design the loop is not certified: its outcome is measured, not asserted."""
@@ -331,8 +377,10 @@ def test_arrival_falling_to_0_3_degrades_and_recovers(
     assert degraded is not None and degraded.at_s < 6.5, out.states()
     recovered = out.first("ACTIVE", degraded.at_s)
     assert recovered is not None and out.final_state() == "ACTIVE", out.states()
-    report.append(f"DEGRADED at {degraded.at_s:.2f} s ({degraded.reason}), ACTIVE again at "
-                  f"{recovered.at_s:.2f} s")
+    report.append(
+        f"DEGRADED at {degraded.at_s:.2f} s ({degraded.reason}), ACTIVE again at "
+        f"{recovered.at_s:.2f} s"
+    )
     assert out.biggest_angle(2.5) < BOUNDED_RAD
     # from 0.5 s after the loop must have closed: a loop closed late on a busy machine
     # starts further from the step at 1 s than the model, which is closed from the start
@@ -341,7 +389,8 @@ def test_arrival_falling_to_0_3_degrades_and_recovers(
 
 
 def test_bursts_inside_the_mean_loss_stay_active(
-        tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]) -> None:
+    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+) -> None:
     """Gilbert-Elliott bursts on both links from 2.5 s to 6.5 s (mean 4 packets), mean loss
     0.24: inside the designed loss, so the certified-set test keeps the link inside,
     although the losses come in runs (the test does not look at runs, and the design
@@ -353,21 +402,25 @@ def test_bursts_inside_the_mean_loss_stay_active(
         assert bursts > 0.1 * out.offered(d, 2.5, 6.5), (d, bursts)
         assert out.dropped(d, "burst", 0.0, 2.49) == out.dropped(d, "burst", 6.51, 99.0) == 0
     assert_closes_loop(out, 2.5)
-    report.append(f"outside verdicts: S/C {len(out.outside_at('sc'))}, "
-                  f"C/A {len(out.outside_at('ca'))}")
+    report.append(
+        f"outside verdicts: S/C {len(out.outside_at('sc'))}, C/A {len(out.outside_at('ca'))}"
+    )
     assert not out.leaves_active(0.0, 99.0), out.states()
     end = out.last_tick_s - 0.5
-    report.append(f"max angle {out.biggest_angle():.3g} rad; tracking rms [7.5, {end:g}) s "
-                  f"{out.tracking_rms(7.5, end):.4f} rad (model on the designed link "
-                  f"{nominal.rms(7.5, end):.4f})")
+    report.append(
+        f"max angle {out.biggest_angle():.3g} rad; tracking rms [7.5, {end:g}) s "
+        f"{out.tracking_rms(7.5, end):.4f} rad (model on the designed link "
+        f"{nominal.rms(7.5, end):.4f})"
+    )
 
 
 BLACKOUT_S = (3.0, 5.0)
 
 
 @pytest.mark.parametrize("which", ["sc", "ca", "both"])
-def test_blackout_is_seen_and_left(which: str, tmp_path: Path, device_gains: str,
-                                   report: list[str]) -> None:
+def test_blackout_is_seen_and_left(
+    which: str, tmp_path: Path, device_gains: str, report: list[str]
+) -> None:
     """A 2 s blackout of one link or both, from 3 s. The ground station must see it: no
     telemetry (S/C) is LINK_LOST, commands not used (C/A) take the link out of the set;
     after it, the window holds the blackout's losses (DEGRADED) until it has cleared."""
@@ -384,8 +437,9 @@ def test_blackout_is_seen_and_left(which: str, tmp_path: Path, device_gains: str
     if which in ("sc", "both"):
         lost = out.first("LINK_LOST", start, "no telemetry")
         assert lost is not None and lost.at_s < end, out.states()
-        back = next((t for t in out.transitions if t.source == "LINK_LOST"
-                     and t.at_s >= lost.at_s), None)
+        back = next(
+            (t for t in out.transitions if t.source == "LINK_LOST" and t.at_s >= lost.at_s), None
+        )
         assert back is not None and back.at_s >= end - 0.05, out.states()
         degraded = out.first("DEGRADED", end - 0.05, "SC: loss")
         assert degraded is not None, out.states()
@@ -394,16 +448,21 @@ def test_blackout_is_seen_and_left(which: str, tmp_path: Path, device_gains: str
         assert degraded is not None and degraded.at_s < end + 1.0, out.states()
     recovered = out.first("ACTIVE", degraded.at_s)
     assert recovered is not None and out.final_state() == "ACTIVE", out.states()
-    report.append(f"DEGRADED at {degraded.at_s:.2f} s ({degraded.reason}), ACTIVE again at "
-                  f"{recovered.at_s:.2f} s")
+    report.append(
+        f"DEGRADED at {degraded.at_s:.2f} s ({degraded.reason}), ACTIVE again at "
+        f"{recovered.at_s:.2f} s"
+    )
     safe = sum(1 for a in out.applied if a["mode"] == "safe" and start <= a["sample"] * DT_S)
-    report.append(f"vehicle safe samples from {start:g} s: {safe}; max angle before "
-                  f"{start:g} s {out.biggest_angle(start):.3g} rad, overall "
-                  f"{out.biggest_angle():.3g} rad")
+    report.append(
+        f"vehicle safe samples from {start:g} s: {safe}; max angle before "
+        f"{start:g} s {out.biggest_angle(start):.3g} rad, overall "
+        f"{out.biggest_angle():.3g} rad"
+    )
 
 
 def test_reordering_and_duplication_only_stay_active(
-        tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]) -> None:
+    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+) -> None:
     """From 2 s no losses and 20 % duplicates; the random delay modes reorder packets.
     Nothing is lost, nothing leaves the certified set: ACTIVE throughout, tracking as on
     the designed link."""
@@ -420,5 +479,7 @@ def test_reordering_and_duplication_only_stay_active(
     assert not out.leaves_active(0.0, 99.0), out.states()
     assert out.biggest_angle() < BOUNDED_RAD
     assert_tracks(out, nominal, 3.0, out.last_tick_s - 0.5)
-    report.append(f"S/C duplicates {sc['duplicates']}, reordered {sc['reordered']}; C/A "
-                  f"window loss {out.ca_stats[-1]['window_loss_rate']:.3f}")
+    report.append(
+        f"S/C duplicates {sc['duplicates']}, reordered {sc['reordered']}; C/A "
+        f"window loss {out.ca_stats[-1]['window_loss_rate']:.3f}"
+    )

@@ -75,8 +75,9 @@ class Side:
 
 def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
     log = tmp_path / "link.mcap"
-    link, a_conn, b_conn = start_sim_link(PAPER, "udpin:127.0.0.1:0", "udpin:127.0.0.1:0",
-                                          "--seed", "11", "--log", str(log))
+    link, a_conn, b_conn = start_sim_link(
+        PAPER, "udpin:127.0.0.1:0", "udpin:127.0.0.1:0", "--seed", "11", "--log", str(log)
+    )
     vehicle = Side(port_of(a_conn), 1, 154)
     gcs = Side(port_of(b_conn), 255, 190)
     sent_status: dict[int, float] = {}
@@ -93,9 +94,11 @@ def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
             while time.monotonic() < target:
                 time.sleep(0.0005)
             sent_status[k] = vehicle.send(
-                protocol.build_status(k, 0.01, np.array([0.01 * k]), "camera", 0))
+                protocol.build_status(k, 0.01, np.array([0.01 * k]), "camera", 0)
+            )
             sent_cmd[k + 1] = gcs.send(
-                protocol.build_command(k + 1, np.zeros((4, 2)), (20.0, 2.0), 0.01))
+                protocol.build_command(k + 1, np.zeros((4, 2)), (20.0, 2.0), 0.01)
+            )
         vehicle.sock.sendto(b"this is not mavlink", vehicle.addr)
         time.sleep(0.3)
     finally:
@@ -120,14 +123,15 @@ def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
 
     # every packet has a logged fate that names its message and stamp
     sc = [r for r in records["sc"] if r["msg_id"] == protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS]
-    ca = [r for r in records["ca"]
-          if r["msg_id"] == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET]
+    ca = [r for r in records["ca"] if r["msg_id"] == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET]
     assert sorted(r["stamp"] for r in sc) == [10 * k for k in range(400)]
     assert sorted(r["stamp"] for r in ca) == [10_000 * (k + 1) for k in range(400)]
     assert any(r["msg_id"] is None for r in records["sc"])  # the garbage datagram
 
     for direction, recs, side, sent, per_sample in (
-            ("sc", sc, gcs, sent_status, 10), ("ca", ca, vehicle, sent_cmd, 10_000)):
+        ("sc", sc, gcs, sent_status, 10),
+        ("ca", ca, vehicle, sent_cmd, 10_000),
+    ):
 
         def to_key(stamp: int, per_sample: int = per_sample) -> int:
             return stamp // per_sample
@@ -136,8 +140,9 @@ def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
         for t, m in side.arrivals:
             stamp = protocol.stamp_of(m)
             if stamp is not None and m.get_msgId() in (
-                    protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
-                    protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET):
+                protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
+                protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+            ):
                 arrived.setdefault(to_key(stamp), t)
         delivered = [r for r in recs if not r["dropped"]]
         dropped = [r for r in recs if r["dropped"]]
@@ -148,8 +153,10 @@ def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
         assert abs(loss - 0.3) < 0.08, (direction, loss)
         assert {r["reason"] for r in dropped} <= {"loss", "burst", "blackout"}
         # the delay given matches the delay drawn (lenient here; benchmarks measure it)
-        errors_ms = [(arrived[to_key(r["stamp"])] - sent[to_key(r["stamp"])]) * 1e3
-                     - r["delay_ms"] for r in delivered]
+        errors_ms = [
+            (arrived[to_key(r["stamp"])] - sent[to_key(r["stamp"])]) * 1e3 - r["delay_ms"]
+            for r in delivered
+        ]
         assert statistics.median(errors_ms) < 2.0
         assert {r["mode"] for r in delivered} == {0, 1, 2, 3}
         for r in delivered:
@@ -157,8 +164,9 @@ def test_link_proxies_both_directions_with_logged_fates(tmp_path: Path) -> None:
 
 
 def test_link_duration_and_stats_line() -> None:
-    link, a_conn, b_conn = start_sim_link(PAPER, "udpin:127.0.0.1:0", "udpout:127.0.0.1:9",
-                                          "--duration", "1")
+    link, a_conn, b_conn = start_sim_link(
+        PAPER, "udpin:127.0.0.1:0", "udpout:127.0.0.1:9", "--duration", "1"
+    )
     try:
         link.proc.wait(10)
     finally:
@@ -170,10 +178,20 @@ def test_link_duration_and_stats_line() -> None:
 
 
 def test_link_bad_input_exits_2_with_one_line(tmp_path: Path) -> None:
-    result = subprocess.run([venv_script("sim-link"), "--scenario",
-                             str(tmp_path / "missing.toml"), "--a", "udpin:127.0.0.1:0",
-                             "--b", "udpout:127.0.0.1:9"],
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(
+        [
+            venv_script("sim-link"),
+            "--scenario",
+            str(tmp_path / "missing.toml"),
+            "--a",
+            "udpin:127.0.0.1:0",
+            "--b",
+            "udpout:127.0.0.1:9",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "missing.toml" in lines[0] and "Traceback" not in result.stderr

@@ -34,10 +34,12 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
 ROOT = PROJECT_ROOT
 PAPER = ROOT / "scenarios" / "paper.toml"
-PAPER_SC = ('[[0.3, 0.4, "?", 0.3], ["?", 0.5, 0.3, "?"], [0.5, 0.1, "?", 0.2], '
-            '[0.4, "?", 0.5, "?"]]')
-PAPER_CA = ('[[0.3, 0.4, "?", 0.3], ["?", 0.4, 0.4, "?"], [0.2, 0.6, "?", 0.1], '
-            '[0.1, "?", 0.5, "?"]]')
+PAPER_SC = (
+    '[[0.3, 0.4, "?", 0.3], ["?", 0.5, 0.3, "?"], [0.5, 0.1, "?", 0.2], [0.4, "?", 0.5, "?"]]'
+)
+PAPER_CA = (
+    '[[0.3, 0.4, "?", 0.3], ["?", 0.4, 0.4, "?"], [0.2, 0.6, "?", 0.1], [0.1, "?", 0.5, "?"]]'
+)
 
 
 def scenario_with_links(tmp_path: Path, name: str, sc: str, ca: str) -> str:
@@ -62,28 +64,52 @@ class Run:
 
 
 @contextmanager
-def closed_loop(tmp_path: Path, gcs_scenario: str, link_scenarios: list[str],
-                duration_s: float, gcs_args: tuple[str, ...] = (), fake: bool = True,
-                seed: int = 1) -> Iterator[Run]:
+def closed_loop(
+    tmp_path: Path,
+    gcs_scenario: str,
+    link_scenarios: list[str],
+    duration_s: float,
+    gcs_args: tuple[str, ...] = (),
+    fake: bool = True,
+    seed: int = 1,
+) -> Iterator[Run]:
     """A ground station serving one vehicle (through its own emulator) per link scenario."""
     procs: list[ManagedProcess] = []
     tmp_path.mkdir(parents=True, exist_ok=True)
     gcs_log = tmp_path / "gcs.mcap"
     masters = [a for _ in link_scenarios for a in ("--master", "udpin:127.0.0.1:0")]
     try:
-        gcs, bound = start_gcs(["--scenario", gcs_scenario, *masters, "--log", str(gcs_log),
-                                "--duration", str(duration_s), *gcs_args], fake=fake)
+        gcs, bound = start_gcs(
+            [
+                "--scenario",
+                gcs_scenario,
+                *masters,
+                "--log",
+                str(gcs_log),
+                "--duration",
+                str(duration_s),
+                *gcs_args,
+            ],
+            fake=fake,
+        )
         procs.append(gcs)
         links, vehicles = [], []
         for i, (scenario, master) in enumerate(zip(link_scenarios, bound, strict=True)):
             link_log = tmp_path / f"link{i + 1}.mcap"
             veh_log = tmp_path / f"vehicle{i + 1}.mcap"
-            link, a, _ = start_sim_link(scenario, "udpin:127.0.0.1:0",
-                                        f"udpout:127.0.0.1:{port_of(master)}",
-                                        "--seed", str(seed + i), "--log", str(link_log))
+            link, a, _ = start_sim_link(
+                scenario,
+                "udpin:127.0.0.1:0",
+                f"udpout:127.0.0.1:{port_of(master)}",
+                "--seed",
+                str(seed + i),
+                "--log",
+                str(link_log),
+            )
             procs.append(link)
-            vehicle, _ = start_sim_vehicle(scenario, f"udpout:127.0.0.1:{port_of(a)}",
-                                           "--log", str(veh_log))
+            vehicle, _ = start_sim_vehicle(
+                scenario, f"udpout:127.0.0.1:{port_of(a)}", "--log", str(veh_log)
+            )
             procs.append(vehicle)
             links.append(link_log)
             vehicles.append(veh_log)
@@ -101,8 +127,9 @@ def records(path: Path, topic: str) -> list[dict[str, Any]]:
     return [json.loads(m.data) for m in read_log(path).messages if m.topic == topic]
 
 
-def truth_by_stamp(link_log: Path, direction: str, msg_id: int, unit: int
-                   ) -> dict[int, dict[str, Any]]:
+def truth_by_stamp(
+    link_log: Path, direction: str, msg_id: int, unit: int
+) -> dict[int, dict[str, Any]]:
     """The emulator's first decision per stamp of one message type (``unit`` per sample)."""
     out: dict[int, dict[str, Any]] = {}
     for d in records(link_log, f"/link/{direction}/decision"):
@@ -124,8 +151,11 @@ def fraction(pairs: list[tuple[Any, Any]]) -> float:
 
 
 def transitions(path: Path, vehicle: str) -> list[tuple[str, str, str]]:
-    return [(r["source"], r["target"], r["reason"])
-            for r in records(path, f"/{vehicle}/supervisor/events") if r["kind"] == "transition"]
+    return [
+        (r["source"], r["target"], r["reason"])
+        for r in records(path, f"/{vehicle}/supervisor/events")
+        if r["kind"] == "transition"
+    ]
 
 
 def check_delays(run: Run, i: int) -> dict[str, float]:
@@ -135,24 +165,35 @@ def check_delays(run: Run, i: int) -> dict[str, float]:
     ca_truth = truth_by_stamp(run.link_logs[i], "ca", 139, 10_000)
     applied = {r["sample"]: r for r in records(run.vehicle_logs[i], "/truth/applied")}
     sensor = [r for r in records(run.gcs_log, f"/{v}/sensor") if r["kind"] != "duplicate"]
-    uses = [pair for r in records(run.gcs_log, f"/{v}/delay_modes")
-            for pair in r["ca_first_use"]]
+    uses = [pair for r in records(run.gcs_log, f"/{v}/delay_modes") for pair in r["ca_first_use"]]
     echoes = records(run.gcs_log, f"/{v}/echo")
     gains = records(run.gcs_log, f"/{v}/gain_in_use")
     return {
         "sc_packets": len(sensor),
-        "sc_delay_match": fraction([(r["delay_samples"], sc_truth[r["stamp"]]["mode"])
-                                    for r in sensor if r["stamp"] in sc_truth]),
+        "sc_delay_match": fraction(
+            [
+                (r["delay_samples"], sc_truth[r["stamp"]]["mode"])
+                for r in sensor
+                if r["stamp"] in sc_truth
+            ]
+        ),
         "ca_uses": len(uses),
-        "ca_delay_match": fraction([(d, ca_truth[s]["mode"]) for s, d in uses
-                                    if s in ca_truth]),
-        "echo_age_match": fraction([(e["age"], applied[e["sample"]]["age"]) for e in echoes
-                                    if e["sample"] in applied]),
+        "ca_delay_match": fraction([(d, ca_truth[s]["mode"]) for s, d in uses if s in ca_truth]),
+        "echo_age_match": fraction(
+            [(e["age"], applied[e["sample"]]["age"]) for e in echoes if e["sample"] in applied]
+        ),
         "gain_events": len(gains),
         # the gain in use is the row of the packet the actuator applied: its stamp and age
-        "gain_match": fraction([((g["stamp"], g["age"]),
-                                 (applied[g["sample"]]["stamp"], applied[g["sample"]]["age"]))
-                                for g in gains if g["sample"] in applied]),
+        "gain_match": fraction(
+            [
+                (
+                    (g["stamp"], g["age"]),
+                    (applied[g["sample"]]["stamp"], applied[g["sample"]]["age"]),
+                )
+                for g in gains
+                if g["sample"] in applied
+            ]
+        ),
     }
 
 
@@ -167,11 +208,17 @@ def test_two_vehicles_delays_losses_and_gain_switching(tmp_path: Path) -> None:
     gain in use (row chosen by the age) with what the vehicle applied.
     """
     sc_lossy = scenario_with_links(
-        tmp_path, "sc-lossy", f"arrival = 0.75\ndelay_modes = {PAPER_SC}",
-        f"arrival = 1.0\ndelay_modes = {PAPER_CA}")
+        tmp_path,
+        "sc-lossy",
+        f"arrival = 0.75\ndelay_modes = {PAPER_SC}",
+        f"arrival = 1.0\ndelay_modes = {PAPER_CA}",
+    )
     ca_lossy = scenario_with_links(
-        tmp_path, "ca-lossy", f"arrival = 1.0\ndelay_modes = {PAPER_SC}",
-        f"arrival = 0.7\ndelay_modes = {PAPER_CA}")
+        tmp_path,
+        "ca-lossy",
+        f"arrival = 1.0\ndelay_modes = {PAPER_SC}",
+        f"arrival = 0.7\ndelay_modes = {PAPER_CA}",
+    )
     with closed_loop(tmp_path, str(PAPER), [sc_lossy, ca_lossy], duration_s=15.0) as run:
         result = check_log(run.gcs_log)
         assert result.ok, result.problems
@@ -195,16 +242,20 @@ def test_two_vehicles_delays_losses_and_gain_switching(tmp_path: Path) -> None:
         truth_ca = realised_loss(run.link_logs[1], "ca", 139, 10_000)
         assert abs(ca["loss_rate"] - truth_ca) <= 0.02, (ca, truth_ca)
         assert abs(ca["loss_rate"] - 0.30) <= 0.05, ca
-        print(f"loss: S/C {sc['loss_rate']:.3f} (link {truth_sc:.3f}), "
-              f"C/A {ca['loss_rate']:.3f} (link {truth_ca:.3f})")
+        print(
+            f"loss: S/C {sc['loss_rate']:.3f} (link {truth_sc:.3f}), "
+            f"C/A {ca['loss_rate']:.3f} (link {truth_ca:.3f})"
+        )
         assert final_link(run, "v2", "sc")["lost"] == 0
 
 
 def test_reorder_and_duplicates_only_count_no_loss(tmp_path: Path) -> None:
     links = scenario_with_links(
-        tmp_path, "reorder",
+        tmp_path,
+        "reorder",
         f"arrival = 1.0\nduplicate_probability = 0.2\ndelay_modes = {PAPER_SC}",
-        f"arrival = 1.0\nduplicate_probability = 0.2\ndelay_modes = {PAPER_CA}")
+        f"arrival = 1.0\nduplicate_probability = 0.2\ndelay_modes = {PAPER_CA}",
+    )
     with closed_loop(tmp_path, links, [links], duration_s=10.0) as run:
         sc = final_link(run, "v1", "sc")
         assert sc["lost"] == 0 and sc["loss_rate"] == 0.0, sc
@@ -219,17 +270,19 @@ def test_degradation_goes_degraded_and_back(tmp_path: Path) -> None:
     """S/C arrival 0.9, then 0.65 (the edge of the certified 0.7 - 0.05), then 0.45 (beyond),
     then 0.9 again: ACTIVE -> DEGRADED (while beyond) -> ACTIVE."""
     links = scenario_with_links(
-        tmp_path, "degrade",
+        tmp_path,
+        "degrade",
         f"""arrival = 0.9
 delay_modes = {PAPER_SC}
 timeline = [{{ at_s = 3.0, arrival = 0.65 }}, {{ at_s = 6.0, arrival = 0.45 }},
             {{ at_s = 9.0, arrival = 0.9 }}]""",
-        f"arrival = 0.9\ndelay_modes = {PAPER_CA}")
+        f"arrival = 0.9\ndelay_modes = {PAPER_CA}",
+    )
     with closed_loop(tmp_path, str(PAPER), [links], duration_s=16.0) as run:
         states = transitions(run.gcs_log, "v1")
         degraded = [i for i, t in enumerate(states) if t[1] == "DEGRADED" and "SC: loss" in t[2]]
         assert degraded, states
-        assert "ACTIVE" in [t[1] for t in states[degraded[0] + 1:]], states
+        assert "ACTIVE" in [t[1] for t in states[degraded[0] + 1 :]], states
         stats = records(run.gcs_log, "/v1/link/sc")
         outside = [r["tick_sample"] for r in stats if r["inside_certified_set"] is False]
         # outside only once the loss went beyond the edge (vehicle time 6 s), back inside
@@ -240,6 +293,7 @@ timeline = [{{ at_s = 3.0, arrival = 0.65 }}, {{ at_s = 6.0, arrival = 0.45 }},
 
 
 # ------------------------------------------------------------------ control (designed gains)
+
 
 @pytest.fixture(scope="module")
 def demo_gains() -> tuple[str, str]:
@@ -256,8 +310,7 @@ def demo_gains() -> tuple[str, str]:
     pytest.fail("no default demo scenario could be designed")
 
 
-def tracking(run: Run, i: int, scenario_path: str, settle_s: float = 2.0
-             ) -> tuple[float, float]:
+def tracking(run: Run, i: int, scenario_path: str, settle_s: float = 2.0) -> tuple[float, float]:
     """RMS tracking error of the camera angle (true state) after ``settle_s``, and the
     largest angle, from the vehicle's log."""
     from gcs.model.scenario import load_scenario
@@ -271,8 +324,9 @@ def tracking(run: Run, i: int, scenario_path: str, settle_s: float = 2.0
     return rms, biggest
 
 
-def model_tracking(scenario_path: str, gains: str, duration_s: float,
-                   settle_s: float = 2.0) -> float:
+def model_tracking(
+    scenario_path: str, gains: str, duration_s: float, settle_s: float = 2.0
+) -> float:
     """RMS camera tracking error of the same controller in the virtual-clock loop model."""
     import numpy as np
 
@@ -293,7 +347,8 @@ def model_tracking(scenario_path: str, gains: str, duration_s: float,
 
 
 def test_designed_loop_tracks_like_the_model_and_beats_conventional(
-        tmp_path: Path, demo_gains: tuple[str, str]) -> None:
+    tmp_path: Path, demo_gains: tuple[str, str]
+) -> None:
     """Real processes, designed gains: the loop stays bounded and tracks as well as the same
     controller does in the virtual-clock model of the loop (``gcs.verify.simloop``); the
     conventional controller on the same link (same emulator seed) tracks measurably worse.
@@ -306,29 +361,46 @@ def test_designed_loop_tracks_like_the_model_and_beats_conventional(
     # from 12 s are all inside the window.
     window_start_s = 5.0
     model_rms = model_tracking(scenario, gains, 15.0, settle_s=window_start_s)
-    with closed_loop(tmp_path / "ftc", scenario, [scenario], duration_s=15.0, fake=False,
-                     gcs_args=("--gains", gains)) as run:
+    with closed_loop(
+        tmp_path / "ftc",
+        scenario,
+        [scenario],
+        duration_s=15.0,
+        fake=False,
+        gcs_args=("--gains", gains),
+    ) as run:
         rms, biggest = tracking(run, 0, scenario, settle_s=window_start_s)
         assert biggest < 0.5, biggest
         assert rms < 1.3 * model_rms + 0.01, (rms, model_rms)
         assert "ACTIVE" in [t[1] for t in transitions(run.gcs_log, "v1")]
         assert check_log(run.gcs_log).ok
-    with closed_loop(tmp_path / "conventional", scenario, [scenario], duration_s=15.0,
-                     fake=False, gcs_args=("--controller", "conventional")) as run:
+    with closed_loop(
+        tmp_path / "conventional",
+        scenario,
+        [scenario],
+        duration_s=15.0,
+        fake=False,
+        gcs_args=("--controller", "conventional"),
+    ) as run:
         conventional_rms, _ = tracking(run, 0, scenario, settle_s=window_start_s)
-    print(f"tracking rms from {window_start_s:g} s: ftc {rms:.4f} (model {model_rms:.4f}), "
-          f"conventional {conventional_rms:.4f}")
+    print(
+        f"tracking rms from {window_start_s:g} s: ftc {rms:.4f} (model {model_rms:.4f}), "
+        f"conventional {conventional_rms:.4f}"
+    )
     assert conventional_rms > 1.2 * rms, (conventional_rms, rms)
 
 
-def test_demo_headless_writes_a_log_that_checks(tmp_path: Path,
-                                                demo_gains: tuple[str, str]) -> None:
+def test_demo_headless_writes_a_log_that_checks(
+    tmp_path: Path, demo_gains: tuple[str, str]
+) -> None:
     """The README's first command: ``gcs demo --headless --duration ... --log X.mcap``."""
     from tests.helpers import start_process, venv_script
 
     log = tmp_path / "demo.mcap"
-    demo = start_process([venv_script("gcs"), "demo", "--headless", "--duration", "10",
-                          "--log", str(log)], cwd=str(ROOT))
+    demo = start_process(
+        [venv_script("gcs"), "demo", "--headless", "--duration", "10", "--log", str(log)],
+        cwd=str(ROOT),
+    )
     try:
         demo.wait_for_line(r"^gcs demo: log ", timeout_s=60)
         assert demo.proc.wait(20) == 0, demo.stderr()
@@ -347,12 +419,14 @@ def test_signal_stops_with_a_finished_log(tmp_path: Path, sig: str) -> None:
 
     links = str(PAPER)
     log = tmp_path / "sig.mcap"
-    gcs, bound = start_gcs(["--scenario", links, "--master", "udpin:127.0.0.1:0",
-                            "--log", str(log)], fake=True)
+    gcs, bound = start_gcs(
+        ["--scenario", links, "--master", "udpin:127.0.0.1:0", "--log", str(log)], fake=True
+    )
     procs = [gcs]
     try:
-        link, a, _ = start_sim_link(links, "udpin:127.0.0.1:0",
-                                    f"udpout:127.0.0.1:{port_of(bound[0])}")
+        link, a, _ = start_sim_link(
+            links, "udpin:127.0.0.1:0", f"udpout:127.0.0.1:{port_of(bound[0])}"
+        )
         procs.append(link)
         vehicle, _ = start_sim_vehicle(links, f"udpout:127.0.0.1:{port_of(a)}")
         procs.append(vehicle)

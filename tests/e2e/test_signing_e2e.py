@@ -91,9 +91,12 @@ class Tap:
         """Captured command frames (SET_ACTUATOR_CONTROL_TARGET) received before ``t``."""
         with self._lock:
             frames = [d for at, d in self.captured if at < t]
-        return [d for d in frames
-                if len(d) > 9 and int.from_bytes(d[7:10], "little")
-                == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET]
+        return [
+            d
+            for d in frames
+            if len(d) > 9
+            and int.from_bytes(d[7:10], "little") == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET
+        ]
 
     def close(self) -> None:
         self.stop.set()
@@ -103,8 +106,9 @@ class Tap:
 
 
 @contextmanager
-def tapped_loop(tmp_path: Path, key_file: Path | None, duration_s: float
-                ) -> Iterator[tuple[ManagedProcess, ManagedProcess, Tap, Path, Path]]:
+def tapped_loop(
+    tmp_path: Path, key_file: Path | None, duration_s: float
+) -> Iterator[tuple[ManagedProcess, ManagedProcess, Tap, Path, Path]]:
     """sim-vehicle (listening) <- tap <- gcs run (conventional controller), both signed with
     ``key_file`` (or neither)."""
     signed = [] if key_file is None else ["--signing-key-file", str(key_file)]
@@ -113,15 +117,29 @@ def tapped_loop(tmp_path: Path, key_file: Path | None, duration_s: float
     procs: list[ManagedProcess] = []
     tap: Tap | None = None
     try:
-        vehicle, out = start_sim_vehicle(IDEAL, "udpin:127.0.0.1:0", "--log", str(veh_log),
-                                         *signed)
+        vehicle, out = start_sim_vehicle(IDEAL, "udpin:127.0.0.1:0", "--log", str(veh_log), *signed)
         procs.append(vehicle)
         tap = Tap(("127.0.0.1", port_of(out)))
         tap.start()
-        gcs = start_process([venv_script("gcs"), "run", "--headless", "--scenario", IDEAL,
-                             "--controller", "conventional", "--master",
-                             f"udpout:127.0.0.1:{tap.port}", "--duration", str(duration_s),
-                             "--log", str(gcs_log), *signed], cwd=str(ROOT))
+        gcs = start_process(
+            [
+                venv_script("gcs"),
+                "run",
+                "--headless",
+                "--scenario",
+                IDEAL,
+                "--controller",
+                "conventional",
+                "--master",
+                f"udpout:127.0.0.1:{tap.port}",
+                "--duration",
+                str(duration_s),
+                "--log",
+                str(gcs_log),
+                *signed,
+            ],
+            cwd=str(ROOT),
+        )
         procs.append(gcs)
         gcs.wait_for_line(r"^gcs run: v1 master=", timeout_s=20)
         yield vehicle, gcs, tap, veh_log, gcs_log
@@ -143,7 +161,7 @@ def records(path: Path, topic: str) -> list[dict[str, Any]]:
 def tracking_rms(veh_log: Path, after_s: float) -> float:
     states = [s for s in records(veh_log, "/truth/state") if s["time_s"] >= after_s]
     errors = np.array([s["angle2_rad"] - 0.1 for s in states])
-    return float(np.sqrt(np.mean(errors ** 2)))
+    return float(np.sqrt(np.mean(errors**2)))
 
 
 def attack_frames(key: bytes, replays: list[bytes], n: int) -> tuple[list[bytes], list[bytes]]:
@@ -151,17 +169,23 @@ def attack_frames(key: bytes, replays: list[bytes], n: int) -> tuple[list[bytes]
     the vehicle's clock (they would be used if accepted)."""
     now_ns = time.time_ns()
     unsigned = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
-    forger = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID,
-                                   signing=signing.SigningConfig(signing.new_key(), 0))
+    forger = protocol.MavlinkCodec(
+        protocol.GCS_SYSTEM_ID,
+        protocol.GCS_COMPONENT_ID,
+        signing=signing.SigningConfig(signing.new_key(), 0),
+    )
     full = np.array([FULL_SCALE] * protocol.N_AGES)
     # stamps taken from a captured command: the vehicle's own clock, a little ahead
     last = replays[-1]
     usec = int.from_bytes(last[10:18], "little")
     base = protocol.usec_to_sample(usec, DT_S) + 50
-    a = [unsigned.encode(protocol.build_command(base + i, full, FULL_SCALE, DT_S))
-         for i in range(n)]
-    b = [forger.encode(protocol.build_command(base + i, full, FULL_SCALE, DT_S), now_ns)
-         for i in range(n)]
+    a = [
+        unsigned.encode(protocol.build_command(base + i, full, FULL_SCALE, DT_S)) for i in range(n)
+    ]
+    b = [
+        forger.encode(protocol.build_command(base + i, full, FULL_SCALE, DT_S), now_ns)
+        for i in range(n)
+    ]
     assert key != forger.signing.key  # type: ignore[union-attr]
     return a, b
 
@@ -172,8 +196,7 @@ def test_signed_loop_tracks_and_refuses_every_attack(tmp_path: Path) -> None:
     key_file.write_text(signing.format_key(key))
     key_file.chmod(0o600)
     n = 50
-    with tapped_loop(tmp_path, key_file, duration_s=12.0) as (vehicle, gcs, tap, veh_log,
-                                                               gcs_log):
+    with tapped_loop(tmp_path, key_file, duration_s=12.0) as (vehicle, gcs, tap, veh_log, gcs_log):
         assert f"signing=on key={signing.key_id(key)}" in vehicle.seen[0]
         time.sleep(4.0)
         replays = tap.commands_before(time.monotonic() - 1.0)[-n:]
@@ -242,8 +265,9 @@ def test_unsigned_by_default_and_attack_frames_would_be_used(tmp_path: Path) -> 
     v = counters(closing)
     assert v["signing"] == "off" and int(v["unsigned"]) == 0 and int(v["replayed"]) == 0
     assert "rejected=" not in summary, summary
-    targets = [r["target"] for r in records(gcs_log, "/v1/supervisor/events")
-               if r["kind"] == "transition"]
+    targets = [
+        r["target"] for r in records(gcs_log, "/v1/supervisor/events") if r["kind"] == "transition"
+    ]
     assert "ACTIVE" in targets, targets
     applied = records(veh_log, "/truth/applied")
     # the attack landed: full torque applied, and the station's overtaken commands look lost

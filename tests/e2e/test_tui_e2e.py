@@ -35,8 +35,9 @@ class Tmux:
         self.base = [TMUX, "-S", str(socket)]
 
     def __call__(self, *args: str) -> str:
-        return subprocess.run([*self.base, *args], capture_output=True, text=True,
-                              timeout=10).stdout
+        return subprocess.run(
+            [*self.base, *args], capture_output=True, text=True, timeout=10
+        ).stdout
 
     def pane(self) -> str:
         return self("capture-pane", "-p", "-t", "demo")
@@ -61,17 +62,28 @@ def test_demo_screen_in_tmux(tmp_path: Path) -> None:
         pytest.skip("no cached demo gains (run gcs demo once; the design takes about a minute)")
     log = tmp_path / "demo.mcap"
     # the demo would stop by itself after 40 s; q must stop it long before
-    command = (f"{_gcs()} demo --duration 40 --log {shlex.quote(str(log))}; "
-               f"echo DEMO-EXIT=$?; sleep 60")
+    command = (
+        f"{_gcs()} demo --duration 40 --log {shlex.quote(str(log))}; echo DEMO-EXIT=$?; sleep 60"
+    )
     tmux = Tmux(tmp_path / "tmux.sock")
     env = {**os.environ, "TERM": "xterm-256color"}
-    subprocess.run([*tmux.base, "new-session", "-d", "-s", "demo", "-x", "80", "-y", "24",
-                    command], check=True, env=env, timeout=10)
+    subprocess.run(
+        [*tmux.base, "new-session", "-d", "-s", "demo", "-x", "80", "-y", "24", command],
+        check=True,
+        env=env,
+        timeout=10,
+    )
     try:
         # ACTIVE, and the link statistics have counted packets
-        first = tmux.wait_for(lambda t: "ACTIVE" in t and re.search(r"sample \d+", t)
-                              and re.search(r"now \d smp = \d+ ms", t)
-                              and re.search(r"loss \d+\.\d %", t), timeout_s=15)
+        first = tmux.wait_for(
+            lambda t: (
+                "ACTIVE" in t
+                and re.search(r"sample \d+", t)
+                and re.search(r"now \d smp = \d+ ms", t)
+                and re.search(r"loss \d+\.\d %", t)
+            ),
+            timeout_s=15,
+        )
         for panel in PANELS:
             assert panel in first, panel
         assert re.search(r"now \d smp = \d+ ms", first), first
@@ -80,8 +92,11 @@ def test_demo_screen_in_tmux(tmp_path: Path) -> None:
         assert "q quits" in first
         sample1 = int(re.search(r"sample (\d+)", first).group(1))  # type: ignore[union-attr]
         second = tmux.wait_for(
-            lambda t: (m := re.search(r"sample (\d+)", t)) is not None
-            and int(m.group(1)) > sample1 + 20, timeout_s=5)
+            lambda t: (
+                (m := re.search(r"sample (\d+)", t)) is not None and int(m.group(1)) > sample1 + 20
+            ),
+            timeout_s=5,
+        )
         assert "ACTIVE" in second
         tmux("send-keys", "-t", "demo", "q")
         done = tmux.wait_for(lambda t: "DEMO-EXIT=" in t, timeout_s=15)
@@ -92,7 +107,8 @@ def test_demo_screen_in_tmux(tmp_path: Path) -> None:
     result = check_log(log)
     assert result.contents.finished, "q must leave a finished log"
     assert result.ok, result.problems[:5]
-    check = subprocess.run([*shlex.split(_gcs()), "log", "check", str(log)],
-                           capture_output=True, text=True, timeout=30)
+    check = subprocess.run(
+        [*shlex.split(_gcs()), "log", "check", str(log)], capture_output=True, text=True, timeout=30
+    )
     assert check.returncode == 0, check.stdout[-2000:]
     assert "gcs log check: OK" in check.stdout

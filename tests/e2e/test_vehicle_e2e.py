@@ -66,13 +66,23 @@ class RawClient:
             data, _ = self.sock.recvfrom(65536)
         except TimeoutError:
             return []
-        return [m for m in (self.mav.parse_buffer(data) or [])
-                if not isinstance(m, mavlink2.MAVLink_bad_data)]
+        return [
+            m
+            for m in (self.mav.parse_buffer(data) or [])
+            if not isinstance(m, mavlink2.MAVLink_bad_data)
+        ]
 
     def heartbeat(self) -> None:
-        self.send(mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-            mavlink2.MAV_STATE_ACTIVE, 3))
+        self.send(
+            mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_GCS,
+                mavlink2.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavlink2.MAV_STATE_ACTIVE,
+                3,
+            )
+        )
 
     def close(self) -> None:
         self.sock.close()
@@ -81,8 +91,9 @@ class RawClient:
 @pytest.fixture
 def vehicle_udpin(tmp_path: Path) -> Iterator[tuple[ManagedProcess, int, Path]]:
     log = tmp_path / "vehicle.mcap"
-    proc, conn = start_sim_vehicle(DEVICE, "udpin:127.0.0.1:0", "--duration", "15",
-                                   "--log", str(log))
+    proc, conn = start_sim_vehicle(
+        DEVICE, "udpin:127.0.0.1:0", "--duration", "15", "--log", str(log)
+    )
     try:
         yield proc, port_of(conn), log
     finally:
@@ -96,7 +107,8 @@ def command_table(stamp: int) -> list[float]:
 
 
 def test_raw_client_sees_a_well_behaved_gimbal(
-        vehicle_udpin: tuple[ManagedProcess, int, Path]) -> None:
+    vehicle_udpin: tuple[ManagedProcess, int, Path],
+) -> None:
     proc, port, log = vehicle_udpin
     client = RawClient(port)
     try:
@@ -119,12 +131,14 @@ def test_raw_client_sees_a_well_behaved_gimbal(
                 garbage_sent_at = now
                 client.send_raw(b"\x00\xff garbage \xfd\x09")
                 client.send_raw(os.urandom(300))
-                bad = bytearray(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
-                                .pack(client.mav))
+                bad = bytearray(
+                    mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(client.mav)
+                )
                 bad[-2] ^= 0x55
                 client.send_raw(bytes(bad))
-                client.send(mavlink2.MAVLink_set_actuator_control_target_message(
-                    0, 2, 42, 154, [0.0] * 8))  # for another system
+                client.send(
+                    mavlink2.MAVLink_set_actuator_control_target_message(0, 2, 42, 154, [0.0] * 8)
+                )  # for another system
             for msg in client.recv():
                 kind = msg.get_type()
                 if kind == "HEARTBEAT":
@@ -134,14 +148,20 @@ def test_raw_client_sees_a_well_behaved_gimbal(
                     if window_start is None:
                         window_start = time.monotonic()
                         client.send(mavlink2.MAVLink_timesync_message(0, 123_456_789))
-                        client.send(mavlink2.MAVLink_command_long_message(
-                            1, 154, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, 283, 0, 0, 0, 0, 0, 0))
+                        client.send(
+                            mavlink2.MAVLink_command_long_message(
+                                1, 154, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, 283, 0, 0, 0, 0, 0, 0
+                            )
+                        )
                     stamps.append(int(msg.time_boot_ms))
                     if garbage_sent_at is not None:
                         statuses_after_garbage += 1
                     stamp = int(msg.time_boot_ms) // 10 + 1
-                    client.send(mavlink2.MAVLink_set_actuator_control_target_message(
-                        stamp * 10_000, 2, 1, 154, command_table(stamp)))
+                    client.send(
+                        mavlink2.MAVLink_set_actuator_control_target_message(
+                            stamp * 10_000, 2, 1, 154, command_table(stamp)
+                        )
+                    )
                     sent_stamps.add(stamp)
                 elif kind == "ACTUATOR_CONTROL_TARGET":
                     echoes.append(msg)
@@ -164,8 +184,10 @@ def test_raw_client_sees_a_well_behaved_gimbal(
     assert hb.get_header().mlen >= 0 and hb._header.incompat_flags == 0
     # status at the scenario rate, monotonic time_boot_ms on the 10 ms grid
     rate_hz = len(stamps) / elapsed
-    print(f"\nstatus rate {rate_hz:.2f} Hz over {elapsed:.2f} s ({len(stamps)} packets); "
-          f"heartbeat period {np.mean(np.diff(heartbeat_times)):.3f} s")
+    print(
+        f"\nstatus rate {rate_hz:.2f} Hz over {elapsed:.2f} s ({len(stamps)} packets); "
+        f"heartbeat period {np.mean(np.diff(heartbeat_times)):.3f} s"
+    )
     assert len(heartbeats) >= 3
     assert np.all(np.abs(np.diff(heartbeat_times) - 1.0) < 0.1)
     assert rate_hz >= 95.0, f"status rate {rate_hz:.1f} Hz"
@@ -177,7 +199,8 @@ def test_raw_client_sees_a_well_behaved_gimbal(
     # REQUEST_MESSAGE(283) answered with the message and an ACK
     assert len(infos) == 1 and infos[0].vendor_name
     assert [(a.command, a.result) for a in acks] == [
-        (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED)]
+        (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED)
+    ]
     # stamps of applied commands echoed: stamp = t - age, values of that age's row
     fresh = [e for e in echoes if e.controls[3] == 0.0]
     assert len(fresh) > 200
@@ -186,7 +209,7 @@ def test_raw_client_sees_a_well_behaved_gimbal(
         age = int(e.controls[2])
         stamp = t - age
         assert stamp in sent_stamps
-        row = command_table(stamp)[2 * age: 2 * age + 2]
+        row = command_table(stamp)[2 * age : 2 * age + 2]
         assert e.controls[0] == pytest.approx(row[0], abs=1e-6)
         assert e.controls[1] == pytest.approx(row[1], abs=1e-6)
     # the stream is alive after garbage datagrams
@@ -250,20 +273,31 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None
-                    and not (Path(sys.executable).parent / "mavproxy.py").exists(),
-                    reason="MAVProxy is not installed (pip install MAVProxy)")
+@pytest.mark.skipif(
+    shutil.which("mavproxy.py") is None
+    and not (Path(sys.executable).parent / "mavproxy.py").exists(),
+    reason="MAVProxy is not installed (pip install MAVProxy)",
+)
 def test_mavproxy_connects_and_sees_the_gimbal(tmp_path: Path) -> None:
     mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
     vehicle, conn = start_sim_vehicle(DEVICE, "udpin:127.0.0.1:0", "--duration", "15")
     proxy = None
     try:
-        proxy = start_process([sys.executable, mavproxy,
-                               f"--master=udpout:127.0.0.1:{port_of(conn)}",
-                               "--non-interactive", "--daemon", "--nowait",
-                               "--default-modules=link", "--show-errors",
-                               f"--state-basedir={tmp_path}"],
-                              env={"MAVLINK20": "1", "HOME": str(tmp_path)}, cwd=str(tmp_path))
+        proxy = start_process(
+            [
+                sys.executable,
+                mavproxy,
+                f"--master=udpout:127.0.0.1:{port_of(conn)}",
+                "--non-interactive",
+                "--daemon",
+                "--nowait",
+                "--default-modules=link",
+                "--show-errors",
+                f"--state-basedir={tmp_path}",
+            ],
+            env={"MAVLINK20": "1", "HOME": str(tmp_path)},
+            cwd=str(tmp_path),
+        )
         # MAVProxy announces the vehicle (system:component) it detects on its link
         m = proxy.wait_for_line(r"Detected vehicle (\d+):(\d+) on link", timeout_s=15)
     finally:
@@ -274,6 +308,7 @@ def test_mavproxy_connects_and_sees_the_gimbal(tmp_path: Path) -> None:
 
 
 # --------------------------------------------------------------------------- closed loop
+
 
 class StandInController:
     """LQR state feedback for the delay-free plant with a one-sample predictor.
@@ -324,8 +359,9 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
 
     vlog = tmp_path / "vehicle.mcap"
     llog = tmp_path / "link.mcap"
-    link, a_conn, b_conn = start_sim_link(IDEAL, "udpin:127.0.0.1:0", "udpin:127.0.0.1:0",
-                                          "--log", str(llog), "--seed", "3")
+    link, a_conn, b_conn = start_sim_link(
+        IDEAL, "udpin:127.0.0.1:0", "udpin:127.0.0.1:0", "--log", str(llog), "--seed", "3"
+    )
     vehicle = None
     client = RawClient(port_of(b_conn))
     ctl = StandInController()
@@ -333,8 +369,9 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
     try:
         client.heartbeat()  # so the emulator knows where side b is
         time.sleep(0.2)
-        vehicle, _ = start_sim_vehicle(IDEAL, f"udpout:127.0.0.1:{port_of(a_conn)}",
-                                       "--duration", "6", "--log", str(vlog))
+        vehicle, _ = start_sim_vehicle(
+            IDEAL, f"udpout:127.0.0.1:{port_of(a_conn)}", "--duration", "6", "--log", str(vlog)
+        )
         t_end = time.monotonic() + 12.0
         while time.monotonic() < t_end and vehicle.proc.poll() is None:
             for msg in client.recv():
@@ -347,8 +384,11 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
                 reference = 0.1 if k * 0.01 >= 1.0 else 0.0
                 u = ctl.step(k, y, reference)
                 controls = [float(v) for v in (u / FULL_SCALE)] * 4
-                client.send(mavlink2.MAVLink_set_actuator_control_target_message(
-                    (k + 1) * 10_000, 2, 1, 154, controls))
+                client.send(
+                    mavlink2.MAVLink_set_actuator_control_target_message(
+                        (k + 1) * 10_000, 2, 1, 154, controls
+                    )
+                )
     finally:
         client.close()
         if vehicle is not None:
@@ -374,8 +414,9 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
     fresh = sum(1 for a in late if a["mode"] == "fresh")
     assert fresh >= 0.8 * len(late)
     assert not any(a["mode"] == "safe" for a in late)
-    decisions = [json.loads(m.data) for m in read_log(llog).messages
-                 if m.topic == "/link/sc/decision"]
+    decisions = [
+        json.loads(m.data) for m in read_log(llog).messages if m.topic == "/link/sc/decision"
+    ]
     assert decisions and all(d["delay_ms"] == 0.0 for d in decisions)
     assert sum(d["dropped"] for d in decisions if d["reason"] != "no_peer") == 0
 
@@ -383,9 +424,12 @@ def test_closed_loop_over_sockets_and_the_emulator_stays_stable(tmp_path: Path) 
 def test_bad_scenario_exits_2_with_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[plant]\na = 1\n")
-    result = subprocess.run([venv_script("sim-vehicle"), "--scenario", str(bad),
-                             "--out", "udpin:127.0.0.1:0"], capture_output=True, text=True,
-                            timeout=30)
+    result = subprocess.run(
+        [venv_script("sim-vehicle"), "--scenario", str(bad), "--out", "udpin:127.0.0.1:0"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.toml" in lines[0] and "Traceback" not in result.stderr
@@ -394,9 +438,21 @@ def test_bad_scenario_exits_2_with_one_line(tmp_path: Path) -> None:
 @pytest.mark.parametrize("option", ["--realtime", "--no-realtime"])
 def test_realtime_option_runs_or_warns(option: str) -> None:
     """--realtime asks for SCHED_FIFO; where it is refused the run goes on at normal priority."""
-    result = subprocess.run([venv_script("sim-vehicle"), "--scenario", DEVICE, "--out",
-                             "udpin:127.0.0.1:0", "--duration", "0.3", option],
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(
+        [
+            venv_script("sim-vehicle"),
+            "--scenario",
+            DEVICE,
+            "--out",
+            "udpin:127.0.0.1:0",
+            "--duration",
+            "0.3",
+            option,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 0
     assert "Traceback" not in result.stderr
     if option == "--no-realtime":
@@ -418,8 +474,11 @@ def test_set_attitude_points_the_gimbal_with_its_onboard_loop() -> None:
         next_setpoint = 0.0
         while time.monotonic() < t_end:
             if time.monotonic() >= next_setpoint:  # a manager sends setpoints at 5 Hz
-                client.send(mavlink2.MAVLink_gimbal_device_set_attitude_message(
-                    1, 154, 0, q, math.nan, math.nan, math.nan))
+                client.send(
+                    mavlink2.MAVLink_gimbal_device_set_attitude_message(
+                        1, 154, 0, q, math.nan, math.nan, math.nan
+                    )
+                )
                 next_setpoint = time.monotonic() + 0.2
             for msg in client.recv(0.05):
                 if msg.get_type() == "GIMBAL_DEVICE_ATTITUDE_STATUS":

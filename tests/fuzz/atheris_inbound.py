@@ -37,8 +37,9 @@ def frame(fdp: Any, system: int, component: int) -> bytes:
     """A MAVLink 2 frame with a valid CRC holding bytes of the input."""
     msg_id = MSG_IDS[fdp.ConsumeIntInRange(0, len(MSG_IDS) - 1)]
     payload = fdp.ConsumeBytes(fdp.ConsumeIntInRange(1, 255))
-    header = bytes([0xFD, len(payload), 0, 0, fdp.ConsumeIntInRange(0, 255), system,
-                    component]) + msg_id.to_bytes(3, "little")
+    header = bytes(
+        [0xFD, len(payload), 0, 0, fdp.ConsumeIntInRange(0, 255), system, component]
+    ) + msg_id.to_bytes(3, "little")
     body = header + payload
     crc = mavlink2.x25crc(body[1:])
     crc.accumulate(bytes([mavlink2.mavlink_map[msg_id].crc_extra]))
@@ -48,15 +49,17 @@ def frame(fdp: Any, system: int, component: int) -> bytes:
 class Paths:
     def __init__(self) -> None:
         self.vehicle = VehicleCore(SCENARIO)
-        self.vehicle_codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID,
-                                                   protocol.VEHICLE_COMPONENT_ID)
+        self.vehicle_codec = protocol.MavlinkCodec(
+            protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID
+        )
         self.emulator = EmulatorCore(SCENARIO.sc, SCENARIO.ca, 1)
         self.emulator_s = 0.0
         loop = fz.VirtualLoop(SCENARIO, fz.remote_controller(SCENARIO), seed=1)
         loop.run(1.5)
         self.station = loop.station
-        self.station_codec = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID,
-                                                   protocol.GCS_COMPONENT_ID)
+        self.station_codec = protocol.MavlinkCodec(
+            protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID
+        )
         last = self.station.last_tick_sample
         assert last is not None
         self.sample = last + 1
@@ -75,8 +78,7 @@ class Paths:
         elif path == 1:
             datagram = frame(fdp, 1, 154) if valid else fdp.ConsumeBytes(600)
             self.emulator_s += 0.001
-            self.emulator.offer("sc" if fdp.ConsumeBool() else "ca", datagram,
-                                self.emulator_s)
+            self.emulator.offer("sc" if fdp.ConsumeBool() else "ca", datagram, self.emulator_s)
             self.emulator.pop_due(self.emulator_s)
         else:
             datagram = frame(fdp, 1, 154) if valid else fdp.ConsumeBytes(600)

@@ -58,18 +58,42 @@ NS = 1_000_000_000
 JUMP_SAMPLES = 1000
 
 FLOAT32_MAX = 3.4028234663852886e38
-ABSURD_FLOATS = (math.nan, math.inf, -math.inf, FLOAT32_MAX, -FLOAT32_MAX, 1e-45, -0.0, 0.0,
-                 1e30, -1e30, 1e9, -1.0, 1.0, 0.5, 3.0, 4.0, 255.0, 283.0, 1e-3)
+ABSURD_FLOATS = (
+    math.nan,
+    math.inf,
+    -math.inf,
+    FLOAT32_MAX,
+    -FLOAT32_MAX,
+    1e-45,
+    -0.0,
+    0.0,
+    1e30,
+    -1e30,
+    1e9,
+    -1.0,
+    1.0,
+    0.5,
+    3.0,
+    4.0,
+    255.0,
+    283.0,
+    1e-3,
+)
 INT_RANGES: dict[str, tuple[int, int]] = {
-    "int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-2**15, 2**15 - 1), "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
 }
 KINDS = ("random", "mutated", "any_id", "ours")
 
 
 # --------------------------------------------------------------------------- values
+
 
 def absurd_float(rnd: random.Random) -> float:
     if rnd.random() < 0.6:
@@ -107,12 +131,15 @@ def random_message(rnd: random.Random, msg_id: int | None = None) -> Any:
         msg_id = rnd.choice(sorted(mavlink2.mavlink_map))
     cls = mavlink2.mavlink_map[msg_id]
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
-    args = [random_value(rnd, t, lengths[name])
-            for name, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
+    args = [
+        random_value(rnd, t, lengths[name])
+        for name, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)
+    ]
     return cls(*args)
 
 
 # --------------------------------------------------------------------------- frames
+
 
 def fix_frame(frame: bytes, key: bytes | None, state: signing.SigningState | None) -> bytes:
     """Make a (mutated) frame valid again: length byte, CRC, and (with a key) signature."""
@@ -127,7 +154,7 @@ def fix_frame(frame: bytes, key: bytes | None, state: signing.SigningState | Non
     cls = mavlink2.mavlink_map.get(msg_id)
     if cls is None:
         return frame
-    body = bytearray(frame[:10 + payload_len])
+    body = bytearray(frame[: 10 + payload_len])
     body[1] = payload_len
     crc = mavlink2.x25crc(body[1:])
     crc.accumulate(bytes([cls.crc_extra]))
@@ -159,8 +186,9 @@ class FrameSource:
     weights: tuple[float, ...] = (0.2, 0.35, 0.2, 0.25)
 
     def __post_init__(self) -> None:
-        self._fixer = None if self.key is None else signing.SigningState(
-            SigningConfig(self.key, 200))
+        self._fixer = (
+            None if self.key is None else signing.SigningState(SigningConfig(self.key, 200))
+        )
 
     def remember(self, datagram: bytes) -> None:
         self.genuine.append(datagram)
@@ -198,7 +226,7 @@ class FrameSource:
                 i = rnd.randrange(len(data))
                 data[i] ^= 1 << rnd.randrange(8)
         elif op == 1 and data:  # truncation
-            del data[rnd.randrange(len(data)):]
+            del data[rnd.randrange(len(data)) :]
         elif op == 2:  # junk appended
             data += rnd.randbytes(rnd.randint(1, 40))
         elif op == 3 and len(data) > 1:  # length byte
@@ -211,9 +239,16 @@ class FrameSource:
             data[7:10] = rnd.choice(sorted(mavlink2.mavlink_map)).to_bytes(3, "little")
         elif op == 7 and len(data) > 12:  # payload bytes set to absurd patterns
             i = rnd.randrange(10, len(data) - 2)
-            pattern = rnd.choice((b"\xff\xff\x7f\x7f", b"\x00\x00\xc0\x7f", b"\xff" * 8,
-                                  b"\x00\x00\x80\x7f", b"\x00" * 8))
-            data[i:i + len(pattern)] = pattern
+            pattern = rnd.choice(
+                (
+                    b"\xff\xff\x7f\x7f",
+                    b"\x00\x00\xc0\x7f",
+                    b"\xff" * 8,
+                    b"\x00\x00\x80\x7f",
+                    b"\x00" * 8,
+                )
+            )
+            data[i : i + len(pattern)] = pattern
         else:  # a replay of the frame as it was
             return bytes(data)
         if rnd.random() < 0.5:
@@ -223,6 +258,7 @@ class FrameSource:
 
 
 # --------------------------------------------------------------------------- absurd "ours"
+
 
 def stamp_choice(rnd: random.Random, now_sample: int, unit: int, top: int) -> int:
     """A stamp in ``unit`` per sample: near now, far ahead/behind, or an extreme."""
@@ -243,60 +279,98 @@ def absurd_ours(rnd: random.Random, now_sample: Callable[[], int]) -> Any:
     k = now_sample()
     pick = rnd.randrange(9)
     f = lambda: absurd_float(rnd)  # noqa: E731
-    target = rnd.choice(((1, 154), (0, 0), (255, 190), (1, 0), (2, 154),
-                         (rnd.randrange(256), rnd.randrange(256))))
+    target = rnd.choice(
+        ((1, 154), (0, 0), (255, 190), (1, 0), (2, 154), (rnd.randrange(256), rnd.randrange(256)))
+    )
     if pick == 0:  # STATUS
-        q = [f() for _ in range(4)] if rnd.random() < 0.7 else list(
-            protocol.euler_to_quaternion(rnd.uniform(-3, 3), rnd.uniform(-3, 3), 0.0))
+        q = (
+            [f() for _ in range(4)]
+            if rnd.random() < 0.7
+            else list(protocol.euler_to_quaternion(rnd.uniform(-3, 3), rnd.uniform(-3, 3), 0.0))
+        )
         return mavlink2.MAVLink_gimbal_device_attitude_status_message(
-            target[0], target[1], stamp_choice(rnd, k, 10, 2**32 - 1),
-            absurd_int(rnd, "uint16_t"), q, f(), f(), f(), absurd_int(rnd, "uint32_t"),
-            f(), f(), absurd_int(rnd, "uint8_t"))
+            target[0],
+            target[1],
+            stamp_choice(rnd, k, 10, 2**32 - 1),
+            absurd_int(rnd, "uint16_t"),
+            q,
+            f(),
+            f(),
+            f(),
+            absurd_int(rnd, "uint32_t"),
+            f(),
+            f(),
+            absurd_int(rnd, "uint8_t"),
+        )
     if pick == 1:  # echo
         controls = [f() for _ in range(8)]
         if rnd.random() < 0.5:
-            controls[:4] = [rnd.uniform(-1, 1), rnd.uniform(-1, 1),
-                            rnd.choice((-5.0, -1.0, 0.0, 3.0, 1e9, math.nan, 2.5, -1e30)),
-                            rnd.choice((0.0, 1.0, 2.0, 3.0, 7.0, -1.0, 1e30, math.nan))]
+            controls[:4] = [
+                rnd.uniform(-1, 1),
+                rnd.uniform(-1, 1),
+                rnd.choice((-5.0, -1.0, 0.0, 3.0, 1e9, math.nan, 2.5, -1e30)),
+                rnd.choice((0.0, 1.0, 2.0, 3.0, 7.0, -1.0, 1e30, math.nan)),
+            ]
         return mavlink2.MAVLink_actuator_control_target_message(
-            stamp_choice(rnd, k, 10_000, 2**64 - 1),
-            rnd.choice((2, 2, 2, 0, 1, 255)), controls)
+            stamp_choice(rnd, k, 10_000, 2**64 - 1), rnd.choice((2, 2, 2, 0, 1, 255)), controls
+        )
     if pick == 2:  # command
         return mavlink2.MAVLink_set_actuator_control_target_message(
-            stamp_choice(rnd, k, 10_000, 2**64 - 1), rnd.choice((2, 2, 2, 0, 3, 255)),
-            target[0], target[1], [f() for _ in range(8)])
+            stamp_choice(rnd, k, 10_000, 2**64 - 1),
+            rnd.choice((2, 2, 2, 0, 3, 255)),
+            target[0],
+            target[1],
+            [f() for _ in range(8)],
+        )
     if pick == 3:  # TIMESYNC: requests (tc1 = 0) and replies with absurd clocks
         tc1 = 0 if rnd.random() < 0.4 else absurd_int(rnd, "int64_t")
         return mavlink2.MAVLink_timesync_message(tc1, absurd_int(rnd, "int64_t"))
     if pick == 4:
         return mavlink2.MAVLink_heartbeat_message(
-            absurd_int(rnd, "uint8_t"), absurd_int(rnd, "uint8_t"), absurd_int(rnd, "uint8_t"),
-            absurd_int(rnd, "uint32_t"), absurd_int(rnd, "uint8_t"), absurd_int(rnd, "uint8_t"))
+            absurd_int(rnd, "uint8_t"),
+            absurd_int(rnd, "uint8_t"),
+            absurd_int(rnd, "uint8_t"),
+            absurd_int(rnd, "uint32_t"),
+            absurd_int(rnd, "uint8_t"),
+            absurd_int(rnd, "uint8_t"),
+        )
     if pick == 5:  # COMMAND_LONG: request message with absurd ids
         command = rnd.choice((mavlink2.MAV_CMD_REQUEST_MESSAGE, absurd_int(rnd, "uint16_t")))
         p1 = rnd.choice((283.0, 0.0, -1.0, math.nan, math.inf, FLOAT32_MAX, f()))
         return mavlink2.MAVLink_command_long_message(
-            target[0], target[1], command, absurd_int(rnd, "uint8_t"), p1,
-            *[f() for _ in range(6)])
+            target[0], target[1], command, absurd_int(rnd, "uint8_t"), p1, *[f() for _ in range(6)]
+        )
     if pick == 6:  # COMMAND_INT
         return mavlink2.MAVLink_command_int_message(
-            target[0], target[1], absurd_int(rnd, "uint8_t"),
+            target[0],
+            target[1],
+            absurd_int(rnd, "uint8_t"),
             rnd.choice((mavlink2.MAV_CMD_REQUEST_MESSAGE, absurd_int(rnd, "uint16_t"))),
-            absurd_int(rnd, "uint8_t"), absurd_int(rnd, "uint8_t"),
-            rnd.choice((283.0, math.nan, f())), f(), f(), f(), absurd_int(rnd, "int32_t"),
-            absurd_int(rnd, "int32_t"), f())
+            absurd_int(rnd, "uint8_t"),
+            absurd_int(rnd, "uint8_t"),
+            rnd.choice((283.0, math.nan, f())),
+            f(),
+            f(),
+            f(),
+            absurd_int(rnd, "int32_t"),
+            absurd_int(rnd, "int32_t"),
+            f(),
+        )
     if pick == 7:  # NAMED_VALUE_INT: the vehicle's command receipts, absurd counts
         name = getattr(protocol, "RECEIPTS_NAME", "CMD_RX").encode()
         return mavlink2.MAVLink_named_value_int_message(
             stamp_choice(rnd, k, 10, 2**32 - 1),
             name if rnd.random() < 0.8 else rnd.randbytes(rnd.randint(0, 10)),
-            absurd_int(rnd, "int32_t"))
+            absurd_int(rnd, "int32_t"),
+        )
     q = [f() for _ in range(4)]  # SET_ATTITUDE
     return mavlink2.MAVLink_gimbal_device_set_attitude_message(
-        target[0], target[1], absurd_int(rnd, "uint16_t"), q, f(), f(), f())
+        target[0], target[1], absurd_int(rnd, "uint16_t"), q, f(), f(), f()
+    )
 
 
 # --------------------------------------------------------------------------- results
+
 
 @dataclass
 class PathResult:
@@ -315,8 +389,11 @@ class PathResult:
     def caught(self, where: str, exc: BaseException, datagram: bytes) -> None:
         tb = traceback.extract_tb(exc.__traceback__)
         last = tb[-1] if tb else None
-        sig = (f"{where}: {type(exc).__name__} at "
-               f"{Path(last.filename).name}:{last.lineno}" if last else where)
+        sig = (
+            f"{where}: {type(exc).__name__} at {Path(last.filename).name}:{last.lineno}"
+            if last
+            else where
+        )
         self.exceptions[sig] += 1
         self.examples.setdefault(sig, f"{exc!r} datagram={datagram.hex()}")
 
@@ -326,15 +403,23 @@ class PathResult:
 
 
 def codec_rejections(c: protocol.CodecCounters) -> dict[str, int]:
-    return {"garbage": c.garbage, "bad_crc": c.bad_crc, "unknown": c.unknown,
-            "other_system": c.other_system, "unsigned": c.unsigned,
-            "bad_signature": c.bad_signature, "replayed": c.replayed}
+    return {
+        "garbage": c.garbage,
+        "bad_crc": c.bad_crc,
+        "unknown": c.unknown,
+        "other_system": c.other_system,
+        "unsigned": c.unsigned,
+        "bad_signature": c.bad_signature,
+        "replayed": c.replayed,
+    }
 
 
 # --------------------------------------------------------------------------- vehicle path
 
-def fuzz_vehicle(scenario: Scenario, frames: int, seed: int, key: bytes | None = None
-                 ) -> PathResult:
+
+def fuzz_vehicle(
+    scenario: Scenario, frames: int, seed: int, key: bytes | None = None
+) -> PathResult:
     """``VehicleCore`` behind its codec: fuzz interleaved with a genuine command stream
     and a tick every few datagrams."""
     from sim_vehicle.vehicle import VehicleCore
@@ -343,15 +428,15 @@ def fuzz_vehicle(scenario: Scenario, frames: int, seed: int, key: bytes | None =
     rnd = random.Random(seed)
     core = VehicleCore(scenario)
     gcs_cfg = None if key is None else SigningConfig(key, signing.GCS_FIRST_LINK_ID)
-    codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
-                                  signing=None if key is None
-                                  else SigningConfig(key, signing.VEHICLE_LINK_ID))
-    gcs = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID,
-                                signing=gcs_cfg)
+    codec = protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID,
+        protocol.VEHICLE_COMPONENT_ID,
+        signing=None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID),
+    )
+    gcs = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=gcs_cfg)
     other = protocol.MavlinkCodec(rnd.randrange(256), rnd.randrange(256), signing=gcs_cfg)
     dt = scenario.dt_s
-    source = FrameSource(rnd, [gcs, other], lambda r: absurd_ours(r, lambda: core.next_sample),
-                         key)
+    source = FrameSource(rnd, [gcs, other], lambda r: absurd_ours(r, lambda: core.next_sample), key)
     full_scale = scenario.vehicle.input_full_scale
     bounded = True  # remote commands applied stay finite and within full scale
     started = time.perf_counter()
@@ -366,14 +451,17 @@ def fuzz_vehicle(scenario: Scenario, frames: int, seed: int, key: bytes | None =
                     codec.encode(m, WALL0_NS + k * 10_000_000)
                 if out.truth.mode in ("fresh", "hold"):
                     u = np.asarray(out.truth.u, dtype=float)
-                    bounded &= bool(np.all(np.isfinite(u))
-                                    and np.all(np.abs(u) <= np.asarray(full_scale) + 1e-9))
+                    bounded &= bool(
+                        np.all(np.isfinite(u))
+                        and np.all(np.abs(u) <= np.asarray(full_scale) + 1e-9)
+                    )
             except Exception as exc:
                 res.caught("tick", exc, b"")
                 core = VehicleCore(scenario)  # carry on from a fresh device
             u = np.full((protocol.N_AGES, 2), 0.1)
-            genuine = gcs.encode(protocol.build_command(k + 1, u, full_scale, dt),
-                                 WALL0_NS + k * 10_000_000)
+            genuine = gcs.encode(
+                protocol.build_command(k + 1, u, full_scale, dt), WALL0_NS + k * 10_000_000
+            )
             source.remember(genuine)
             handle_vehicle(core, codec, genuine, res, k)
         kind, data = source.next()
@@ -384,16 +472,23 @@ def fuzz_vehicle(scenario: Scenario, frames: int, seed: int, key: bytes | None =
     res.elapsed_s = time.perf_counter() - started
     res.rejected.update(codec_rejections(codec.counters))
     c = core.counters
-    res.rejected.update({"commands_stale": c.commands_stale, "commands_invalid":
-                         c.commands_invalid, "commands_future": c.commands_future,
-                         "command_unsupported": c.command_unsupported, "ignored": c.ignored})
+    res.rejected.update(
+        {
+            "commands_stale": c.commands_stale,
+            "commands_invalid": c.commands_invalid,
+            "commands_future": c.commands_future,
+            "command_unsupported": c.command_unsupported,
+            "ignored": c.ignored,
+        }
+    )
     # (the plant itself may diverge: the fuzz does not stabilise it)
     res.checks["commands_applied_within_full_scale"] = bounded
     return res
 
 
-def handle_vehicle(core: Any, codec: protocol.MavlinkCodec, data: bytes, res: PathResult,
-                   k: int) -> None:
+def handle_vehicle(
+    core: Any, codec: protocol.MavlinkCodec, data: bytes, res: PathResult, k: int
+) -> None:
     now_s = k * core.dt_s
     try:
         messages = codec.decode(data, WALL0_NS + k * 10_000_000)
@@ -411,6 +506,7 @@ def handle_vehicle(core: Any, codec: protocol.MavlinkCodec, data: bytes, res: Pa
 
 # --------------------------------------------------------------------------- emulator path
 
+
 def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
     """The link emulator's core: every datagram offered on either direction is forwarded
     unchanged or dropped, whatever it holds."""
@@ -421,11 +517,13 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
     core = EmulatorCore(scenario.sc, scenario.ca, seed)
     vehicle = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
     gcs = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
-    signed = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
-                                   signing=SigningConfig(KEY, 1))
+    signed = protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=SigningConfig(KEY, 1)
+    )
     now = [0.0]
-    source = FrameSource(rnd, [vehicle, gcs, signed],
-                         lambda r: absurd_ours(r, lambda: round(now[0] / scenario.dt_s)))
+    source = FrameSource(
+        rnd, [vehicle, gcs, signed], lambda r: absurd_ours(r, lambda: round(now[0] / scenario.dt_s))
+    )
     offered: dict[tuple[str, int], bytes] = {}
     altered = 0
     started = time.perf_counter()
@@ -434,8 +532,7 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
         if i % 3 == 0:
             k = round(now[0] / scenario.dt_s)
             y = np.array([0.01, 0.0, 0.02, 0.0])
-            source.remember(vehicle.encode(
-                protocol.build_status(k, scenario.dt_s, y, "full", 0)))
+            source.remember(vehicle.encode(protocol.build_status(k, scenario.dt_s, y, "full", 0)))
         kind, data = source.next()
         res.frames += 1
         res.by_kind[kind] += 1
@@ -462,6 +559,7 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
 
 # --------------------------------------------------------------------------- station path
 
+
 @dataclass
 class LoopOutput:
     commands: list[tuple[int, int, tuple[float, ...]]] = field(default_factory=list)
@@ -481,9 +579,15 @@ class VirtualLoop:
     link models on a virtual clock (local = vehicle clock - ``offset_ns``). Extra datagrams
     can be put before the station at any time (:meth:`inject`)."""
 
-    def __init__(self, scenario: Scenario, controller: Any, seed: int,
-                 key: bytes | None = None, offset_ns: int = 123_456_789,
-                 processing_ns: int = 200_000) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        controller: Any,
+        seed: int,
+        key: bytes | None = None,
+        offset_ns: int = 123_456_789,
+        processing_ns: int = 200_000,
+    ) -> None:
         from gcs.model.linkmodel import LinkModel
         from gcs.station.core import Station, StationConfig
         from sim_vehicle.vehicle import VehicleCore
@@ -492,15 +596,21 @@ class VirtualLoop:
         self.dt_ns = round(scenario.dt_s * NS)
         self.offset_ns = offset_ns
         self.processing_ns = processing_ns
-        self.station = Station(scenario, controller, StationConfig(vehicle_ids=(
-            protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)), now_ns=0)
+        self.station = Station(
+            scenario,
+            controller,
+            StationConfig(vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)),
+            now_ns=0,
+        )
         self.vehicle = VehicleCore(scenario)
         g = None if key is None else SigningConfig(key, signing.GCS_FIRST_LINK_ID)
         v = None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID)
-        self.gcs_codec = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID,
-                                               protocol.GCS_COMPONENT_ID, signing=g)
-        self.veh_codec = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID,
-                                               protocol.VEHICLE_COMPONENT_ID, signing=v)
+        self.gcs_codec = protocol.MavlinkCodec(
+            protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=g
+        )
+        self.veh_codec = protocol.MavlinkCodec(
+            protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=v
+        )
         self.sc_link = LinkModel(scenario.sc, seed)
         self.ca_link = LinkModel(scenario.ca, seed + 1)
         self.heap: list[tuple[int, int, str, bytes]] = []
@@ -516,6 +626,7 @@ class VirtualLoop:
 
     def push(self, at: int, kind: str, data: bytes) -> None:
         import heapq
+
         self._seq += 1
         heapq.heappush(self.heap, (at, self._seq, kind, data))
 
@@ -537,8 +648,11 @@ class VirtualLoop:
         for m in out:
             d = self.ca_link.decide((now + self.offset_ns) / NS)
             if not d.dropped:
-                self.push(now + d.mode * self.dt_ns + self.processing_ns, "vehicle",
-                          self.gcs_codec.encode(m, self.wall(now)))
+                self.push(
+                    now + d.mode * self.dt_ns + self.processing_ns,
+                    "vehicle",
+                    self.gcs_codec.encode(m, self.wall(now)),
+                )
 
     def _station_datagram(self, at: int, data: bytes, genuine: bool) -> None:
         try:
@@ -550,11 +664,13 @@ class VirtualLoop:
             self.on_exception("station on_message", exc, data)
         self._flush(at)
 
-    def run(self, duration_s: float,
-            each_sample: Callable[[VirtualLoop, int, int], None] | None = None) -> LoopOutput:
+    def run(
+        self, duration_s: float, each_sample: Callable[[VirtualLoop, int, int], None] | None = None
+    ) -> LoopOutput:
         """Run ``duration_s``; ``each_sample(loop, sample, local_ns)`` after each vehicle
         sample (to inject datagrams)."""
         import heapq
+
         dt = self.dt_ns
         n = round(duration_s / self.scenario.dt_s)
         k0 = -(-self.offset_ns // dt)
@@ -662,8 +778,9 @@ def remote_controller(scenario: Scenario) -> Any:
     return RemoteController(schedule)
 
 
-def fuzz_station(scenario: Scenario, frames: int, seed: int, key: bytes | None = None,
-                 per_sample: int = 10) -> PathResult:
+def fuzz_station(
+    scenario: Scenario, frames: int, seed: int, key: bytes | None = None, per_sample: int = 10
+) -> PathResult:
     """The ground station behind its codec, ``per_sample`` fuzz datagrams per vehicle sample
     between the genuine stream; checks the loop's output against a run without fuzz."""
     res = PathResult("ground station" + (" (signed)" if key else ""))
@@ -672,12 +789,14 @@ def fuzz_station(scenario: Scenario, frames: int, seed: int, key: bytes | None =
     clean = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s)
     loop = VirtualLoop(scenario, remote_controller(scenario), seed, key)
     cfg = None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID)
-    vehicle = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
-                                    signing=cfg)
+    vehicle = protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=cfg
+    )
     other = protocol.MavlinkCodec(rnd.randrange(256), rnd.randrange(256), signing=cfg)
     now_sample = [0]
-    source = FrameSource(rnd, [vehicle, other], lambda r: absurd_ours(r, lambda: now_sample[0]),
-                         key)
+    source = FrameSource(
+        rnd, [vehicle, other], lambda r: absurd_ours(r, lambda: now_sample[0]), key
+    )
     current: list[bytes] = [b""]
 
     def caught(where: str, exc: BaseException, data: bytes) -> None:
@@ -704,24 +823,30 @@ def fuzz_station(scenario: Scenario, frames: int, seed: int, key: bytes | None =
     st = loop.station
     res.parsed = loop.gcs_codec.counters.messages
     res.rejected.update(codec_rejections(loop.gcs_codec.counters))
-    res.rejected.update({f"station_{k}": v
-                         for k, v in getattr(st, "rejected", {}).items()})
+    res.rejected.update({f"station_{k}": v for k, v in getattr(st, "rejected", {}).items()})
     res.rejected["station_ignored"] += st.ignored
     ticks_expected = clean.ticks
-    res.checks.update({
-        "ticks": out.ticks, "ticks_clean": ticks_expected,
-        "commands_every_tick": out.ticks > 0 and len(out.commands) == out.ticks
-        and all(stamp == s + 1 for s, stamp, _ in out.commands) and out.tick_errors == 0,
-        "nonfinite_estimates": out.nonfinite_estimates,
-        "fresh": out.fresh / max(1, out.applied),
-        "fresh_clean": clean.fresh / max(1, clean.applied),
-        "max_tick_ms": out.max_tick_ms, "max_tick_ms_clean": clean.max_tick_ms,
-    })
+    res.checks.update(
+        {
+            "ticks": out.ticks,
+            "ticks_clean": ticks_expected,
+            "commands_every_tick": out.ticks > 0
+            and len(out.commands) == out.ticks
+            and all(stamp == s + 1 for s, stamp, _ in out.commands)
+            and out.tick_errors == 0,
+            "nonfinite_estimates": out.nonfinite_estimates,
+            "fresh": out.fresh / max(1, out.applied),
+            "fresh_clean": clean.fresh / max(1, clean.applied),
+            "max_tick_ms": out.max_tick_ms,
+            "max_tick_ms_clean": clean.max_tick_ms,
+        }
+    )
     return res
 
 
-def flood_compare(scenario: Scenario, duration_s: float, seed: int, factor: int = 10,
-                  key: bytes | None = None) -> tuple[LoopOutput, LoopOutput, int]:
+def flood_compare(
+    scenario: Scenario, duration_s: float, seed: int, factor: int = 10, key: bytes | None = None
+) -> tuple[LoopOutput, LoopOutput, int]:
     """The loop without and with a flood of ``factor`` times the genuine sensor rate of
     duplicates and stale copies of genuine sensor packets and echoes (as an unsigned
     replayer would send them; with ``key`` the codec refuses them first). Returns both
@@ -730,12 +855,17 @@ def flood_compare(scenario: Scenario, duration_s: float, seed: int, factor: int 
     rnd = random.Random(seed)
     injected = [0]
 
-    flooded_ids = (protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
-                   protocol.MSG_ID_ACTUATOR_CONTROL_TARGET)
+    flooded_ids = (
+        protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
+        protocol.MSG_ID_ACTUATOR_CONTROL_TARGET,
+    )
 
     def flood(lp: VirtualLoop, k: int, at: int) -> None:
-        past = [(t, d) for t, d in lp.delivered[-2000:]
-                if len(d) > 9 and int.from_bytes(d[7:10], "little") in flooded_ids]
+        past = [
+            (t, d)
+            for t, d in lp.delivered[-2000:]
+            if len(d) > 9 and int.from_bytes(d[7:10], "little") in flooded_ids
+        ]
         if not past:
             return
         for _ in range(factor * 2):  # a sample brings about two genuine datagrams
@@ -746,12 +876,12 @@ def flood_compare(scenario: Scenario, duration_s: float, seed: int, factor: int 
             lp.inject(at + rnd.randrange(lp.dt_ns), data)
             injected[0] += 1
 
-    flooded = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s,
-                                                                               flood)
+    flooded = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s, flood)
     return baseline, flooded, injected[0]
 
 
 # --------------------------------------------------------------------------- table
+
 
 def table(results: Sequence[PathResult]) -> str:
     lines = []
@@ -766,8 +896,7 @@ def table(results: Sequence[PathResult]) -> str:
             lines.append(f"     {n:6d}  {sig}")
             lines.append(f"             e.g. {r.examples[sig][:300]}")
         for k, v in r.checks.items():
-            lines.append(f"   check {k}: {v:.4g}" if isinstance(v, float)
-                         else f"   check {k}: {v}")
+            lines.append(f"   check {k}: {v:.4g}" if isinstance(v, float) else f"   check {k}: {v}")
     return "\n".join(lines)
 
 
@@ -776,10 +905,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=10_000, help="fuzz datagrams per path")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--scenario", default=str(DEVICE))
-    p.add_argument("--paths", default="vehicle,vehicle-signed,emulator,station,station-signed",
-                   help="comma-separated paths to fuzz ('' for none: the flood only)")
-    p.add_argument("--flood", type=float, default=10.0,
-                   help="seconds of the duplicate/stale flood comparison (0: skip)")
+    p.add_argument(
+        "--paths",
+        default="vehicle,vehicle-signed,emulator,station,station-signed",
+        help="comma-separated paths to fuzz ('' for none: the flood only)",
+    )
+    p.add_argument(
+        "--flood",
+        type=float,
+        default=10.0,
+        help="seconds of the duplicate/stale flood comparison (0: skip)",
+    )
     args = p.parse_args(argv)
     scenario = load_scenario(args.scenario)
     runs: dict[str, Callable[[], PathResult]] = {
@@ -798,15 +934,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.flood > 0:
         base, flooded, injected = flood_compare(scenario, args.flood, args.seed)
         same = base.commands == flooded.commands
-        print(f"== flood: {injected} duplicate/stale sensor packets and echoes "
-              f"({injected / max(1, base.ticks):.0f} per tick) over {base.ticks} ticks: "
-              f"commands {'identical' if same else 'DIFFERENT'} sample by sample "
-              f"({len(base.commands)} vs {len(flooded.commands)})")
+        print(
+            f"== flood: {injected} duplicate/stale sensor packets and echoes "
+            f"({injected / max(1, base.ticks):.0f} per tick) over {base.ticks} ticks: "
+            f"commands {'identical' if same else 'DIFFERENT'} sample by sample "
+            f"({len(base.commands)} vs {len(flooded.commands)})"
+        )
         failed += 0 if same else 1
-    loop_ok = all(r.checks.get("commands_every_tick", True)
-                  and not r.checks.get("nonfinite_estimates", 0) for r in results)
-    print(f"exceptions total: {sum(r.exception_count for r in results)}; loop checks "
-          f"{'OK' if loop_ok else 'FAILED'}")
+    loop_ok = all(
+        r.checks.get("commands_every_tick", True) and not r.checks.get("nonfinite_estimates", 0)
+        for r in results
+    )
+    print(
+        f"exceptions total: {sum(r.exception_count for r in results)}; loop checks "
+        f"{'OK' if loop_ok else 'FAILED'}"
+    )
     return 0 if failed == 0 and loop_ok else 1
 
 

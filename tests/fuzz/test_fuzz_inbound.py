@@ -22,8 +22,9 @@ from sim_vehicle.emulator import EmulatorCore
 from sim_vehicle.vehicle import VehicleCore
 from tests.fuzz import fuzz_inbound as fz
 
-FAST = settings(max_examples=150, derandomize=True, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(
+    max_examples=150, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 IDS = (protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
 
 
@@ -33,6 +34,7 @@ def device() -> Scenario:
 
 
 # --------------------------------------------------------------------------- seeded runs
+
 
 @pytest.mark.parametrize("key", [None, fz.KEY], ids=["unsigned", "signed"])
 def test_vehicle_path_never_raises(device: Scenario, key: bytes | None) -> None:
@@ -50,15 +52,13 @@ def test_emulator_path_never_raises_and_forwards_bytes_unchanged(device: Scenari
 
 
 @pytest.mark.parametrize("key", [None, fz.KEY], ids=["unsigned", "signed"])
-def test_station_path_never_raises_and_keeps_its_loop(device: Scenario,
-                                                      key: bytes | None) -> None:
+def test_station_path_never_raises_and_keeps_its_loop(device: Scenario, key: bytes | None) -> None:
     r = fz.fuzz_station(device, 1000, seed=13, key=key)
     assert r.exception_count == 0, r.examples
     c = r.checks
     assert c["commands_every_tick"] and c["nonfinite_estimates"] == 0, c
     # the fuzz reached the handlers: absurd frames were refused there with a reason
-    assert r.parsed > 200 and sum(v for k, v in r.rejected.items()
-                                  if k.startswith("station_")) > 0
+    assert r.parsed > 200 and sum(v for k, v in r.rejected.items() if k.startswith("station_")) > 0
     assert c["ticks"] > 0.8 * c["ticks_clean"]
 
 
@@ -70,6 +70,7 @@ def test_flood_of_duplicates_and_stale_packets_changes_no_command(device: Scenar
 
 
 # --------------------------------------------------------------------------- any bytes
+
 
 @FAST
 @given(st.lists(st.binary(max_size=300), min_size=1, max_size=8))
@@ -97,8 +98,7 @@ def test_any_bytes_into_the_emulator(datagrams: list[tuple[bool, bytes]]) -> Non
 @FAST
 @given(st.lists(st.binary(max_size=300), min_size=1, max_size=8))
 def test_any_bytes_into_the_station(datagrams: list[bytes]) -> None:
-    station = Station(_device(), fz.remote_controller(_device()),
-                      StationConfig(vehicle_ids=IDS))
+    station = Station(_device(), fz.remote_controller(_device()), StationConfig(vehicle_ids=IDS))
     codec = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
     for i, d in enumerate(datagrams):
         for m in codec.decode(d):
@@ -114,19 +114,35 @@ u64 = st.integers(0, 2**64 - 1)
 
 
 @FAST
-@given(u32, st.lists(finite_or_not, min_size=4, max_size=4), finite_or_not, finite_or_not,
-       u32, u64, st.lists(finite_or_not, min_size=8, max_size=8),
-       st.sampled_from([0, 1, 2, 3, 255]))
+@given(
+    u32,
+    st.lists(finite_or_not, min_size=4, max_size=4),
+    finite_or_not,
+    finite_or_not,
+    u32,
+    u64,
+    st.lists(finite_or_not, min_size=8, max_size=8),
+    st.sampled_from([0, 1, 2, 3, 255]),
+)
 def test_absurd_sensor_packets_and_echoes_reach_the_station_harmlessly(
-        time_boot_ms: int, q: list[float], rx: float, ry: float, flags: int,
-        time_usec: int, controls: list[float], group: int) -> None:
+    time_boot_ms: int,
+    q: list[float],
+    rx: float,
+    ry: float,
+    flags: int,
+    time_usec: int,
+    controls: list[float],
+    group: int,
+) -> None:
     """Valid frames from the vehicle's ids with any field values, before and after sync."""
     for synced in (False, True):
         station, codec, now = _station(synced)
         frames = [
             mavlink2.MAVLink_gimbal_device_attitude_status_message(
-                0, 0, time_boot_ms, 0, q, rx, ry, math.nan, flags, math.nan, math.nan, 0),
-            mavlink2.MAVLink_actuator_control_target_message(time_usec, group, controls)]
+                0, 0, time_boot_ms, 0, q, rx, ry, math.nan, flags, math.nan, math.nan, 0
+            ),
+            mavlink2.MAVLink_actuator_control_target_message(time_usec, group, controls),
+        ]
         for msg in frames:
             for m in codec.decode(_vehicle_codec().encode(msg)):
                 station.on_message(m, now)
@@ -155,13 +171,15 @@ def test_every_message_id_with_random_values(msg_id: int, seed: int) -> None:
 
 # --------------------------------------------------------------------------- regressions
 
+
 def test_one_far_future_sensor_packet_before_sync_does_not_stop_sync(device: Scenario) -> None:
     """Found by the fuzzer: one sensor packet stamped near the end of time_boot_ms, taken
     before the clock was known, made the sample phase see a vehicle restart at every later
     packet, so the station never synchronised."""
     loop = fz.VirtualLoop(device, fz.remote_controller(device), seed=3)
-    bogus = _vehicle_codec().encode(protocol.build_status(
-        (2**32 - 10) // 10, device.dt_s, np.zeros(4), "full", 0))
+    bogus = _vehicle_codec().encode(
+        protocol.build_status((2**32 - 10) // 10, device.dt_s, np.zeros(4), "full", 0)
+    )
 
     def inject(lp: fz.VirtualLoop, k: int, at: int) -> None:
         if k % 7 == 0 and k < 400:  # before TIMESYNC answers, before sync, and after
@@ -180,13 +198,15 @@ def test_a_lone_future_suspect_is_not_used_as_a_late_packet(device: Scenario) ->
     station, codec, now = _station(True)
     before = station.clock_offset_ns
     sample = (station.sample_at(now) or 0) + 2  # not received yet
-    far = _vehicle_codec().encode(protocol.build_status(sample + 10**6, device.dt_s,
-                                                        np.zeros(4), "full", 0))
+    far = _vehicle_codec().encode(
+        protocol.build_status(sample + 10**6, device.dt_s, np.zeros(4), "full", 0)
+    )
     for m in codec.decode(far):
         station.on_message(m, now)
     assert station.watch.holding == 1
-    near = _vehicle_codec().encode(protocol.build_status(sample, device.dt_s, np.zeros(4),
-                                                         "full", 0))
+    near = _vehicle_codec().encode(
+        protocol.build_status(sample, device.dt_s, np.zeros(4), "full", 0)
+    )
     for m in codec.decode(near):
         station.on_message(m, _arrival(station, sample))
     assert station.watch.holding == 0
@@ -200,13 +220,15 @@ def test_impossible_echo_ages_are_refused(device: Scenario) -> None:
     station, codec, now = _station(True)
     sample = station.sample_at(now) or 0
     for age, history in ((-3, ()), (9, ()), (1, (1, 2, 10**9)), (0, (4,))):
-        echo = protocol.build_echo(sample, age, "fresh", np.zeros(2), (20.0, 2.0),
-                                   device.dt_s, history)
+        echo = protocol.build_echo(
+            sample, age, "fresh", np.zeros(2), (20.0, 2.0), device.dt_s, history
+        )
         for m in codec.decode(_vehicle_codec().encode(echo)):
             station.on_message(m, now)
     assert station.rejected.get("bad_age") == 4
-    held = protocol.build_echo(sample, -2, "hold", np.zeros(2), (20.0, 2.0), device.dt_s,
-                               (protocol.HELD, None, 3))
+    held = protocol.build_echo(
+        sample, -2, "hold", np.zeros(2), (20.0, 2.0), device.dt_s, (protocol.HELD, None, 3)
+    )
     for m in codec.decode(_vehicle_codec().encode(held)):
         station.on_message(m, now)  # a held command may show a negative age: taken
     assert station.rejected.get("bad_age") == 4
@@ -264,8 +286,11 @@ def _station(synced: bool) -> tuple[Station, protocol.MavlinkCodec, int]:
     local time just before its next tick (a copy each call: the run is made once)."""
     sc = _device()
     if not synced:
-        return (Station(sc, fz.remote_controller(sc), StationConfig(vehicle_ids=IDS)),
-                protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID), 0)
+        return (
+            Station(sc, fz.remote_controller(sc), StationConfig(vehicle_ids=IDS)),
+            protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID),
+            0,
+        )
     if "loop" not in _CACHE:
         loop = fz.VirtualLoop(sc, fz.remote_controller(sc), seed=5)
         loop.run(1.5)
@@ -273,8 +298,7 @@ def _station(synced: bool) -> tuple[Station, protocol.MavlinkCodec, int]:
         _CACHE["loop"] = loop.station
     station = copy.deepcopy(_CACHE["loop"])
     now = station.tick_due_ns(station.last_tick_sample + 1) - 1_000_000
-    return station, protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID,
-                                          protocol.GCS_COMPONENT_ID), now
+    return station, protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID), now
 
 
 def _arrival(station: Station, stamp: int) -> int:

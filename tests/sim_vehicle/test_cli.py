@@ -25,20 +25,23 @@ IDEAL = str(ROOT / "tests" / "data" / "device_ideal.toml")
 def test_parse_connection() -> None:
     assert parse_connection("udpin:127.0.0.1:0") == ConnectionSpec("udpin", "127.0.0.1", 0)
     assert parse_connection("udp:127.0.0.1:14550").mode == "udpin"
-    assert parse_connection("udpout:localhost:14550") == ConnectionSpec("udpout", "localhost",
-                                                                         14550)
+    assert parse_connection("udpout:localhost:14550") == ConnectionSpec(
+        "udpout", "localhost", 14550
+    )
     assert str(parse_connection("udpin::5000")) == "udpin:127.0.0.1:5000"
-    for bad in ("tcp:127.0.0.1:1", "udpin:127.0.0.1", "udpin:h:x", "udpout:h:0",
-                "udpin:h:70000"):
+    for bad in ("tcp:127.0.0.1:1", "udpin:127.0.0.1", "udpin:h:x", "udpout:h:0", "udpin:h:70000"):
         with pytest.raises(UsageError):
             parse_connection(bad, "--out")
 
 
-@pytest.mark.parametrize("argv", [
-    ["--scenario", "nope.toml", "--out", "udpin:127.0.0.1:0"],
-    ["--scenario", PAPER, "--out", "serial:/dev/ttyS0"],
-    ["--scenario", PAPER, "--out", "udpin:127.0.0.1:0", "--log", "/nonexistent/dir/v.mcap"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--scenario", "nope.toml", "--out", "udpin:127.0.0.1:0"],
+        ["--scenario", PAPER, "--out", "serial:/dev/ttyS0"],
+        ["--scenario", PAPER, "--out", "udpin:127.0.0.1:0", "--log", "/nonexistent/dir/v.mcap"],
+    ],
+)
 def test_vehicle_bad_input(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert vehicle_main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -48,12 +51,16 @@ def test_vehicle_bad_input(argv: list[str], capsys: pytest.CaptureFixture[str]) 
 def test_link_bad_input(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("name = 3\n")
-    assert link_main(["--scenario", str(bad), "--a", "udpin:127.0.0.1:0",
-                      "--b", "udpout:127.0.0.1:9"]) == 2
+    assert (
+        link_main(["--scenario", str(bad), "--a", "udpin:127.0.0.1:0", "--b", "udpout:127.0.0.1:9"])
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.toml" in err[0]
-    assert link_main(["--scenario", PAPER, "--a", "udpin:127.0.0.1:x",
-                      "--b", "udpout:127.0.0.1:9"]) == 2
+    assert (
+        link_main(["--scenario", PAPER, "--a", "udpin:127.0.0.1:x", "--b", "udpout:127.0.0.1:9"])
+        == 2
+    )
 
 
 def test_duration_must_be_positive(capsys: pytest.CaptureFixture[str]) -> None:
@@ -73,16 +80,26 @@ def test_vehicle_and_link_in_process(tmp_path: Path) -> None:
         gcs.bind(("127.0.0.1", 0))
         gcs.setblocking(False)
         gcs_port = gcs.getsockname()[1]
-        link_task = asyncio.create_task(run_link(
-            scenario, parse_connection("udpin:127.0.0.1:0"),
-            parse_connection(f"udpout:127.0.0.1:{gcs_port}"), stop=stop,
-            announce=lines.append, handle_signals=False))
+        link_task = asyncio.create_task(
+            run_link(
+                scenario,
+                parse_connection("udpin:127.0.0.1:0"),
+                parse_connection(f"udpout:127.0.0.1:{gcs_port}"),
+                stop=stop,
+                announce=lines.append,
+                handle_signals=False,
+            )
+        )
         while not lines:
             await asyncio.sleep(0.01)
         a_port = int(lines[0].split()[1].rsplit(":", 1)[1])
-        vehicle = await run_vehicle(scenario, parse_connection(f"udpout:127.0.0.1:{a_port}"),
-                                    duration_s=1.0, announce=lines.append,
-                                    handle_signals=False)
+        vehicle = await run_vehicle(
+            scenario,
+            parse_connection(f"udpout:127.0.0.1:{a_port}"),
+            duration_s=1.0,
+            announce=lines.append,
+            handle_signals=False,
+        )
         await asyncio.sleep(0.05)
         stop.set()
         link = await link_task
@@ -93,8 +110,11 @@ def test_vehicle_and_link_in_process(tmp_path: Path) -> None:
                 data = gcs.recv(65536)
             except BlockingIOError:
                 break
-            statuses += sum(1 for m in rx.decode(data)
-                            if m.get_msgId() == protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS)
+            statuses += sum(
+                1
+                for m in rx.decode(data)
+                if m.get_msgId() == protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS
+            )
         gcs.close()
         assert vehicle.core.next_sample == 100
         assert link.core.stats["sc"].offered == vehicle.codec.counters.sent
@@ -108,7 +128,8 @@ def test_vehicle_and_link_in_process(tmp_path: Path) -> None:
 
 
 def test_realtime_priority_refused_warns_only_when_asked(
-        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     import os
 
     from sim_vehicle.cli import realtime_priority
@@ -129,11 +150,9 @@ def test_realtime_priority_refused_warns_only_when_asked(
 
 
 @pytest.mark.parametrize("value", ["5", "x:500", "-1:500", "1:inf", "2:"])
-def test_clock_jump_must_be_at_and_size(value: str, capsys: pytest.CaptureFixture[str]
-                                        ) -> None:
+def test_clock_jump_must_be_at_and_size(value: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
-        vehicle_main(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0",
-                      "--clock-jump", value])
+        vehicle_main(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0", "--clock-jump", value])
     assert exc.value.code == 2
     assert "--clock-jump" in capsys.readouterr().err
 
@@ -141,18 +160,50 @@ def test_clock_jump_must_be_at_and_size(value: str, capsys: pytest.CaptureFixtur
 def test_clock_jump_and_failsafe_options_reach_the_vehicle(tmp_path: Path) -> None:
     from sim_vehicle.cli import clock_jump, vehicle_parser
 
-    args = vehicle_parser().parse_args(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0",
-                                        "--clock-jump", "0.1:50", "--clock-jump", "0.2:-30",
-                                        "--failsafe", "hold"])
+    args = vehicle_parser().parse_args(
+        [
+            "--scenario",
+            PAPER,
+            "--out",
+            "udpin:127.0.0.1:0",
+            "--clock-jump",
+            "0.1:50",
+            "--clock-jump",
+            "0.2:-30",
+            "--failsafe",
+            "hold",
+        ]
+    )
     assert args.clock_jump == [(0.1, 50.0), (0.2, -30.0)] and args.failsafe == "hold"
     assert clock_jump("3:-300") == (3.0, -300.0)
     log = tmp_path / "v.mcap"
-    assert vehicle_main(["--scenario", PAPER, "--out", "udpin:127.0.0.1:0", "--duration",
-                         "0.4", "--failsafe", "hold", "--clock-jump", "0.1:50",
-                         "--clock-jump", "0.2:-30", "--log", str(log)]) == 0
+    assert (
+        vehicle_main(
+            [
+                "--scenario",
+                PAPER,
+                "--out",
+                "udpin:127.0.0.1:0",
+                "--duration",
+                "0.4",
+                "--failsafe",
+                "hold",
+                "--clock-jump",
+                "0.1:50",
+                "--clock-jump",
+                "0.2:-30",
+                "--log",
+                str(log),
+            ]
+        )
+        == 0
+    )
     import json
 
     from gcs.log.mcaplog import read_log
+
     jumps = [json.loads(m.data) for m in read_log(log).messages if m.topic == "/truth/clock"]
     assert [(j["sample"], j["jump_samples"], j["jump_ms"]) for j in jumps] == [
-        (10, 5, 50.0), (20, -3, -30.0)]
+        (10, 5, 50.0),
+        (20, -3, -30.0),
+    ]

@@ -70,8 +70,8 @@ def test_fidelity_over_ten_thousand_packets(paper: Scenario, seed: int, directio
 def test_same_seed_same_decisions_other_seed_differs(paper: Scenario) -> None:
     def run(seed: int) -> list[tuple[int, bool]]:
         core = EmulatorCore(paper.sc, paper.ca, seed)
-        return [(f.mode, f.dropped) for f in
-                (core.offer("sc", b"x", k * 0.01) for k in range(500))]
+        return [(f.mode, f.dropped) for f in (core.offer("sc", b"x", k * 0.01) for k in range(500))]
+
     assert run(7) == run(7)
     assert run(7) != run(8)
     seeds = direction_seeds(7)
@@ -101,8 +101,11 @@ def test_scheduler_delivers_in_due_order(paper: Scenario) -> None:
 
 def test_pop_due_only_returns_what_is_due(paper: Scenario) -> None:
     core = EmulatorCore(paper.sc, paper.ca, 5)
-    fate = next(f for f in (core.offer("ca", b"p", k * 0.01) for k in range(100))
-                if not f.dropped and f.mode > 0)
+    fate = next(
+        f
+        for f in (core.offer("ca", b"p", k * 0.01) for k in range(100))
+        if not f.dropped and f.mode > 0
+    )
     assert fate.due_s is not None
     while core.next_due_s() is not None and core.next_due_s() < fate.due_s:  # type: ignore[operator]
         core.pop_due(core.next_due_s())  # type: ignore[arg-type]
@@ -110,8 +113,9 @@ def test_pop_due_only_returns_what_is_due(paper: Scenario) -> None:
 
 
 def test_blackout_and_no_peer(paper: Scenario) -> None:
-    sc = LinkConfig(name="sc", dt_s=0.01, settings=paper.sc.settings,
-                    blackouts=(Blackout(1.0, 0.5),))
+    sc = LinkConfig(
+        name="sc", dt_s=0.01, settings=paper.sc.settings, blackouts=(Blackout(1.0, 0.5),)
+    )
     core = EmulatorCore(sc, paper.ca, 1)
     fates = [core.offer("sc", b"z", k * 0.01) for k in range(300)]
     in_blackout = [f for f in fates if 1.0 <= f.link_time_s < 1.5]
@@ -165,8 +169,11 @@ def test_stamped_packets_follow_their_stamps_despite_late_sends(paper: Scenario)
     core = EmulatorCore(paper.sc, paper.ca, 2)
     codec = protocol.MavlinkCodec(1, 154)
     rng = np.random.default_rng(0)
-    lateness = np.where(rng.random(N_PACKETS) < 0.05, rng.uniform(0.005, 0.04, N_PACKETS),
-                        rng.uniform(0.0, 0.002, N_PACKETS))
+    lateness = np.where(
+        rng.random(N_PACKETS) < 0.05,
+        rng.uniform(0.005, 0.04, N_PACKETS),
+        rng.uniform(0.0, 0.002, N_PACKETS),
+    )
     fates = []
     for k in range(N_PACKETS):
         data = codec.encode(protocol.build_status(k, 0.01, np.array([0.0]), "camera", 0))
@@ -179,7 +186,8 @@ def test_stamped_packets_follow_their_stamps_despite_late_sends(paper: Scenario)
 
 
 def test_unstamped_packets_take_the_current_step_and_bad_stamps_are_ignored(
-        paper: Scenario) -> None:
+    paper: Scenario,
+) -> None:
     core = EmulatorCore(paper.sc, paper.ca, 2)
     codec = protocol.MavlinkCodec(1, 154)
 

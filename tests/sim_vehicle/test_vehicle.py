@@ -83,8 +83,9 @@ def test_ticks_must_be_in_order(device: Scenario) -> None:
 def test_status_matches_physics_measurement(device: Scenario) -> None:
     x0 = np.array([0.02, -0.1, 0.05, 0.3])
     core = VehicleCore(device, x0=x0)
-    twin = GimbalPhysics(device.plant, device.faults,
-                         input_limit=np.asarray(device.vehicle.input_full_scale), x0=x0)
+    twin = GimbalPhysics(
+        device.plant, device.faults, input_limit=np.asarray(device.vehicle.input_full_scale), x0=x0
+    )
     for k in range(20):
         out = core.tick(k)
         (status,) = of_type(out.messages, "GIMBAL_DEVICE_ATTITUDE_STATUS")
@@ -157,10 +158,10 @@ def test_hold_past_the_table_then_safe_after_timeout(device: Scenario) -> None:
     assert modes[1:5] == ["fresh"] * 4
     last_fresh = us[4]
     # hold the last applied pair until the timeout counted from the last fresh sample
-    assert modes[5:4 + timeout] == ["hold"] * (timeout - 1)
-    assert all(u == last_fresh for u in us[5:4 + timeout])
-    assert modes[4 + timeout:] == ["safe"] * (40 - 4 - timeout)
-    assert all(u == (0.0, 0.0) for u in us[4 + timeout:])
+    assert modes[5 : 4 + timeout] == ["hold"] * (timeout - 1)
+    assert all(u == last_fresh for u in us[5 : 4 + timeout])
+    assert modes[4 + timeout :] == ["safe"] * (40 - 4 - timeout)
+    assert all(u == (0.0, 0.0) for u in us[4 + timeout :])
     assert core.counters.fresh == 4
 
 
@@ -201,8 +202,9 @@ def test_timesync_answered_with_vehicle_time(device: Scenario) -> None:
 
 def test_request_gimbal_information_and_unknown_command(device: Scenario) -> None:
     core = VehicleCore(device)
-    req = mavlink2.MAVLink_command_long_message(1, 154, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                283, 0, 0, 0, 0, 0, 0)
+    req = mavlink2.MAVLink_command_long_message(
+        1, 154, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, 283, 0, 0, 0, 0, 0, 0
+    )
     req._header = mavlink2.MAVLink_header(76, srcSystem=255, srcComponent=190)
     info, ack = core.on_message(req, 0.5)
     assert info.get_type() == "GIMBAL_DEVICE_INFORMATION"
@@ -221,7 +223,8 @@ def test_set_attitude_runs_the_onboard_loop(device: Scenario) -> None:
     core = VehicleCore(ideal)
     q = protocol.euler_to_quaternion(0.05, 0.1, 0.0)
     msg = mavlink2.MAVLink_gimbal_device_set_attitude_message(
-        1, 154, 0, list(q), math.nan, math.nan, math.nan)
+        1, 154, 0, list(q), math.nan, math.nan, math.nan
+    )
     core.on_message(msg, 0.0)
     for t in range(300):
         out = core.tick(t)
@@ -244,18 +247,31 @@ finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.integers(0, 2**64 - 1), st.integers(0, 255), st.lists(finite_or_not, min_size=8,
-                                                                 max_size=8),
-       st.lists(finite_or_not, min_size=4, max_size=4), finite_or_not, finite_or_not,
-       st.integers(0, 65535), st.lists(finite_or_not, min_size=7, max_size=7))
+@given(
+    st.integers(0, 2**64 - 1),
+    st.integers(0, 255),
+    st.lists(finite_or_not, min_size=8, max_size=8),
+    st.lists(finite_or_not, min_size=4, max_size=4),
+    finite_or_not,
+    finite_or_not,
+    st.integers(0, 65535),
+    st.lists(finite_or_not, min_size=7, max_size=7),
+)
 def test_any_field_values_never_break_the_vehicle(
-        ideal: Scenario, time_usec: int, group: int, controls: list[float], q: list[float],
-        wx: float, wy: float, command_id: int, params: list[float]) -> None:
+    ideal: Scenario,
+    time_usec: int,
+    group: int,
+    controls: list[float],
+    q: list[float],
+    wx: float,
+    wy: float,
+    command_id: int,
+    params: list[float],
+) -> None:
     core = VehicleCore(ideal)
     core.tick(0)
     msgs = [
-        mavlink2.MAVLink_set_actuator_control_target_message(time_usec, group, 1, 154,
-                                                             controls),
+        mavlink2.MAVLink_set_actuator_control_target_message(time_usec, group, 1, 154, controls),
         mavlink2.MAVLink_gimbal_device_set_attitude_message(1, 154, group, q, wx, wy, 0.0),
         mavlink2.MAVLink_command_long_message(1, 154, command_id, 0, *params),
         mavlink2.MAVLink_timesync_message(time_usec % 2**63, time_usec % 2**63),
@@ -292,10 +308,12 @@ def test_a_diverged_plant_still_reports(device: Scenario) -> None:
 
 # ------------------------------------------------------------------ failsafe and clock faults
 
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.booleans(), min_size=5, max_size=60))
 def test_safe_exactly_timeout_samples_after_the_last_usable_command(
-        device: Scenario, arrivals: list[bool]) -> None:
+    device: Scenario, arrivals: list[bool]
+) -> None:
     """Whatever the pattern of arrivals, the first SAFE sample after a used command is the
     last FRESH sample + the timeout (20 samples = command_timeout_s 0.2 s), never earlier."""
     core = VehicleCore(device)
@@ -310,7 +328,7 @@ def test_safe_exactly_timeout_samples_after_the_last_usable_command(
         assert set(modes) == {"safe"}
         return
     last = fresh[-1]
-    assert all(m == "hold" for m in modes[last + 1:last + timeout])
+    assert all(m == "hold" for m in modes[last + 1 : last + timeout])
     assert modes[last + timeout] == "safe"
     # between uses, a gap shorter than the timeout never goes safe
     for a, b in itertools.pairwise(fresh):

@@ -40,13 +40,19 @@ DEVICE_TEXT = DEVICE.read_text()
 DEVICE_DATA: dict[str, Any] = tomllib.loads(DEVICE_TEXT)
 
 #: Derandomized and small: the same examples every run, a few seconds in all.
-BAD = settings(derandomize=True, database=None, max_examples=25, deadline=None,
-               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+BAD = settings(
+    derandomize=True,
+    database=None,
+    max_examples=25,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 
 Path_ = tuple[str | int, ...]
 
 
 # --------------------------------------------------------------------------- TOML writer
+
 
 def toml_value(value: Any) -> str:
     """One value as inline TOML (tables inline, strings JSON-escaped)."""
@@ -65,8 +71,7 @@ def toml_value(value: Any) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(v)}"
-                               for k, v in value.items()) + "}"
+        return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"no TOML for {value!r}")
 
 
@@ -75,6 +80,7 @@ def to_toml(data: dict[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- paths
+
 
 def nodes(data: Any, path: Path_ = ()) -> Iterator[tuple[Path_, Any]]:
     """Every value of a parsed document with its path (containers before their items)."""
@@ -93,7 +99,7 @@ def field_name(path: Path_) -> str:
     arrays of tables as ``[i]`` (``reference.steps[0].at_s``, ``plant.a`` for an entry)."""
     last = max(i for i, p in enumerate(path) if isinstance(p, str))
     out = ""
-    for p in path[:last + 1]:
+    for p in path[: last + 1]:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
     return out
 
@@ -119,8 +125,17 @@ def in_delay_modes(path: Path_) -> bool:
 #: Numeric leaves that may be negative (plant matrices, reference values, nonlinearity gain).
 SIGNED = ("a", "b", "value_rad", "gain")
 #: Numeric leaves that are probabilities or effectiveness factors (at most 1).
-AT_MOST_ONE = ("arrival", "delay_modes", "theta", "omega", "theta_min", "theta_max",
-               "omega_min", "omega_max", "loss_margin")
+AT_MOST_ONE = (
+    "arrival",
+    "delay_modes",
+    "theta",
+    "omega",
+    "theta_min",
+    "theta_max",
+    "omega_min",
+    "omega_max",
+    "loss_margin",
+)
 
 ALL = list(nodes(DEVICE_DATA))
 NUMERIC = [p for p, v in ALL if is_number(v)]
@@ -128,15 +143,34 @@ NON_NEGATIVE = [p for p in NUMERIC if not any(s in p for s in SIGNED)]
 PROBABILITY = [p for p in NUMERIC if any(s in p for s in AT_MOST_ONE)]
 TABLES = [()] + [p for p, v in ALL if isinstance(v, dict)]
 REQUIRED: list[Path_] = [
-    ("plant",), ("plant", "a"), ("plant", "b"), ("plant", "dt_s"), ("links",),
-    ("links", "sc"), ("links", "ca"), ("links", "sc", "arrival"), ("links", "ca", "arrival"),
-    ("links", "sc", "delay_modes"), ("links", "ca", "delay_modes"),
-    ("reference", "steps", 0, "at_s"), ("reference", "steps", 1, "value_rad"),
-    ("reference", "sine", "amplitude_rad"), ("reference", "sine", "frequency_hz")]
-MATRICES: list[Path_] = [("plant", "a"), ("plant", "b"), ("links", "sc", "delay_modes"),
-                         ("links", "ca", "delay_modes")]
-VECTORS: list[Path_] = [("faults", "theta"), ("design", "theta_min"), ("design", "theta_max"),
-                        ("vehicle", "input_full_scale")]
+    ("plant",),
+    ("plant", "a"),
+    ("plant", "b"),
+    ("plant", "dt_s"),
+    ("links",),
+    ("links", "sc"),
+    ("links", "ca"),
+    ("links", "sc", "arrival"),
+    ("links", "ca", "arrival"),
+    ("links", "sc", "delay_modes"),
+    ("links", "ca", "delay_modes"),
+    ("reference", "steps", 0, "at_s"),
+    ("reference", "steps", 1, "value_rad"),
+    ("reference", "sine", "amplitude_rad"),
+    ("reference", "sine", "frequency_hz"),
+]
+MATRICES: list[Path_] = [
+    ("plant", "a"),
+    ("plant", "b"),
+    ("links", "sc", "delay_modes"),
+    ("links", "ca", "delay_modes"),
+]
+VECTORS: list[Path_] = [
+    ("faults", "theta"),
+    ("design", "theta_min"),
+    ("design", "theta_max"),
+    ("vehicle", "input_full_scale"),
+]
 
 
 def other_kind(value: Any) -> st.SearchStrategy[Any]:
@@ -164,7 +198,7 @@ def _doc(data: dict[str, Any]) -> bytes:
 def non_finite(draw: st.DrawFn) -> Mutation:
     data = copy.deepcopy(DEVICE_DATA)
     path = draw(st.sampled_from(NUMERIC))
-    value = draw(st.sampled_from([math.nan, math.inf, -math.inf, 10 ** 400]))
+    value = draw(st.sampled_from([math.nan, math.inf, -math.inf, 10**400]))
     put(data, path, value)
     return f"{path} = {value!r}"[:80], _doc(data), field_name(path)
 
@@ -226,16 +260,14 @@ def bad_row(draw: st.DrawFn) -> Mutation:
         rows[i] = [0.0 if v == "?" else v for v in row]
         rows[i][j] = row[j] / 2
         what = "no unknown, sum below 1"
-    return f"links.{link}.delay_modes row {i + 1}: {what}", _doc(data), \
-        f"links.{link}.delay_modes"
+    return f"links.{link}.delay_modes row {i + 1}: {what}", _doc(data), f"links.{link}.delay_modes"
 
 
 @st.composite
 def unknown_key(draw: st.DrawFn) -> Mutation:
     data = copy.deepcopy(DEVICE_DATA)
     path = draw(st.sampled_from(TABLES))
-    key = "x_" + draw(st.text("abcdefghijklmnopqrstuvwxyz_0123456789", min_size=1,
-                              max_size=8))
+    key = "x_" + draw(st.text("abcdefghijklmnopqrstuvwxyz_0123456789", min_size=1, max_size=8))
     get(data, path)[key] = draw(st.sampled_from([1.0, "on", [1, 2], {"k": 1}]))
     return f"{path} + {key}", _doc(data), field_name((*path, key))
 
@@ -246,8 +278,20 @@ def wrong_shape(draw: st.DrawFn) -> Mutation:
     if draw(st.booleans()):
         path = draw(st.sampled_from(MATRICES))
         m = get(data, path)
-        how = draw(st.sampled_from(["drop row", "drop column", "ragged", "extra row",
-                                    "extra column", "empty", "empty rows", "flat"]))
+        how = draw(
+            st.sampled_from(
+                [
+                    "drop row",
+                    "drop column",
+                    "ragged",
+                    "extra row",
+                    "extra column",
+                    "empty",
+                    "empty rows",
+                    "flat",
+                ]
+            )
+        )
         if how == "drop row":
             m.pop(draw(st.integers(0, len(m) - 1)))
         elif how == "drop column":
@@ -276,10 +320,16 @@ def wrong_shape(draw: st.DrawFn) -> Mutation:
 
 #: Invalid additions to the link tables (timelines, blackouts, bursts), with the field.
 BAD_EXTRAS: list[tuple[str, Any, str]] = [
-    ("timeline", [{"at_s": 3.0, "arrival": 0.5}, {"at_s": 1.0, "arrival": 0.6}],
-     "timeline[1].at_s"),
-    ("timeline", [{"at_s": 1.0, "delay_modes": [[1.0, 0.0], [0.0, 1.0]]}],
-     "timeline[0].delay_modes"),
+    (
+        "timeline",
+        [{"at_s": 3.0, "arrival": 0.5}, {"at_s": 1.0, "arrival": 0.6}],
+        "timeline[1].at_s",
+    ),
+    (
+        "timeline",
+        [{"at_s": 1.0, "delay_modes": [[1.0, 0.0], [0.0, 1.0]]}],
+        "timeline[0].delay_modes",
+    ),
     ("timeline", [{"arrival": 0.5}], "timeline[0].at_s"),
     ("timeline", [{"at_s": 1.0, "arrival": 1.5}], "timeline[0].arrival"),
     ("timeline", {"at_s": 1.0}, "timeline"),
@@ -287,8 +337,11 @@ BAD_EXTRAS: list[tuple[str, Any, str]] = [
     ("blackouts", [{"start_s": 1.0}], "blackouts[0].duration_s"),
     ("bursts", {"p_good_to_bad": 1.5, "p_bad_to_good": 0.1}, "bursts.p_good_to_bad"),
     ("bursts", {"p_good_to_bad": 0.1}, "bursts.p_bad_to_good"),
-    ("bursts", {"p_good_to_bad": 0.1, "p_bad_to_good": 0.1, "loss_bad": math.nan},
-     "bursts.loss_bad"),
+    (
+        "bursts",
+        {"p_good_to_bad": 0.1, "p_bad_to_good": 0.1, "loss_bad": math.nan},
+        "bursts.loss_bad",
+    ),
     ("duplicate_probability", -0.1, "duplicate_probability"),
     ("initial_mode", 4, "initial_mode"),
     ("initial_mode", 1.5, "initial_mode"),
@@ -306,15 +359,23 @@ def bad_extra(draw: st.DrawFn) -> Mutation:
 
 #: Values of the right type that are still unusable, with the field they are at.
 ODD_VALUES: list[tuple[Path_, Any]] = [
-    (("name",), ""), (("name",), "../elsewhere"), (("name",), "two\nlines"),
-    (("plant", "a", 1, 0), 1e6), (("plant", "b", 3, 1), -1e6),
-    (("links", "sc", "delay_modes"), ["?"]), (("links", "ca", "delay_modes"), [[]]),
-    (("design", "theta_min"), [1.0, 1.5]), (("design", "omega_max"), 0.4),
-    (("design", "estimator_lag_samples"), 2.5), (("design", "estimator_lag_samples"), 51),
+    (("name",), ""),
+    (("name",), "../elsewhere"),
+    (("name",), "two\nlines"),
+    (("plant", "a", 1, 0), 1e6),
+    (("plant", "b", 3, 1), -1e6),
+    (("links", "sc", "delay_modes"), ["?"]),
+    (("links", "ca", "delay_modes"), [[]]),
+    (("design", "theta_min"), [1.0, 1.5]),
+    (("design", "omega_max"), 0.4),
+    (("design", "estimator_lag_samples"), 2.5),
+    (("design", "estimator_lag_samples"), 51),
     (("reference", "steps"), [{"at_s": 1.0, "value_rad": 3.0}]),
-    (("reference", "sine", "frequency_hz"), 11.0), (("plant", "sensors"), "lidar"),
+    (("reference", "sine", "frequency_hz"), 11.0),
+    (("plant", "sensors"), "lidar"),
     (("faults", "actuator_nonlinearity", "kind"), "cubic"),
-    (("faults", "omega"), [0.5, 0.5]), (("faults", "timeline"), [{"at_s": 1.0, "theta": 2}]),
+    (("faults", "omega"), [0.5, 0.5]),
+    (("faults", "timeline"), [{"at_s": 1.0, "theta": 2}]),
 ]
 
 
@@ -336,23 +397,48 @@ def malformed(draw: st.DrawFn) -> Mutation:
         cut = draw(st.integers(0, len(text) - 1))
         return f"cut at {cut}", text[:cut].encode(), None
     at = draw(st.integers(0, len(text)))
-    piece = draw(st.sampled_from(["[", "]", "[[", "{", "}", "=", "= =", '"', ",", "\\",
-                                  "\x00", "\x7f", "[plant]\n", "a = 1\na = 2\n"]))
+    piece = draw(
+        st.sampled_from(
+            [
+                "[",
+                "]",
+                "[[",
+                "{",
+                "}",
+                "=",
+                "= =",
+                '"',
+                ",",
+                "\\",
+                "\x00",
+                "\x7f",
+                "[plant]\n",
+                "a = 1\na = 2\n",
+            ]
+        )
+    )
     return f"{piece!r} at {at}", (text[:at] + piece + text[at:]).encode(), None
 
 
 SCENARIO_MUTATIONS: dict[str, st.SearchStrategy[Mutation]] = {
-    "non-finite number": non_finite(), "wrong type": wrong_type(),
-    "missing required key": missing(), "negative number": negative(),
-    "probability above 1": above_one(), "transition row": bad_row(),
-    "unknown key": unknown_key(), "wrong shape": wrong_shape(),
-    "bad timeline, blackout or bursts": bad_extra(), "odd value": odd_value(),
+    "non-finite number": non_finite(),
+    "wrong type": wrong_type(),
+    "missing required key": missing(),
+    "negative number": negative(),
+    "probability above 1": above_one(),
+    "transition row": bad_row(),
+    "unknown key": unknown_key(),
+    "wrong shape": wrong_shape(),
+    "bad timeline, blackout or bursts": bad_extra(),
+    "odd value": odd_value(),
     "malformed TOML": malformed(),
     "empty file": st.just(("empty file", b"", "plant")),
-    "binary garbage": st.builds(lambda b: ("binary garbage", b"\xff" + b, None),
-                                st.binary(max_size=200)),
-    "random bytes": st.builds(lambda b: ("random bytes", b, None),
-                              st.binary(min_size=1, max_size=200)),
+    "binary garbage": st.builds(
+        lambda b: ("binary garbage", b"\xff" + b, None), st.binary(max_size=200)
+    ),
+    "random bytes": st.builds(
+        lambda b: ("random bytes", b, None), st.binary(min_size=1, max_size=200)
+    ),
 }
 
 
@@ -379,7 +465,7 @@ def check_one_line(prog: str, code: int, err: str, path: str, field: str | None)
     assert "Traceback" not in err
     line = lines[0]
     assert line.startswith(f"{prog}: {path}: "), (prog, line)
-    rest = line[len(f"{prog}: {path}: "):]
+    rest = line[len(f"{prog}: {path}: ") :]
     # FILE: field: problem
     assert re.match(r"^[A-Za-z_][\w.\[\]]*: \S", rest), (prog, line)
     if field is not None:
@@ -407,12 +493,41 @@ def scenario_commands(path: str, gains: str, out: str) -> list[tuple[str, Main, 
     return [
         ("gcs design", gcs_main, ["design", path, "-o", out, "-q"]),
         ("gcs verify", gcs_main, ["verify", path, "--gains", gains, "--runs", "1", "-q"]),
-        ("gcs run", gcs_main, ["run", "--scenario", path, "--gains", gains, "--master",
-                               "udpin:127.0.0.1:0", "--headless", "--duration", "1"]),
-        ("sim-vehicle", vehicle_main, ["--scenario", path, "--out", "udpin:127.0.0.1:0",
-                                       "--duration", "1"]),
-        ("sim-link", link_main, ["--scenario", path, "--a", "udpin:127.0.0.1:0",
-                                 "--b", "udpout:127.0.0.1:9", "--duration", "1"]),
+        (
+            "gcs run",
+            gcs_main,
+            [
+                "run",
+                "--scenario",
+                path,
+                "--gains",
+                gains,
+                "--master",
+                "udpin:127.0.0.1:0",
+                "--headless",
+                "--duration",
+                "1",
+            ],
+        ),
+        (
+            "sim-vehicle",
+            vehicle_main,
+            ["--scenario", path, "--out", "udpin:127.0.0.1:0", "--duration", "1"],
+        ),
+        (
+            "sim-link",
+            link_main,
+            [
+                "--scenario",
+                path,
+                "--a",
+                "udpin:127.0.0.1:0",
+                "--b",
+                "udpout:127.0.0.1:9",
+                "--duration",
+                "1",
+            ],
+        ),
     ]
 
 
@@ -427,8 +542,8 @@ def test_writer_round_trips_the_device_scenario(tmp_path: Path) -> None:
 @BAD
 @given(data=st.data())
 def test_bad_scenario_is_one_line_naming_file_and_field(
-        family: str, data: st.DataObject, good_gains: tuple[str, dict[str, Any]],
-        workdir: Path) -> None:
+    family: str, data: st.DataObject, good_gains: tuple[str, dict[str, Any]], workdir: Path
+) -> None:
     what, content, field = data.draw(SCENARIO_MUTATIONS[family], label=family)
     path = workdir / "bad.toml"
     path.write_bytes(content)
@@ -450,6 +565,7 @@ def test_bad_scenario_is_one_line_naming_file_and_field(
 
 # --------------------------------------------------------------------------- gains files
 
+
 def gain_nodes(data: dict[str, Any]) -> list[tuple[Path_, Any]]:
     """Every value of a gains file but the free-form certificate."""
     return [(p, v) for p, v in nodes(data) if p[0] != "certificate"]
@@ -470,13 +586,23 @@ def gain_field(path: Path_) -> str:
     return out
 
 
-GAIN_MUTATIONS = ("truncated", "non-finite", "wrong type", "missing", "wrong shape",
-                  "out of range", "fingerprint", "garbage", "unknown")
+GAIN_MUTATIONS = (
+    "truncated",
+    "non-finite",
+    "wrong type",
+    "missing",
+    "wrong shape",
+    "out of range",
+    "fingerprint",
+    "garbage",
+    "unknown",
+)
 
 
 @st.composite
-def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
-                   ) -> tuple[str, bytes, tuple[str, ...] | None]:
+def gain_mutations(
+    draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
+) -> tuple[str, bytes, tuple[str, ...] | None]:
     """(description, file bytes, acceptable field-name prefixes or None for any)."""
     d = copy.deepcopy(data)
     values = gain_nodes(d)
@@ -487,7 +613,7 @@ def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
         return "garbage", b"\xff" + draw(st.binary(max_size=100)), ("json",)
     if kind == "non-finite":
         path = draw(st.sampled_from([p for p, v in values if is_number(v)]))
-        value = draw(st.sampled_from([math.nan, math.inf, -math.inf, 10 ** 400]))
+        value = draw(st.sampled_from([math.nan, math.inf, -math.inf, 10**400]))
         put(d, path, value)
     elif kind == "wrong type":
         path, old = draw(st.sampled_from(values))
@@ -501,8 +627,11 @@ def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
                 value = draw(st.sampled_from([float(old) + 0.5, "4", True]))
         put(d, path, value)
     elif kind == "missing":
-        keys = [p for p, _ in values if isinstance(p[-1], str) and len(p) <= 3
-                and p not in OPTIONAL_GAIN_FIELDS]
+        keys = [
+            p
+            for p, _ in values
+            if isinstance(p[-1], str) and len(p) <= 3 and p not in OPTIONAL_GAIN_FIELDS
+        ]
         path = draw(st.sampled_from(keys))
         del get(d, path[:-1])[path[-1]]
     elif kind == "unknown":
@@ -510,22 +639,46 @@ def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
         path = (*draw(st.sampled_from([(), *tables])), "extra_field")
         put(d, path, 1.0)
     elif kind == "out of range":
-        path, value = draw(st.sampled_from([
-            (("dt_s",), 0.0), (("dt_s",), -0.01), (("dt_s",), 1.5), (("n_ages",), 0),
-            (("n_ages",), -1), (("sc_lag_samples",), -1), (("certified", "ca_arrival"), 1.5),
-            (("certified", "sc_arrival"), -0.2), (("certified", "ca_completions"), -1),
-            (("version",), 2)]))
+        path, value = draw(
+            st.sampled_from(
+                [
+                    (("dt_s",), 0.0),
+                    (("dt_s",), -0.01),
+                    (("dt_s",), 1.5),
+                    (("n_ages",), 0),
+                    (("n_ages",), -1),
+                    (("sc_lag_samples",), -1),
+                    (("certified", "ca_arrival"), 1.5),
+                    (("certified", "sc_arrival"), -0.2),
+                    (("certified", "ca_completions"), -1),
+                    (("version",), 2),
+                ]
+            )
+        )
         put(d, path, value)
     elif kind == "fingerprint":
-        d["scenario_fingerprint"] = draw(st.text("0123456789abcdef", min_size=16,
-                                                 max_size=16).filter(
-            lambda f: f != data["scenario_fingerprint"]))
+        d["scenario_fingerprint"] = draw(
+            st.text("0123456789abcdef", min_size=16, max_size=16).filter(
+                lambda f: f != data["scenario_fingerprint"]
+            )
+        )
         return "another scenario's gains", json.dumps(d).encode(), ("scenario_fingerprint",)
     else:  # wrong shape: the field itself or one whose shape follows from it
-        path = draw(st.sampled_from([("ad",), ("bd_nominal",), ("c_nominal",),
-                                     ("estimator_gain",), ("gains",), ("gains", 0),
-                                     ("gains", 3), ("certified", "box", "theta_min"),
-                                     ("certified", "box", "g_sector")]))
+        path = draw(
+            st.sampled_from(
+                [
+                    ("ad",),
+                    ("bd_nominal",),
+                    ("c_nominal",),
+                    ("estimator_gain",),
+                    ("gains",),
+                    ("gains", 0),
+                    ("gains", 3),
+                    ("certified", "box", "theta_min"),
+                    ("certified", "box", "g_sector"),
+                ]
+            )
+        )
         m = get(d, path)
         how = draw(st.sampled_from(["drop row", "drop column", "extra row", "flat", "empty"]))
         if how == "drop row":
@@ -542,8 +695,11 @@ def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
             put(d, path, 0.5)
         else:
             put(d, path, [])
-        return f"{path}: {how}", json.dumps(d).encode(), (
-            "ad", "bd_nominal", "c_nominal", "estimator_gain", "gains", "certified.box")
+        return (
+            f"{path}: {how}",
+            json.dumps(d).encode(),
+            ("ad", "bd_nominal", "c_nominal", "estimator_gain", "gains", "certified.box"),
+        )
     return f"{kind}: {path}", json.dumps(d).encode(), (gain_field(path),)
 
 
@@ -551,26 +707,45 @@ def gain_mutations(draw: st.DrawFn, kind: str, data: dict[str, Any], text: str
 @BAD
 @given(data=st.data())
 def test_bad_gains_file_is_one_line_naming_file_and_field(
-        kind: str, data: st.DataObject, good_gains: tuple[str, dict[str, Any]],
-        workdir: Path) -> None:
+    kind: str, data: st.DataObject, good_gains: tuple[str, dict[str, Any]], workdir: Path
+) -> None:
     good_path, good = good_gains
-    what, content, fields = data.draw(gain_mutations(kind, good, Path(good_path).read_text()),
-                                      label=kind)
+    what, content, fields = data.draw(
+        gain_mutations(kind, good, Path(good_path).read_text()), label=kind
+    )
     path = workdir / "bad.json"
     path.write_bytes(content)
     fingerprint = load_scenario(DEVICE).fingerprint
     with pytest.raises(UsageError):
         GainSchedule.load(path, fingerprint)
     for prog, argv in [
-            ("gcs run", ["run", "--scenario", str(DEVICE), "--gains", str(path), "--master",
-                         "udpin:127.0.0.1:0", "--headless", "--duration", "1"]),
-            ("gcs verify", ["verify", str(DEVICE), "--gains", str(path), "--runs", "1",
-                            "--no-mss", "-q"])]:
+        (
+            "gcs run",
+            [
+                "run",
+                "--scenario",
+                str(DEVICE),
+                "--gains",
+                str(path),
+                "--master",
+                "udpin:127.0.0.1:0",
+                "--headless",
+                "--duration",
+                "1",
+            ],
+        ),
+        (
+            "gcs verify",
+            ["verify", str(DEVICE), "--gains", str(path), "--runs", "1", "--no-mss", "-q"],
+        ),
+    ]:
         code, err = run_cli(gcs_main, argv)
         check_one_line(prog, code, err, str(path), None)
         named = err.splitlines()[0].split(": ")[2]
-        assert fields is None or any(covers(named, f) or covers(f, named) for f in fields), \
-            (what, err)
+        assert fields is None or any(covers(named, f) or covers(f, named) for f in fields), (
+            what,
+            err,
+        )
 
 
 def covers(outer: str, inner: str) -> bool:
@@ -585,7 +760,18 @@ def test_gains_of_another_scenario_are_refused(tmp_path: Path) -> None:
     _, toy = lqr_schedule(str(ROOT / "tests" / "data" / "toy.toml"))
     path = tmp_path / "toy.json"
     toy.save(path)
-    code, err = run_cli(gcs_main, ["run", "--scenario", str(DEVICE), "--gains", str(path),
-                                   "--master", "udpin:127.0.0.1:0", "--headless"])
+    code, err = run_cli(
+        gcs_main,
+        [
+            "run",
+            "--scenario",
+            str(DEVICE),
+            "--gains",
+            str(path),
+            "--master",
+            "udpin:127.0.0.1:0",
+            "--headless",
+        ],
+    )
     check_one_line("gcs run", code, err, str(path), "scenario_fingerprint")
     assert "'toy'" in err and "run gcs design again" in err

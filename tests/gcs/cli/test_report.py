@@ -21,8 +21,14 @@ def _log(path: Path, seconds: float, seed: int) -> Path:
     from gcs.control.remote import RemoteController
 
     scenario, schedule = lqr_schedule(str(ROOT / "scenarios" / "device.toml"))
-    log = McapLog(path, metadata={"scenario": scenario.name, "controller": "ftc",
-                                  "fingerprint": scenario.fingerprint})
+    log = McapLog(
+        path,
+        metadata={
+            "scenario": scenario.name,
+            "controller": "ftc",
+            "fingerprint": scenario.fingerprint,
+        },
+    )
     try:
         run_virtual(scenario, RemoteController(schedule), seconds, seed=seed, log=log)
     finally:
@@ -35,8 +41,9 @@ def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _log(tmp_path_factory.mktemp("report") / "run.mcap", 3.0, seed=4)
 
 
-def test_report_writes_figures_and_numbers(run_log: Path, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_report_writes_figures_and_numbers(
+    run_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "rep"
     assert main(["report", str(run_log), "-o", str(out)]) == 0
     assert "5 figures" in capsys.readouterr().out
@@ -63,7 +70,8 @@ def test_numbers_match_the_log(run_log: Path) -> None:
     assert len(v.ticks) > 200
     # every stamp between the first and the newest is either received or lost
     stamps = {round(t / v.dt_s) for t, _ in v.sc.received} | {
-        round(t / v.dt_s) for t in v.sc.lost_s}
+        round(t / v.dt_s) for t in v.sc.lost_s
+    }
     assert len(stamps) == max(stamps) - min(stamps) + 1
     loss = len(v.sc.lost_s) / len(stamps)
     assert 0.15 < loss < 0.45  # the scenario's links deliver 70 %
@@ -79,8 +87,7 @@ def test_compare_and_unfinished_log(run_log: Path, tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     data = other.read_bytes()
     cut.write_bytes(data[: len(data) * 2 // 3])
-    summary, figures = make_report(str(run_log), str(tmp_path / "cmp"),
-                                   compare=[str(cut)], dpi=40)
+    summary, figures = make_report(str(run_log), str(tmp_path / "cmp"), compare=[str(cut)], dpi=40)
     assert "compare.png" in figures
     text = summary.read_text()
     assert "## Compared runs" in text and "cut (ftc, device)" in text
@@ -88,8 +95,7 @@ def test_compare_and_unfinished_log(run_log: Path, tmp_path: Path) -> None:
     assert "UNFINISHED" in summary2.read_text()
 
 
-def test_bad_input_is_one_line_exit_2(tmp_path: Path,
-                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     missing = tmp_path / "none.mcap"
     assert main(["report", str(missing), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
@@ -109,9 +115,12 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path,
     assert err.count("\n") == 0 and "no ground-station topics" in err
 
 
-def test_missing_matplotlib_is_one_line(run_log: Path, tmp_path: Path,
-                                        monkeypatch: pytest.MonkeyPatch,
-                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_missing_matplotlib_is_one_line(
+    run_log: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import now raises ImportError
     assert main(["report", str(run_log), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
@@ -152,8 +161,14 @@ def test_two_vehicles_get_their_own_figures(tmp_path: Path) -> None:
     path = tmp_path / "two.mcap"
     with McapLog(path, metadata={"scenario": scenario.name, "controller": "fake"}) as log:
         for name, seed in (("v1", 1), ("v2", 2)):
-            run_virtual(scenario, FakeController(), 1.5, seed=seed, log=log,
-                        station_config=StationConfig(name=name))
+            run_virtual(
+                scenario,
+                FakeController(),
+                1.5,
+                seed=seed,
+                log=log,
+                station_config=StationConfig(name=name),
+            )
     summary, figures = make_report(str(path), str(tmp_path / "rep"), dpi=40)
     assert "network.png" in figures and "v2-network.png" in figures
     text = summary.read_text()

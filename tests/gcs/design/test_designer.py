@@ -40,8 +40,7 @@ def test_toy_design_certifies_the_whole_requested_set(toy_design: GainSchedule) 
     assert not np.allclose(gains[0], gains[3])
 
 
-def test_gains_file_round_trip_and_fingerprint(toy_design: GainSchedule, tmp_path: Path
-                                               ) -> None:
+def test_gains_file_round_trip_and_fingerprint(toy_design: GainSchedule, tmp_path: Path) -> None:
     path = tmp_path / "g.json"
     toy_design.save(path)
     again = GainSchedule.load(path, toy_design.scenario_fingerprint)
@@ -66,8 +65,13 @@ def test_certificate_rejects_gains_that_do_not_stabilise() -> None:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gcs.cli.main", *args], capture_output=True,
-                          text=True, timeout=600, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
 
 
 def test_cli_refuses_the_printed_paper_matrices_in_one_line(tmp_path: Path) -> None:
@@ -85,8 +89,21 @@ def test_cli_design_then_verify_json(tmp_path: Path) -> None:
     res = run_cli("design", str(TOY), "-o", str(gains))
     assert res.returncode == 0, res.stderr
     assert "certified: the whole requested set" in res.stdout
-    res = run_cli("verify", str(TOY), "--gains", str(gains), "--runs", "2", "--seed", "3",
-                  "--duration", "3", "--json", "--workers", "1")
+    res = run_cli(
+        "verify",
+        str(TOY),
+        "--gains",
+        str(gains),
+        "--runs",
+        "2",
+        "--seed",
+        "3",
+        "--duration",
+        "3",
+        "--json",
+        "--workers",
+        "1",
+    )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["mss"]["radius_max"] < 1.0
@@ -98,8 +115,9 @@ def test_cli_design_then_verify_json(tmp_path: Path) -> None:
     assert out["controllers"]["ftc"]["rms"] > 0
 
 
-def test_cli_verify_refuses_gains_of_another_scenario(tmp_path: Path,
-                                                      toy_design: GainSchedule) -> None:
+def test_cli_verify_refuses_gains_of_another_scenario(
+    tmp_path: Path, toy_design: GainSchedule
+) -> None:
     path = tmp_path / "g.json"
     toy_design.save(path)
     res = run_cli("verify", "scenarios/device.toml", "--gains", str(path), "--runs", "1")

@@ -27,13 +27,21 @@ from gcs.log.mcaplog import (
 
 def sample_record(schema: str) -> dict[str, Any]:
     """A minimal valid record for ``schema`` built from its properties."""
+
     def value(spec: dict[str, Any]) -> Any:
         if "enum" in spec:
             return spec["enum"][0]
         t = spec["type"]
         t = t[0] if isinstance(t, list) else t
-        return {"integer": 1, "number": 0.5, "string": "x", "boolean": True,
-                "array": [], "object": {}}[t]
+        return {
+            "integer": 1,
+            "number": 0.5,
+            "string": "x",
+            "boolean": True,
+            "array": [],
+            "object": {},
+        }[t]
+
     return {k: value(v) for k, v in SCHEMAS[schema]["properties"].items()}
 
 
@@ -59,9 +67,17 @@ def test_round_trip_finished_file(tmp_path: Path) -> None:
         rec = sample_record("gcs.LoopTiming")
         rec["tick_sample"] = i
         assert log.write("/v1/timing", 1_000 + i, rec)
-        log.write("/v1/estimator", 1_000 + i, {"tick_sample": i, "estimate": [math.nan, 1.0],
-                                              "sc_age": None, "fused_stamp": i,
-                                              "finite": False})
+        log.write(
+            "/v1/estimator",
+            1_000 + i,
+            {
+                "tick_sample": i,
+                "estimate": [math.nan, 1.0],
+                "sc_age": None,
+                "fused_stamp": i,
+                "finite": False,
+            },
+        )
     log.close()
     log.close()  # idempotent
     assert log.error is None and log.dropped == 0
@@ -129,8 +145,9 @@ while True:
 
 def test_killed_run_leaves_readable_chunks(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(path)],
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER_SCRIPT, str(path)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert proc.stdout is not None
         assert proc.stdout.readline().strip() == "ready"
@@ -150,21 +167,30 @@ def test_killed_run_leaves_readable_chunks(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------ gcs log check
 
+
 def _good_log(path: Path, n: int = 200) -> None:
     log = McapLog(path)
     for i in range(n):
         rec = sample_record("gcs.LoopTiming")
         rec["tick_sample"] = i
         log.write("/v1/timing", 10_000 + i, rec)
-    log.write("/v1/supervisor/events", 20_000, {"at_s": 1.0, "kind": "transition",
-                                                "source": "WAITING", "target": "SYNCING",
-                                                "reason": "telemetry received"})
+    log.write(
+        "/v1/supervisor/events",
+        20_000,
+        {
+            "at_s": 1.0,
+            "kind": "transition",
+            "source": "WAITING",
+            "target": "SYNCING",
+            "reason": "telemetry received",
+        },
+    )
     log.close()
 
 
-def test_log_check_passes_a_good_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]
-                                     ) -> None:
+def test_log_check_passes_a_good_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from gcs.cli.main import main
+
     path = tmp_path / "ok.mcap"
     _good_log(path)
     assert main(["log", "check", str(path)]) == 0
@@ -173,9 +199,11 @@ def test_log_check_passes_a_good_log(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "WAITING -> SYNCING" in out
 
 
-def test_log_check_fails_on_bad_records_and_order(tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_log_check_fails_on_bad_records_and_order(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from gcs.cli.main import main
+
     path = tmp_path / "bad.mcap"
     log = McapLog(path)
     rec = sample_record("gcs.LoopTiming")
@@ -188,9 +216,11 @@ def test_log_check_fails_on_bad_records_and_order(tmp_path: Path,
     assert "log time goes back" in out and "skipped" in out and "FAILED" in out
 
 
-def test_log_check_tolerates_unfinished_file(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_log_check_tolerates_unfinished_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from gcs.cli.main import main
+
     path = tmp_path / "full.mcap"
     _good_log(path, n=5000)
     data = path.read_bytes()
@@ -204,6 +234,7 @@ def test_log_check_tolerates_unfinished_file(tmp_path: Path,
 
 def test_log_check_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from gcs.cli.main import main
+
     assert main(["log", "check", str(tmp_path / "missing.mcap")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing.mcap" in err
@@ -214,6 +245,7 @@ def test_log_check_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 
 # ------------------------------------------------------------------ chunks by time, recovery
+
 
 def test_chunks_close_by_log_time_even_when_small(tmp_path: Path) -> None:
     """A slow topic (10 Hz of small records) never fills a 32 KB chunk: chunks are closed
@@ -250,8 +282,11 @@ def _cut_log(tmp_path: Path, n: int = 3000) -> tuple[Path, Path]:
     path = tmp_path / "full.mcap"
     log = McapLog(path, metadata={"scenario": "paper"}, chunk_size=4096)
     for i in range(n):
-        log.write("/v1/timing", 10**9 + i * 10_000_000,
-                  {**sample_record("gcs.LoopTiming"), "tick_sample": i})
+        log.write(
+            "/v1/timing",
+            10**9 + i * 10_000_000,
+            {**sample_record("gcs.LoopTiming"), "tick_sample": i},
+        )
     log.close()
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -260,7 +295,8 @@ def _cut_log(tmp_path: Path, n: int = 3000) -> tuple[Path, Path]:
 
 
 def test_recover_keeps_every_whole_chunk_and_finishes_the_file(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from gcs.cli.log import check_log
     from gcs.cli.main import main
 

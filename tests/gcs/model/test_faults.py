@@ -8,17 +8,23 @@ from gcs.model.faults import Nonlinearity
 
 
 @settings(derandomize=True, max_examples=200)
-@given(gain=st.floats(-2.0, 2.0).filter(lambda g: abs(g) > 1e-3),
-       lo_frac=st.floats(-1.5, 1.0), width=st.floats(0.0, 2.0))
-def test_sector_holds_exactly_up_to_its_amplitude(gain: float, lo_frac: float,
-                                                  width: float) -> None:
+@given(
+    gain=st.floats(-2.0, 2.0).filter(lambda g: abs(g) > 1e-3),
+    lo_frac=st.floats(-1.5, 1.0),
+    width=st.floats(0.0, 2.0),
+)
+def test_sector_holds_exactly_up_to_its_amplitude(
+    gain: float, lo_frac: float, width: float
+) -> None:
     """Inside the amplitude the ratio n(v)/v is in the sector; just beyond it, it is not."""
     n = Nonlinearity("v_cos_v", gain)
     lo = lo_frac * abs(gain)
     hi = lo + width * abs(gain)
     amplitude = n.sector_amplitude(lo, hi)
     if amplitude is None:
-        assert not (lo - 1e-9 <= gain <= hi + 1e-9)
+        # no sector even for small signals: the small-signal gain itself is outside (an
+        # exact comparison, as the sector is: a tolerance here would call 1 - 1e-16 inside)
+        assert not (lo <= gain <= hi)
         return
     v = np.linspace(0.0, min(amplitude, 20.0), 401)[1:]
     if v.size and v[-1] > 0.0:

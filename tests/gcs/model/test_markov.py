@@ -30,7 +30,8 @@ def partial_matrices(draw: st.DrawFn) -> PartialTransitionMatrix:
 @settings(max_examples=80, deadline=None)
 @given(m=partial_matrices(), seed=st.integers(0, 2**32 - 1))
 def test_every_completion_and_vertex_is_stochastic_and_keeps_known_entries(
-        m: PartialTransitionMatrix, seed: int) -> None:
+    m: PartialTransitionMatrix, seed: int
+) -> None:
     drawn = m.draw_completion(np.random.default_rng(seed))
     assert is_stochastic(drawn)
     assert is_stochastic(m.uniform_completion())
@@ -46,7 +47,8 @@ def test_every_completion_and_vertex_is_stochastic_and_keeps_known_entries(
 @settings(max_examples=50, deadline=None)
 @given(m=partial_matrices(), seed=st.integers(0, 2**32 - 1))
 def test_a_completion_is_a_convex_combination_of_row_vertices(
-        m: PartialTransitionMatrix, seed: int) -> None:
+    m: PartialTransitionMatrix, seed: int
+) -> None:
     drawn = m.draw_completion(np.random.default_rng(seed))
     for i in range(m.size):
         verts = np.vstack(m.row_vertices(i))
@@ -57,8 +59,7 @@ def test_a_completion_is_a_convex_combination_of_row_vertices(
 
 def test_row_over_one_names_row_and_sum() -> None:
     with pytest.raises(TransitionMatrixError, match=r"row 2 known entries sum to 1.6 > 1"):
-        PartialTransitionMatrix(parse_entries([[0.3, 0.7, 0.0], ["?", 0.8, 0.8],
-                                               [0.2, 0.3, 0.5]]))
+        PartialTransitionMatrix(parse_entries([[0.3, 0.7, 0.0], ["?", 0.8, 0.8], [0.2, 0.3, 0.5]]))
 
 
 def test_full_row_not_summing_to_one_has_no_completion() -> None:
@@ -72,7 +73,10 @@ def test_bad_entry_type() -> None:
 
 
 def test_vertex_count_is_product_of_unknowns() -> None:
-    m = PartialTransitionMatrix(parse_entries(
-        [[0.3, 0.4, "?", 0.3], ["?", 0.4, 0.4, "?"], [0.2, 0.6, "?", 0.1], [0.1, "?", 0.5, "?"]]))
+    m = PartialTransitionMatrix(
+        parse_entries(
+            [[0.3, 0.4, "?", 0.3], ["?", 0.4, 0.4, "?"], [0.2, 0.6, "?", 0.1], [0.1, "?", 0.5, "?"]]
+        )
+    )
     assert m.n_vertices() == 4
     assert len(list(m.vertices())) == 4

@@ -55,11 +55,12 @@ def test_printed_paper_matrix_is_refused_naming_matrix_row_and_sum() -> None:
     [
         (lambda d: d["links"]["sc"].__setitem__("arrival", 1.5), "links.sc.arrival"),
         (lambda d: d["links"]["ca"].__setitem__("arrival", -0.1), "links.ca.arrival"),
-        (lambda d: d["links"]["sc"]["delay_modes"][0].__setitem__(0, -0.2),
-         "links.sc.delay_modes"),
+        (lambda d: d["links"]["sc"]["delay_modes"][0].__setitem__(0, -0.2), "links.sc.delay_modes"),
         (lambda d: d["links"]["sc"]["delay_modes"].pop(), "links.sc.delay_modes"),
-        (lambda d: d["links"]["sc"].__setitem__("delay_modes", [[0.5, 0.4]] * 2),
-         "links.sc.delay_modes"),
+        (
+            lambda d: d["links"]["sc"].__setitem__("delay_modes", [[0.5, 0.4]] * 2),
+            "links.sc.delay_modes",
+        ),
         (lambda d: d.__setitem__("colour", "red"), "colour"),
         (lambda d: d["plant"].__setitem__("dt_s", "fast"), "plant.dt_s"),
         (lambda d: d["plant"].__setitem__("b", [[0.0]] * 4), "plant.b"),
@@ -90,8 +91,12 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
 
 
 KEYS = st.sampled_from(["arrival", "duplicate_probability", "initial_mode"])
-VALUES = st.one_of(st.floats(allow_nan=True), st.text(max_size=3), st.booleans(),
-                   st.lists(st.integers(), max_size=2))
+VALUES = st.one_of(
+    st.floats(allow_nan=True),
+    st.text(max_size=3),
+    st.booleans(),
+    st.lists(st.integers(), max_size=2),
+)
 
 
 @settings(max_examples=60, deadline=None)

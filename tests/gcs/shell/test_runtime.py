@@ -25,13 +25,24 @@ def test_parse_master() -> None:
             parse_master(bad)
 
 
-def test_run_usage_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
-                                       ) -> None:
+def test_run_usage_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--scenario", PAPER, "--master", "udpin:127.0.0.1:0"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--gains" in err
-    assert main(["run", "--scenario", PAPER, "--gains", str(tmp_path / "none.json"),
-                 "--master", "udpin:127.0.0.1:0"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--scenario",
+                PAPER,
+                "--gains",
+                str(tmp_path / "none.json"),
+                "--master",
+                "udpin:127.0.0.1:0",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "none.json" in err
     assert main(["run", "--scenario", PAPER, "--gains", "x", "--master", "bogus"]) == 2
@@ -43,10 +54,17 @@ def test_runtime_without_vehicle_stops_cleanly(tmp_path: Path) -> None:
     scenario = load_scenario(PAPER)
     lines: list[str] = []
     log = tmp_path / "idle.mcap"
-    summary = asyncio.run(run_station(
-        scenario, [FakeController(), FakeController()],
-        [parse_master("udpin:127.0.0.1:0"), parse_master("udpin:127.0.0.1:0")],
-        log_path=str(log), duration_s=0.5, announce=lines.append, handle_signals=False))
+    summary = asyncio.run(
+        run_station(
+            scenario,
+            [FakeController(), FakeController()],
+            [parse_master("udpin:127.0.0.1:0"), parse_master("udpin:127.0.0.1:0")],
+            log_path=str(log),
+            duration_s=0.5,
+            announce=lines.append,
+            handle_signals=False,
+        )
+    )
     assert [line.split()[2] for line in lines] == ["v1", "v2"]
     assert [v["state"] for v in summary.vehicles] == ["WAITING", "WAITING"]
     assert summary.log_dropped == 0 and summary.log_error is None
@@ -64,8 +82,9 @@ def test_minimal_render_draws_a_snapshot() -> None:
 
     scenario = load_scenario(PAPER)
     run = run_virtual(scenario, FakeController(), 2.0)
-    snap = StationSnapshot(now_s=1.0, scenario="paper", rate_hz=100.0,
-                           vehicles=(run.station.snapshot(2 * 10**9),))  # type: ignore[attr-defined]
+    snap = StationSnapshot(
+        now_s=1.0, scenario="paper", rate_hz=100.0, vehicles=(run.station.snapshot(2 * 10**9),)
+    )  # type: ignore[attr-defined]
     console = Console(record=True, width=160)
     console.print(minimal_render(snap))
     text = console.export_text()

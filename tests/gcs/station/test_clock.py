@@ -37,8 +37,11 @@ def device() -> Scenario:
 
 def with_blackout(scenario: Scenario, start_s: float, duration_s: float) -> Scenario:
     bo = (Blackout(start_s, duration_s),)
-    return dataclasses.replace(scenario, sc=dataclasses.replace(scenario.sc, blackouts=bo),
-                               ca=dataclasses.replace(scenario.ca, blackouts=bo))
+    return dataclasses.replace(
+        scenario,
+        sc=dataclasses.replace(scenario.sc, blackouts=bo),
+        ca=dataclasses.replace(scenario.ca, blackouts=bo),
+    )
 
 
 def last_arrival_before(run: StationVehicleRun, t_s: float) -> float:
@@ -77,7 +80,8 @@ class WithoutReset:
 
 
 def test_link_lost_within_its_timeout_and_nothing_commanded_until_the_clock_checks(
-        device: Scenario) -> None:
+    device: Scenario,
+) -> None:
     """2 s blackout of both links: LINK_LOST 0.3 s (+ at most one poll or tick) after the
     last packet; no command between LINK_LOST and the return to ACTIVE; the vehicle is safe
     exactly ``command_timeout_s`` (20 samples) after the last command it used."""
@@ -106,8 +110,9 @@ def test_vehicle_goes_safe_when_the_ground_station_stops(device: Scenario) -> No
     assert all(tr.failure_flags & 128 for tr in truth if tr.sample >= safe_after[0])  # COMMS
 
 
-def tracking(run: StationVehicleRun, scenario: Scenario, start_s: float, end_s: float
-             ) -> tuple[float, tuple[float, float]]:
+def tracking(
+    run: StationVehicleRun, scenario: Scenario, start_s: float, end_s: float
+) -> tuple[float, tuple[float, float]]:
     """True camera tracking RMS over [start_s, end_s) (station clock) and the largest torque
     the ground station commanded there (applied fresh or held; not the failsafe's own)."""
     window = [tr for t_ns, tr in run.truth if start_s <= t_ns / NS < end_s]
@@ -118,7 +123,8 @@ def tracking(run: StationVehicleRun, scenario: Scenario, start_s: float, end_s: 
 
 
 def test_after_a_blackout_the_loop_is_back_within_a_second_without_a_transient(
-        device: Scenario) -> None:
+    device: Scenario,
+) -> None:
     """Hold failsafe, 2 s blackout of both links at 5 s: ACTIVE again within 1 s of the first
     packet (the clock is checked, not measured again), every torque commanded after the
     return within the design's input bound (|u| <= 0.5 N m, where the sectors of g are
@@ -133,8 +139,10 @@ def test_after_a_blackout_the_loop_is_back_within_a_second_without_a_transient(
     bound = device.design.input_bound
     assert bound is not None
     results = {}
-    for name, ctl in (("reset", RemoteController(schedule)),
-                      ("stale", WithoutReset(RemoteController(schedule)))):
+    for name, ctl in (
+        ("reset", RemoteController(schedule)),
+        ("stale", WithoutReset(RemoteController(schedule))),
+    ):
         run = run_station_vehicle(scenario, ctl, 9.5, failsafe="hold", seed=5)
         lost = state_at(run, "LINK_LOST")
         back = state_at(run, "ACTIVE", after_s=lost)
@@ -151,13 +159,16 @@ def test_after_a_blackout_the_loop_is_back_within_a_second_without_a_transient(
 
 
 def test_vehicle_restart_is_seen_and_the_clock_measured_again(device: Scenario) -> None:
-    run = run_station_vehicle(device, FakeController(), 8.0, restart_at_s=3.0,
-                              restart_gap_s=1.0, seed=6)
+    run = run_station_vehicle(
+        device, FakeController(), 8.0, restart_at_s=3.0, restart_gap_s=1.0, seed=6
+    )
     targets = [(dst, why) for _, _, dst, why in run.transitions()]
     lost = state_at(run, "LINK_LOST")
     assert 3.3 <= lost <= 3.3 + 0.03
-    assert targets[-2:] == [("SYNCING", "telemetry resumed, syncing"),
-                            ("ACTIVE", "clock synchronised")], targets
+    assert targets[-2:] == [
+        ("SYNCING", "telemetry resumed, syncing"),
+        ("ACTIVE", "clock synchronised"),
+    ], targets
     [(at, why)] = run.notices("clock")
     assert "vehicle restarted" in why and at - run.boots_ns[1] / NS < 0.3
     back = state_at(run, "ACTIVE", after_s=lost)

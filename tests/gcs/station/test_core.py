@@ -37,8 +37,11 @@ def test_syncs_and_closes_the_loop(paper_run) -> None:  # type: ignore[no-untype
     assert st.sync.offset_ns == pytest.approx(123_456_789, abs=5_000_001)
     assert st.clock_offset_ns == pytest.approx(123_456_789 - 200_000, abs=1_000)
     assert st.supervisor.state is State.ACTIVE
-    kinds = [r[2]["target"] for r in paper_run.records if r[0] == "/v1/supervisor/events"
-             and r[2]["kind"] == "transition"]
+    kinds = [
+        r[2]["target"]
+        for r in paper_run.records
+        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
+    ]
     assert kinds[:2] == ["SYNCING", "ACTIVE"]
 
 
@@ -51,8 +54,12 @@ def test_sc_delay_per_packet_equals_truth(paper_run) -> None:  # type: ignore[no
 
 
 def test_ca_first_use_delay_equals_truth(paper_run) -> None:  # type: ignore[no-untyped-def]
-    uses = [pair for r in paper_run.records if r[0] == "/v1/delay_modes"
-            for pair in r[2]["ca_first_use"]]
+    uses = [
+        pair
+        for r in paper_run.records
+        if r[0] == "/v1/delay_modes"
+        for pair in r[2]["ca_first_use"]
+    ]
     assert len(uses) > 40
     assert all(paper_run.ca_truth[s] == d for s, d in uses)
 
@@ -74,17 +81,18 @@ def test_controller_fed_once_per_stamp_and_sample(paper_run) -> None:  # type: i
     assert len(with_u) == len(set(with_u))
     age_only = [s for s, _, u in ctl.echoes if u is None]
     assert len(age_only) == len(set(age_only)) and age_only
-    first_with_u = {s: i for i, (s, _, u) in reversed(list(enumerate(ctl.echoes)))
-                    if u is not None}
-    assert all(first_with_u.get(s, 10**9) > i for i, (s, _, u) in enumerate(ctl.echoes)
-               if u is None)
+    first_with_u = {s: i for i, (s, _, u) in reversed(list(enumerate(ctl.echoes))) if u is not None}
+    assert all(
+        first_with_u.get(s, 10**9) > i for i, (s, _, u) in enumerate(ctl.echoes) if u is None
+    )
     ticks = [s for s, _ in ctl.steps]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
 
 
 def test_commands_stamped_next_sample(paper_run) -> None:  # type: ignore[no-untyped-def]
-    cmds = [m for m in paper_run.sent
-            if m.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET]
+    cmds = [
+        m for m in paper_run.sent if m.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET
+    ]
     ticks = [r[2]["tick_sample"] for r in paper_run.records if r[0] == "/v1/command"]
     stamps = [protocol.usec_to_sample(m.time_usec, 0.01) for m in cmds]
     assert stamps == [t + 1 for t in ticks]
@@ -93,8 +101,8 @@ def test_commands_stamped_next_sample(paper_run) -> None:  # type: ignore[no-unt
 
 def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-untyped-def]
     import jsonschema
-    validators = {name: jsonschema.Draft202012Validator(schema)
-                  for name, schema in SCHEMAS.items()}
+
+    validators = {name: jsonschema.Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
     seen = set()
     for topic, _, data in paper_run.records:
         name = schema_for_topic(topic)
@@ -102,9 +110,22 @@ def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-
         seen.add(topic.split("/", 2)[2])
         # through JSON, as in the file
         validators[name].validate(json.loads(json.dumps(data)))
-    assert {"sensor", "command", "echo", "link/sc", "link/ca", "delay_modes", "estimator",
-            "gains", "gain_in_use", "supervisor/state", "supervisor/events", "timing", "timesync",
-            "reference"} <= seen
+    assert {
+        "sensor",
+        "command",
+        "echo",
+        "link/sc",
+        "link/ca",
+        "delay_modes",
+        "estimator",
+        "gains",
+        "gain_in_use",
+        "supervisor/state",
+        "supervisor/events",
+        "timing",
+        "timesync",
+        "reference",
+    } <= seen
 
 
 def test_snapshot_is_complete(paper_run) -> None:  # type: ignore[no-untyped-def]
@@ -139,25 +160,37 @@ def with_sc(scenario: Scenario, **changes: object) -> Scenario:
 def test_degradation_goes_degraded_and_back(paper: Scenario) -> None:
     base = paper.sc.settings
     good = dataclasses.replace(base, arrival=0.9)
-    timeline = (LinkChange(0.0, good), LinkChange(4.0, dataclasses.replace(base, arrival=0.4)),
-                LinkChange(9.0, good))
+    timeline = (
+        LinkChange(0.0, good),
+        LinkChange(4.0, dataclasses.replace(base, arrival=0.4)),
+        LinkChange(9.0, good),
+    )
     run = run_virtual(with_sc(paper, timeline=timeline), FakeController(), 16.0, seed=1)
-    states = [r[2]["target"] for r in run.records
-              if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"]
+    states = [
+        r[2]["target"]
+        for r in run.records
+        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
+    ]
     assert states[:2] == ["SYNCING", "ACTIVE"]
     assert "DEGRADED" in states
     i = states.index("DEGRADED")
     assert "ACTIVE" in states[i:]
     assert run.station.supervisor.state is State.ACTIVE
-    reasons = [r[2]["reason"] for r in run.records if r[0] == "/v1/supervisor/events"
-               and r[2]["target"] == "DEGRADED"]
+    reasons = [
+        r[2]["reason"]
+        for r in run.records
+        if r[0] == "/v1/supervisor/events" and r[2]["target"] == "DEGRADED"
+    ]
     assert any("SC: loss" in reason for reason in reasons)
 
 
 def test_blackout_goes_link_lost_and_back(paper: Scenario) -> None:
     run = run_virtual(with_sc(paper, blackouts=(Blackout(3.0, 1.0),)), FakeController(), 6.0)
-    states = [r[2]["target"] for r in run.records
-              if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"]
+    states = [
+        r[2]["target"]
+        for r in run.records
+        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
+    ]
     assert "LINK_LOST" in states
     assert states[-1] in ("ACTIVE", "DEGRADED")
 
@@ -180,6 +213,7 @@ def test_answers_vehicle_timesync_and_ignores_others(paper: Scenario) -> None:
     assert len(out) == 1 and out[0].tc1 == 1000 and out[0].ts1 == 42
     st.on_message(protocol.build_heartbeat(0), 2000)
     from pymavlink.dialects.v20 import common as mavlink2
+
     st.on_message(mavlink2.MAVLink_system_time_message(0, 0), 3000)
     assert st.ignored == 1
     assert st.supervisor.state is State.SYNCING
@@ -223,8 +257,9 @@ def test_loop_outside_its_certified_amplitude_is_degraded_whatever_the_links() -
     station = run.station
     assert station.supervisor.state is State.DEGRADED  # type: ignore[attr-defined]
     reasons = [e.reason for e in station.events]  # type: ignore[attr-defined]
-    assert any("LOOP: camera angle 2 rad beyond the certified 1.57 rad" in r
-               for r in reasons), reasons
+    assert any("LOOP: camera angle 2 rad beyond the certified 1.57 rad" in r for r in reasons), (
+        reasons
+    )
 
     upright = run_virtual(scenario, FakeController(), 4.0).station
     assert upright.supervisor.state is State.ACTIVE  # type: ignore[attr-defined]

@@ -19,23 +19,30 @@ from gcs.station.linkstats import (
 )
 from tests.helpers import simulate_command_link, simulate_sensor_link
 
-PAPER_SC = PartialTransitionMatrix(((0.3, 0.4, None, 0.3), (None, 0.5, 0.3, None),
-                                    (0.5, 0.1, None, 0.2), (0.4, None, 0.5, None)))
+PAPER_SC = PartialTransitionMatrix(
+    ((0.3, 0.4, None, 0.3), (None, 0.5, 0.3, None), (0.5, 0.1, None, 0.2), (0.4, None, 0.5, None))
+)
 DT = 0.01
 
 
 def design(arrival: float = 0.7, modes: PartialTransitionMatrix = PAPER_SC) -> LinkDesign:
-    return LinkDesign(name="sc", tau_max=modes.size - 1, arrival=arrival, modes=modes,
-                      dt_s=DT, loss_margin=0.05)
+    return LinkDesign(
+        name="sc", tau_max=modes.size - 1, arrival=arrival, modes=modes, dt_s=DT, loss_margin=0.05
+    )
 
 
-def link(arrival: float, modes: PartialTransitionMatrix = PAPER_SC,
-         duplicate: float = 0.0) -> LinkConfig:
-    return LinkConfig(name="sc", dt_s=DT, settings=LinkSettings(
-        arrival=arrival, delay_modes=modes, duplicate_probability=duplicate))
+def link(
+    arrival: float, modes: PartialTransitionMatrix = PAPER_SC, duplicate: float = 0.0
+) -> LinkConfig:
+    return LinkConfig(
+        name="sc",
+        dt_s=DT,
+        settings=LinkSettings(arrival=arrival, delay_modes=modes, duplicate_probability=duplicate),
+    )
 
 
 # ------------------------------------------------------------------ Wilson interval
+
 
 @given(st.integers(0, 10_000), st.integers(1, 10_000), st.floats(0.5, 5.0))
 def test_wilson_interval_contains_estimate(k: int, n: int, z: float) -> None:
@@ -53,13 +60,13 @@ def test_wilson_interval_known_value_and_empty() -> None:
 
 # ------------------------------------------------------------------ counting from stamps
 
-packets = st.lists(st.tuples(st.integers(0, 400), st.integers(0, 5)), min_size=1,
-                   max_size=300)
+packets = st.lists(st.tuples(st.integers(0, 400), st.integers(0, 5)), min_size=1, max_size=300)
 
 
 @given(packets, st.randoms(use_true_random=False), st.integers(0, 50))
 def test_loss_counted_from_stamps_is_order_and_duplicate_invariant(
-        pkts: list[tuple[int, int]], rnd: random.Random, n_dup: int) -> None:
+    pkts: list[tuple[int, int]], rnd: random.Random, n_dup: int
+) -> None:
     stamps = {s: d for s, d in pkts}
     base = LinkStats(design())
     for s in sorted(stamps):
@@ -134,6 +141,7 @@ def test_stale_and_reset() -> None:
 
 # ------------------------------------------------------------------ certified-set test
 
+
 def run_link(cfg_link: LinkConfig, n: int, seed: int, d: LinkDesign) -> LinkStats:
     stats = LinkStats(d)
     arrivals, _ = simulate_sensor_link(cfg_link, n, seed)
@@ -167,8 +175,9 @@ def test_loss_at_the_edge_is_inside() -> None:
 
 
 def test_other_transition_matrix_is_outside() -> None:
-    other = PartialTransitionMatrix(((0.9, 0.1, 0.0, 0.0), (0.9, 0.1, 0.0, 0.0),
-                                     (0.9, 0.1, 0.0, 0.0), (0.9, 0.1, 0.0, 0.0)))
+    other = PartialTransitionMatrix(
+        ((0.9, 0.1, 0.0, 0.0), (0.9, 0.1, 0.0, 0.0), (0.9, 0.1, 0.0, 0.0), (0.9, 0.1, 0.0, 0.0))
+    )
     stats = run_link(link(0.7, other), 3000, 0, design())
     a = stats.assess()
     assert a.inside is False
@@ -211,13 +220,15 @@ def test_snapshot_fields() -> None:
 
 # ------------------------------------------------------------------ C/A from echoes
 
-def ca_stats(config: LinkConfig, n: int, seed: int, arrival_design: float,
-             echo_arrival: float = 1.0) -> tuple[
-        LinkStats, dict[int, int | None], list[tuple[int, int]]]:
+
+def ca_stats(
+    config: LinkConfig, n: int, seed: int, arrival_design: float, echo_arrival: float = 1.0
+) -> tuple[LinkStats, dict[int, int | None], list[tuple[int, int]]]:
     echoes, truth = simulate_command_link(config, n, seed)
     tracker = CommandUseTracker(ca_tau_max=3, sc_tau_max=3)
-    d = LinkDesign(name="ca", tau_max=3, arrival=arrival_design,
-                   modes=config.settings.delay_modes, dt_s=DT)
+    d = LinkDesign(
+        name="ca", tau_max=3, arrival=arrival_design, modes=config.settings.delay_modes, dt_s=DT
+    )
     stats = LinkStats(d, LinkStatsConfig(overtaking=True, check_transitions=False))
     used: list[tuple[int, int]] = []
     rng = random.Random(seed)
@@ -237,8 +248,7 @@ def test_first_use_delay_equals_true_delay() -> None:
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("echo_arrival", [1.0, 0.9])
 @pytest.mark.parametrize("arrival", [0.5, 0.7, 0.9])
-def test_ca_loss_corrected_for_overtaking(arrival: float, echo_arrival: float,
-                                          seed: int) -> None:
+def test_ca_loss_corrected_for_overtaking(arrival: float, echo_arrival: float, seed: int) -> None:
     """Commands overtaken before use are not counted as lost (the filter's estimate is
     within 4 % absolute, 6 % when echoes are lost; the raw count of unused commands is far
     off)."""
@@ -252,8 +262,9 @@ def test_ca_loss_corrected_for_overtaking(arrival: float, echo_arrival: float,
 
 def test_ca_constant_delay_loss_is_exact() -> None:
     const = PartialTransitionMatrix(((0.0, 1.0, 0.0, 0.0),) * 4)
-    stats, truth, _ = ca_stats(LinkConfig("ca", DT, LinkSettings(0.7, const), initial_mode=1),
-                               3000, 2, 0.7)
+    stats, truth, _ = ca_stats(
+        LinkConfig("ca", DT, LinkSettings(0.7, const), initial_mode=1), 3000, 2, 0.7
+    )
     lost_truth = sum(v is None for s, v in truth.items() if s <= (stats.newest_stamp or 0))
     assert abs(stats.lost - lost_truth) <= 3
 
@@ -265,12 +276,12 @@ def test_use_tracker_insensitive_to_echo_order_and_duplicates(rnd: random.Random
 
     def settled(stream: list[tuple[int, int | None, bool]]) -> tuple[object, ...]:
         tracker = CommandUseTracker(3, 3)
-        stats = LinkStats(LinkDesign("ca", 3, 0.7, PAPER_SC, DT),
-                          LinkStatsConfig(overtaking=True))
+        stats = LinkStats(LinkDesign("ca", 3, 0.7, PAPER_SC, DT), LinkStatsConfig(overtaking=True))
         for sample, age, fresh in stream:
             tracker.on_echo(sample, age, fresh)
         used = tracker.settle_into(10_000, stats)
         return used, stats.unused, stats.unobserved, stats.histogram
+
     plain = [(e.sample, e.age, e.fresh) for e in echoes]
     shuffled = plain + [rnd.choice(plain) for _ in range(50)]
     rnd.shuffle(shuffled)
@@ -285,12 +296,20 @@ def test_lost_echoes_make_stamps_unobserved_not_lost() -> None:
     assert rate is not None and rate < 0.05
 
 
-@given(st.lists(st.one_of(st.tuples(st.just("used"), st.integers(0, 3)),
-                          st.tuples(st.just("unused"), st.integers(1, 8)),
-                          st.tuples(st.just("unobserved"), st.none())), max_size=200),
-       st.floats(0.05, 1.0))
+@given(
+    st.lists(
+        st.one_of(
+            st.tuples(st.just("used"), st.integers(0, 3)),
+            st.tuples(st.just("unused"), st.integers(1, 8)),
+            st.tuples(st.just("unobserved"), st.none()),
+        ),
+        max_size=200,
+    ),
+    st.floats(0.05, 1.0),
+)
 def test_overtaking_filter_estimates_stay_probabilities(
-        steps: list[tuple[str, int | None]], arrival: float) -> None:
+    steps: list[tuple[str, int | None]], arrival: float
+) -> None:
     from gcs.station.linkstats import OvertakingFilter
 
     f = OvertakingFilter(PAPER_SC, arrival, 20.0, 2.0)
@@ -309,8 +328,9 @@ def test_overtaking_filter_estimates_stay_probabilities(
 
 @given(st.randoms(use_true_random=False), st.floats(0.5, 1.0))
 @settings(max_examples=15, deadline=None)
-def test_use_tracker_classifies_each_stamp_once_in_order(rnd: random.Random,
-                                                         echo_arrival: float) -> None:
+def test_use_tracker_classifies_each_stamp_once_in_order(
+    rnd: random.Random, echo_arrival: float
+) -> None:
     echoes, _ = simulate_command_link(link(0.7), 300, rnd.randrange(100))
     seen: list[int] = []
 
@@ -350,8 +370,10 @@ def test_command_blackout_is_counted_lost_not_unobserved() -> None:
         config = LinkConfig("ca", DT, LinkSettings(0.7, PAPER_SC), blackouts=(Blackout(6.0, 2.0),))
         echoes, _ = simulate_command_link(config, 900, seed)
         tracker = CommandUseTracker(3, 3)
-        stats = LinkStats(LinkDesign("ca", 3, 0.7, PAPER_SC, DT),
-                          LinkStatsConfig(overtaking=True, check_transitions=False))
+        stats = LinkStats(
+            LinkDesign("ca", 3, 0.7, PAPER_SC, DT),
+            LinkStatsConfig(overtaking=True, check_transitions=False),
+        )
         rng = random.Random(seed)
         outside_at = None
         for e in echoes:
@@ -390,8 +412,9 @@ def test_sequential_transition_test_has_no_false_alarm_in_ten_minutes(arrival: f
 def test_sequential_transition_test_finds_a_lasting_shift() -> None:
     """One known entry moved by 0.15 (row 1: 0.3 -> 0.15) is found within 40 s; a wholly
     different matrix within 2 s."""
-    shifted = PartialTransitionMatrix(((0.15, 0.55, 0.0, 0.3), (0.1, 0.5, 0.3, 0.1),
-                                       (0.5, 0.1, 0.2, 0.2), (0.4, 0.05, 0.5, 0.05)))
+    shifted = PartialTransitionMatrix(
+        ((0.15, 0.55, 0.0, 0.3), (0.1, 0.5, 0.3, 0.1), (0.5, 0.1, 0.2, 0.2), (0.4, 0.05, 0.5, 0.05))
+    )
     other = PartialTransitionMatrix(((0.9, 0.1, 0.0, 0.0),) * 4)
     for seed in range(3):
         found = first_transition_alarm(link(0.7, shifted), 4000, seed)

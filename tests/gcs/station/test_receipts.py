@@ -10,8 +10,9 @@ from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
 ROOT = PROJECT_ROOT
 
 
-def simulate(n: int, loss: float, tau_max: int, seed: int, every: int = 10
-             ) -> tuple[CommandReceipts, set[int]]:
+def simulate(
+    n: int, loss: float, tau_max: int, seed: int, every: int = 10
+) -> tuple[CommandReceipts, set[int]]:
     """Commands 0..n-1, each lost with ``loss`` or delayed 0..tau_max samples (so they
     overtake each other), some duplicated; the receiver reports every ``every`` samples its
     distinct count among the stamps that can no longer arrive (up to sample - settle)."""
@@ -37,10 +38,15 @@ def simulate(n: int, loss: float, tau_max: int, seed: int, every: int = 10
 
 
 @settings(derandomize=True, max_examples=60, deadline=None)
-@given(n=st.integers(200, 3000), loss=st.floats(0.0, 0.9), tau_max=st.integers(0, 5),
-       seed=st.integers(0, 10_000))
-def test_loss_is_exact_whatever_the_reordering(n: int, loss: float, tau_max: int,
-                                               seed: int) -> None:
+@given(
+    n=st.integers(200, 3000),
+    loss=st.floats(0.0, 0.9),
+    tau_max=st.integers(0, 5),
+    seed=st.integers(0, 10_000),
+)
+def test_loss_is_exact_whatever_the_reordering(
+    n: int, loss: float, tau_max: int, seed: int
+) -> None:
     receipts, lost = simulate(n, loss, tau_max, seed)
     total = receipts.total()
     assert total is not None and total.loss_rate is not None
@@ -50,9 +56,13 @@ def test_loss_is_exact_whatever_the_reordering(n: int, loss: float, tau_max: int
     assert total.lost == len([s for s in span if s in lost])
     window = receipts.window()
     assert window is not None and 0 < window.sent <= 500 + 10
-    assert window.lost == len([s for s in range(window.first_sample - settle + 1,
-                                                window.last_sample - settle + 1)
-                               if s in lost])
+    assert window.lost == len(
+        [
+            s
+            for s in range(window.first_sample - settle + 1, window.last_sample - settle + 1)
+            if s in lost
+        ]
+    )
 
 
 def test_restart_and_stale_reports() -> None:

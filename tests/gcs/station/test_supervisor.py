@@ -143,10 +143,12 @@ def test_every_state_has_rules_and_targets_are_states() -> None:
 
 
 events = st.one_of(
-    st.builds(Telemetry, st.just(0.0)), st.builds(Synced, st.just(0.0)),
+    st.builds(Telemetry, st.just(0.0)),
+    st.builds(Synced, st.just(0.0)),
     st.builds(ClockLost, st.just(0.0)),
     st.builds(Clock, st.just(0.0)),
-    st.builds(LinkAssessed, st.just(0.0), st.sampled_from([True, False, None])))
+    st.builds(LinkAssessed, st.just(0.0), st.sampled_from([True, False, None])),
+)
 
 
 @given(st.lists(st.tuples(st.floats(0.0, 0.5), events), max_size=60))
@@ -156,8 +158,9 @@ def test_transitions_are_consistent(steps: list[tuple[float, object]]) -> None:
     state = sup.state
     for dt, template in steps:
         now += dt
-        event = type(template)(now, *[getattr(template, f) for f in
-                                      template.__dataclass_fields__ if f != "now_s"])
+        event = type(template)(
+            now, *[getattr(template, f) for f in template.__dataclass_fields__ if f != "now_s"]
+        )
         out = sup.handle(event)
         assert len(out) <= 1
         if out:

@@ -81,7 +81,7 @@ def test_unique_ts1_for_same_instant() -> None:
     assert sync.request(5) != sync.request(5)
 
 
-@given(st.integers(-10**15, 10**15), st.integers(0, 5 * MS))
+@given(st.integers(-(10**15), 10**15), st.integers(0, 5 * MS))
 def test_offset_exact_for_any_symmetric_delay(offset: int, half: int) -> None:
     sync = TimeSync(TimeSyncConfig(min_samples=1, min_replies=1))
     exchange(sync, 10**12, offset, half, half)
@@ -98,6 +98,7 @@ def test_needs_enough_replies() -> None:
 
 
 # ------------------------------------------------------------------ sample instants
+
 
 def test_sample_phase_places_instants_at_earliest_arrivals() -> None:
     from gcs.station.timesync import SamplePhase

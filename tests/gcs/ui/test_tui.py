@@ -33,38 +33,59 @@ def recorded() -> list[StationSnapshot]:
     history = []
     for i in range(30):
         g = replace(last.gimbal, output_rad=0.01 * i, reference_rad=0.1)
-        history.append(StationSnapshot(now_s=3.0 + 0.1 * i, scenario=scenario.name,
-                                       rate_hz=scenario.rate_hz,
-                                       vehicles=(replace(last, gimbal=g),),
-                                       log_path="logs/run.mcap"))
+        history.append(
+            StationSnapshot(
+                now_s=3.0 + 0.1 * i,
+                scenario=scenario.name,
+                rate_hz=scenario.rate_hz,
+                vehicles=(replace(last, gimbal=g),),
+                log_path="logs/run.mcap",
+            )
+        )
     return history
 
 
-def screen(snapshots: StationSnapshot | list[StationSnapshot], width: int, height: int,
-           **kw: int) -> str:
-    console = Console(record=True, width=width, height=height, file=io.StringIO(),
-                      color_system=None)
+def screen(
+    snapshots: StationSnapshot | list[StationSnapshot], width: int, height: int, **kw: int
+) -> str:
+    console = Console(
+        record=True, width=width, height=height, file=io.StringIO(), color_system=None
+    )
     console.print(render(snapshots, width, height, **kw))
     return console.export_text()
 
 
 def degraded(v: VehicleSnapshot, now_s: float) -> VehicleSnapshot:
     """The same vehicle with its S/C link outside the certified set and the estimate NaN."""
-    sc = replace(v.sc, inside_certified_set=False,
-                 violations=("loss 0.52 above designed 0.30 + margin",), loss_rate=0.52,
-                 loss_ci=(0.48, 0.56), delay_now_samples=3, delay_now_ms=30.0)
-    sup = replace(v.supervisor, state="DEGRADED", since_s=now_s - 2.5, recent_events=(
-        *v.supervisor.recent_events,
-        EventSnapshot(now_s - 2.5, "transition", "DEGRADED", "SC: loss above the design")))
-    ctl = replace(v.controller, estimate_finite=False,
-                  estimate=(float("nan"),) * len(v.controller.estimate))
+    sc = replace(
+        v.sc,
+        inside_certified_set=False,
+        violations=("loss 0.52 above designed 0.30 + margin",),
+        loss_rate=0.52,
+        loss_ci=(0.48, 0.56),
+        delay_now_samples=3,
+        delay_now_ms=30.0,
+    )
+    sup = replace(
+        v.supervisor,
+        state="DEGRADED",
+        since_s=now_s - 2.5,
+        recent_events=(
+            *v.supervisor.recent_events,
+            EventSnapshot(now_s - 2.5, "transition", "DEGRADED", "SC: loss above the design"),
+        ),
+    )
+    ctl = replace(
+        v.controller, estimate_finite=False, estimate=(float("nan"),) * len(v.controller.estimate)
+    )
     g = replace(v.gimbal, apply_mode="safe", applied_age=None)
     return replace(v, sc=sc, supervisor=sup, controller=ctl, gimbal=g)
 
 
 @pytest.mark.parametrize(("width", "height"), SIZES)
-def test_every_panel_present_with_units(recorded: list[StationSnapshot], width: int,
-                                        height: int) -> None:
+def test_every_panel_present_with_units(
+    recorded: list[StationSnapshot], width: int, height: int
+) -> None:
     text = screen(recorded, width, height)
     lines = text.splitlines()
     assert len(lines) == height
@@ -93,11 +114,16 @@ def test_every_panel_present_with_units(recorded: list[StationSnapshot], width: 
 
 
 @pytest.mark.parametrize(("width", "height"), SIZES)
-def test_outside_and_diverged_are_words(recorded: list[StationSnapshot], width: int,
-                                        height: int) -> None:
+def test_outside_and_diverged_are_words(
+    recorded: list[StationSnapshot], width: int, height: int
+) -> None:
     snap = recorded[-1]
-    bad = replace(snap, vehicles=(degraded(snap.vehicles[0], snap.now_s),),
-                  messages=("scenario reloaded",), log_dropped=3)
+    bad = replace(
+        snap,
+        vehicles=(degraded(snap.vehicles[0], snap.now_s),),
+        messages=("scenario reloaded",),
+        log_dropped=3,
+    )
     text = screen(bad, width, height)
     assert "notice: scenario reloaded" in text
     assert "(3 dropped)" in text or "log writer dropped 3" in text
@@ -122,8 +148,7 @@ def test_wide_layout_details(recorded: list[StationSnapshot]) -> None:
 
 
 @pytest.mark.parametrize(("width", "height"), SIZES)
-def test_several_vehicles_listed(recorded: list[StationSnapshot], width: int,
-                                 height: int) -> None:
+def test_several_vehicles_listed(recorded: list[StationSnapshot], width: int, height: int) -> None:
     snap = recorded[-1]
     v1 = snap.vehicles[0]
     v2 = replace(degraded(v1, snap.now_s), name="v2", system_id=2)
@@ -143,8 +168,9 @@ def test_before_any_packet(width: int, height: int) -> None:
     from gcs.station.core import Station
 
     station = Station(scenario, FakeController(n_states=4))  # type: ignore[arg-type]
-    snap = StationSnapshot(now_s=0.5, scenario="paper", rate_hz=100.0,
-                           vehicles=(station.snapshot(500_000_000),))
+    snap = StationSnapshot(
+        now_s=0.5, scenario="paper", rate_hz=100.0, vehicles=(station.snapshot(500_000_000),)
+    )
     text = screen(snap, width, height)
     for panel in PANELS:
         assert panel in text
@@ -196,8 +222,9 @@ def test_live_view_switch_interval_restored(recorded: list[StationSnapshot]) -> 
     assert sys.getswitchinterval() == pytest.approx(before)
 
 
-def test_q_on_a_terminal_requests_quit(recorded: list[StationSnapshot],
-                                       monkeypatch: pytest.MonkeyPatch) -> None:
+def test_q_on_a_terminal_requests_quit(
+    recorded: list[StationSnapshot], monkeypatch: pytest.MonkeyPatch
+) -> None:
     """On a terminal (a pseudo-terminal here) the key thread turns q into on_quit, once,
     and gives the terminal its mode back."""
     import pty
@@ -210,8 +237,9 @@ def test_q_on_a_terminal_requests_quit(recorded: list[StationSnapshot],
         saved = termios.tcgetattr(slave)
         calls: list[int] = []
         console = Console(file=io.StringIO(), width=80, height=24, force_terminal=True)
-        view = LiveView(lambda: recorded[-1], on_quit=lambda: calls.append(1),
-                        console=console, screen=False)
+        view = LiveView(
+            lambda: recorded[-1], on_quit=lambda: calls.append(1), console=console, screen=False
+        )
         with view:
             time.sleep(0.3)
             os.write(master, b"xq")

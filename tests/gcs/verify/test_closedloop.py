@@ -42,8 +42,7 @@ def test_model_matches_controller_over_a_random_network(scenario_file: str, lag:
         gamma = int(k >= lag and rng.random() < 0.7)
         if gamma:
             controller.on_measurement(k - lag, meas[k - lag])
-        controller.on_echo(k, applied.age if applied.mode is ApplyMode.FRESH else None,
-                           applied.u)
+        controller.on_echo(k, applied.age if applied.mode is ApplyMode.FRESH else None, applied.u)
         cmd = controller.step(k, 0.0)
         fate = ca.decide(k * 0.01 + 0.003)
         if not fate.dropped:
@@ -51,5 +50,5 @@ def test_model_matches_controller_over_a_random_network(scenario_file: str, lag:
         z = loop.matrices[age][gamma] @ z
         x = ad @ x + (bd @ np.diag(theta)) @ applied.u
         assert np.allclose(z[:4], x, atol=1e-10), f"plant differs at sample {k}"
-        plan = z[lay.offsets["plans"]:lay.offsets["plans"] + lay.plan_size].reshape(4, 2)
+        plan = z[lay.offsets["plans"] : lay.offsets["plans"] + lay.plan_size].reshape(4, 2)
         assert np.allclose(plan, cmd.u_by_age, atol=1e-10), f"packet differs at sample {k}"

@@ -28,8 +28,10 @@ def test_scalar_markov_jump_is_radius_of_weighted_transition() -> None:
 def test_large_operator_path_agrees_with_dense_eigenvalues() -> None:
     rng = np.random.default_rng(4)
     n, states = 12, 5  # 720 entries: takes the iterative path
-    mats = [[0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n) for _ in range(2)]
-            for _ in range(states)]
+    mats = [
+        [0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n) for _ in range(2)]
+        for _ in range(states)
+    ]
     p = rng.dirichlet(np.ones(states), size=states)
     w = np.array([0.4, 0.6])
     r = second_moment_radius(mats, w, p, np.arange(states), warmup=2000, window=6000)
@@ -37,7 +39,7 @@ def test_large_operator_path_agrees_with_dense_eigenvalues() -> None:
     for s in range(states):
         k = sum(w[g] * np.kron(mats[s][g], mats[s][g]) for g in range(2))
         for t in range(states):
-            big[t * n * n:(t + 1) * n * n, s * n * n:(s + 1) * n * n] = p[s, t] * k
+            big[t * n * n : (t + 1) * n * n, s * n * n : (s + 1) * n * n] = p[s, t] * k
     expected = np.max(np.abs(np.linalg.eigvals(big)))
     assert r == pytest.approx(expected, rel=2e-3)
 
@@ -45,8 +47,10 @@ def test_large_operator_path_agrees_with_dense_eigenvalues() -> None:
 def test_second_moments_agree_with_monte_carlo() -> None:
     """E|x_k|^2 from the operator equals the sample mean over simulated jump paths."""
     rng = np.random.default_rng(7)
-    mats = [[np.array([[0.9, 0.3], [-0.2, 0.8]]), np.array([[1.05, 0.0], [0.3, 0.7]])],
-            [np.array([[0.6, -0.4], [0.1, 1.1]]), np.array([[0.95, 0.2], [0.0, 0.5]])]]
+    mats = [
+        [np.array([[0.9, 0.3], [-0.2, 0.8]]), np.array([[1.05, 0.0], [0.3, 0.7]])],
+        [np.array([[0.6, -0.4], [0.1, 1.1]]), np.array([[0.95, 0.2], [0.0, 0.5]])],
+    ]
     p = np.array([[0.8, 0.2], [0.5, 0.5]])
     w = np.array([0.3, 0.7])
     x0 = np.array([1.0, -0.5])
@@ -79,6 +83,7 @@ def test_second_moments_agree_with_monte_carlo() -> None:
 
 def test_sparse_transition_matrix_is_accepted() -> None:
     mats = [[np.array([[0.5]])], [np.array([[1.5]])]]
-    r = second_moment_radius(mats, np.array([1.0]), sp.csr_matrix([[0.5, 0.5], [0.5, 0.5]]),
-                             np.array([0, 1]))
+    r = second_moment_radius(
+        mats, np.array([1.0]), sp.csr_matrix([[0.5, 0.5], [0.5, 0.5]]), np.array([0, 1])
+    )
     assert r == pytest.approx(1.25)

@@ -20,11 +20,15 @@ rates = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False)
 samples = st.integers(min_value=0, max_value=10_000_000)
 
 
-def roundtrip(msg: mavlink2.MAVLink_message, sender: protocol.MavlinkCodec | None = None,
-              receiver: protocol.MavlinkCodec | None = None) -> mavlink2.MAVLink_message:
+def roundtrip(
+    msg: mavlink2.MAVLink_message,
+    sender: protocol.MavlinkCodec | None = None,
+    receiver: protocol.MavlinkCodec | None = None,
+) -> mavlink2.MAVLink_message:
     sender = sender or protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
-    receiver = receiver or protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID,
-                                                 protocol.VEHICLE_COMPONENT_ID)
+    receiver = receiver or protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID
+    )
     out = receiver.decode(sender.encode(msg))
     assert len(out) == 1
     return out[0]
@@ -54,8 +58,11 @@ def test_zero_quaternion_is_refused() -> None:
 @given(samples, angles, rates, angles, rates)
 def test_status_full_roundtrip(k: int, a1: float, r1: float, a2: float, r2: float) -> None:
     y = np.array([a1, r1, a2, r2])
-    msg = roundtrip(protocol.build_status(k, DT_S, y, "full", 0),
-                    protocol.MavlinkCodec(1, 154), protocol.MavlinkCodec(255, 190))
+    msg = roundtrip(
+        protocol.build_status(k, DT_S, y, "full", 0),
+        protocol.MavlinkCodec(1, 154),
+        protocol.MavlinkCodec(255, 190),
+    )
     report = protocol.parse_status(msg, DT_S)
     assert report.sample == k
     assert report.time_boot_ms == k * 10
@@ -68,10 +75,15 @@ def test_status_full_roundtrip(k: int, a1: float, r1: float, a2: float, r2: floa
 
 @given(samples, angles)
 def test_status_camera_roundtrip(k: int, a2: float) -> None:
-    msg = roundtrip(protocol.build_status(k, DT_S, np.array([a2]), "camera", 0),
-                    protocol.MavlinkCodec(1, 154), protocol.MavlinkCodec(255, 190))
-    assert all(math.isnan(v) for v in (msg.angular_velocity_x, msg.angular_velocity_y,
-                                       msg.angular_velocity_z))
+    msg = roundtrip(
+        protocol.build_status(k, DT_S, np.array([a2]), "camera", 0),
+        protocol.MavlinkCodec(1, 154),
+        protocol.MavlinkCodec(255, 190),
+    )
+    assert all(
+        math.isnan(v)
+        for v in (msg.angular_velocity_x, msg.angular_velocity_y, msg.angular_velocity_z)
+    )
     report = protocol.parse_status(msg, DT_S)
     got = report.measurement("camera")
     assert got is not None and got[0] == pytest.approx(a2, abs=1e-6)
@@ -141,11 +153,18 @@ def test_command_short_table_and_unusable_commands() -> None:
     assert protocol.parse_command(other_group, FULL_SCALE, DT_S) is None
 
 
-@given(samples, st.one_of(st.none(), st.integers(0, 50)),
-       st.sampled_from(["fresh", "hold", "safe", "onboard"]), torques)
+@given(
+    samples,
+    st.one_of(st.none(), st.integers(0, 50)),
+    st.sampled_from(["fresh", "hold", "safe", "onboard"]),
+    torques,
+)
 def test_echo_roundtrip(k: int, age: int | None, mode: str, u: tuple[float, float]) -> None:
-    msg = roundtrip(protocol.build_echo(k, age, mode, np.array(u), FULL_SCALE, DT_S),
-                    protocol.MavlinkCodec(1, 154), protocol.MavlinkCodec(255, 190))
+    msg = roundtrip(
+        protocol.build_echo(k, age, mode, np.array(u), FULL_SCALE, DT_S),
+        protocol.MavlinkCodec(1, 154),
+        protocol.MavlinkCodec(255, 190),
+    )
     echo = protocol.parse_echo(msg, FULL_SCALE, DT_S)
     assert echo is not None
     assert echo.sample == k and echo.age == age and echo.mode == mode
@@ -167,8 +186,9 @@ def test_timesync_reply_echoes_ts1() -> None:
 
 def test_heartbeat_identity() -> None:
     sender = protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
-    msg = roundtrip(protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL), sender,
-                    protocol.MavlinkCodec(255, 190))
+    msg = roundtrip(
+        protocol.build_heartbeat(mavlink2.MAV_TYPE_GIMBAL), sender, protocol.MavlinkCodec(255, 190)
+    )
     assert msg.type == mavlink2.MAV_TYPE_GIMBAL
     assert (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 154)
     assert protocol.VEHICLE_COMPONENT_ID == 154
@@ -212,8 +232,11 @@ def test_codec_counts_garbage_bad_crc_unknown_and_other_system() -> None:
 def test_codec_several_messages_in_one_datagram_and_trailing_garbage() -> None:
     tx = protocol.MavlinkCodec(1, 154)
     rx = protocol.MavlinkCodec(255, 190)
-    data = (tx.encode(protocol.build_heartbeat(26)) + b"\x00junk"
-            + tx.encode(protocol.build_timesync_request(1)))
+    data = (
+        tx.encode(protocol.build_heartbeat(26))
+        + b"\x00junk"
+        + tx.encode(protocol.build_timesync_request(1))
+    )
     msgs = rx.decode(data)
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "TIMESYNC"]
     assert rx.counters.garbage == 1

@@ -29,14 +29,19 @@ T0_NS = 1_700_000_000 * 1_000_000_000  # a wall-clock instant (2023)
 
 
 def gcs_codec(key: bytes | None = KEY, link_id: int = 0) -> protocol.MavlinkCodec:
-    return protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID,
-                                 signing=None if key is None else SigningConfig(key, link_id))
+    return protocol.MavlinkCodec(
+        protocol.GCS_SYSTEM_ID,
+        protocol.GCS_COMPONENT_ID,
+        signing=None if key is None else SigningConfig(key, link_id),
+    )
 
 
 def vehicle_codec(key: bytes | None = KEY) -> protocol.MavlinkCodec:
-    return protocol.MavlinkCodec(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID,
-                                 signing=None if key is None
-                                 else SigningConfig(key, signing.VEHICLE_LINK_ID))
+    return protocol.MavlinkCodec(
+        protocol.VEHICLE_SYSTEM_ID,
+        protocol.VEHICLE_COMPONENT_ID,
+        signing=None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID),
+    )
 
 
 def command(stamp: int = 10) -> mavlink2.MAVLink_set_actuator_control_target_message:
@@ -44,6 +49,7 @@ def command(stamp: int = 10) -> mavlink2.MAVLink_set_actuator_control_target_mes
 
 
 # --------------------------------------------------------------------------- key files
+
 
 def test_key_file_formats(tmp_path: Path) -> None:
     hex_file = tmp_path / "hex.key"
@@ -59,16 +65,19 @@ def test_key_file_formats(tmp_path: Path) -> None:
     assert signing.load_key(raw2) == raw_ws
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    (b"", "file is empty"),
-    (b"\n", "file is empty"),
-    (b"abcd" * 8, "expected 64 hex characters, found 32"),
-    (KEY.hex().encode() + b"00", "expected 64 hex characters, found 66"),
-    (b"z" * 64, "or 32 raw bytes, found 64 bytes"),
-    (bytes(31), "found 31 bytes"),
-    (bytes(32), "all zeros"),
-    (b"0" * 64, "all zeros"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"", "file is empty"),
+        (b"\n", "file is empty"),
+        (b"abcd" * 8, "expected 64 hex characters, found 32"),
+        (KEY.hex().encode() + b"00", "expected 64 hex characters, found 66"),
+        (b"z" * 64, "or 32 raw bytes, found 64 bytes"),
+        (bytes(31), "found 31 bytes"),
+        (bytes(32), "all zeros"),
+        (b"0" * 64, "all zeros"),
+    ],
+)
 def test_bad_key_files_name_the_file(tmp_path: Path, content: bytes, message: str) -> None:
     path = tmp_path / "bad.key"
     path.write_bytes(content)
@@ -85,7 +94,8 @@ def test_missing_and_unreadable_key_files(tmp_path: Path) -> None:
 
 
 def test_keygen_writes_a_private_key_and_refuses_to_overwrite(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = tmp_path / "link.key"
     assert gcs_main(["keygen", "-o", str(path)]) == 0
     out = capsys.readouterr().out
@@ -103,18 +113,44 @@ def test_keygen_writes_a_private_key_and_refuses_to_overwrite(
     assert signing.load_key(other) != key
 
 
-def test_cli_bad_key_file_exits_2_with_one_line(tmp_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_bad_key_file_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     short = tmp_path / "short.key"
     short.write_text("abc\n")
     scenario = str(ROOT / "scenarios" / "device.toml")
-    assert gcs_main(["run", "--scenario", scenario, "--master", "udpin:127.0.0.1:0",
-                     "--controller", "conventional", "--signing-key-file", str(short)]) == 2
+    assert (
+        gcs_main(
+            [
+                "run",
+                "--scenario",
+                scenario,
+                "--master",
+                "udpin:127.0.0.1:0",
+                "--controller",
+                "conventional",
+                "--signing-key-file",
+                str(short),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"gcs run: {short}: signing key: expected 64 hex characters, found 3"]
     missing = tmp_path / "nope.key"
-    assert vehicle_main(["--scenario", scenario, "--out", "udpin:127.0.0.1:0",
-                         "--signing-key-file", str(missing)]) == 2
+    assert (
+        vehicle_main(
+            [
+                "--scenario",
+                scenario,
+                "--out",
+                "udpin:127.0.0.1:0",
+                "--signing-key-file",
+                str(missing),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"sim-vehicle: {missing}: signing key: no such file"]
     assert gcs_main(["demo", "--signing-key-file", str(missing), "--headless"]) == 2
@@ -128,6 +164,7 @@ def test_key_id_is_short_and_does_not_show_the_key() -> None:
 
 
 # --------------------------------------------------------------------------- frames
+
 
 def test_timestamp_units_and_epoch() -> None:
     epoch_ns = signing.MAVLINK_EPOCH_UNIX_S * 1_000_000_000
@@ -146,6 +183,7 @@ def test_signed_frame_layout_follows_the_spec() -> None:
     assert block.link_id == 0 and block.timestamp == signing.timestamp_of(T0_NS)
     assert block.signature == signing.signature(KEY, frame[:-6])
     import hashlib
+
     assert block.signature == hashlib.sha256(KEY + frame[:-6]).digest()[:6]
 
 
@@ -161,8 +199,11 @@ def test_signed_roundtrip_and_every_rejection_is_counted() -> None:
     assert rx.decode(forged, T0_NS) == []
     # altered on the way: the timestamp is outside the CRC, the signature covers it
     later = tx.encode(command(13), T0_NS + 2)
-    altered = later[:-12] + (int.from_bytes(later[-12:-6], "little") + 1).to_bytes(
-        6, "little") + later[-6:]
+    altered = (
+        later[:-12]
+        + (int.from_bytes(later[-12:-6], "little") + 1).to_bytes(6, "little")
+        + later[-6:]
+    )
     assert rx.decode(altered, T0_NS) == []
     assert rx.decode(later, T0_NS) != []  # the real one still gets through
     c = rx.counters
@@ -240,7 +281,8 @@ def test_link_emulator_forwards_and_parses_signed_frames() -> None:
     sc = load_scenario(ROOT / "tests" / "data" / "device_ideal.toml")
     core = EmulatorCore(sc.sc, sc.ca, seed=1)
     frame = vehicle_codec().encode(
-        protocol.build_status(7, 0.01, [0.1, 0.0, 0.2, 0.0], "full", 0), T0_NS)
+        protocol.build_status(7, 0.01, [0.1, 0.0, 0.2, 0.0], "full", 0), T0_NS
+    )
     fate = core.offer("sc", frame, 0.0)
     assert fate.info.parsed and fate.info.msg_ids == (285,) and fate.info.stamps == (70,)
     [delivery] = core.pop_due(1.0)
@@ -254,10 +296,13 @@ W = 16
 
 
 @settings(max_examples=200, derandomize=True, deadline=None)
-@given(st.lists(st.integers(0, 2**40), min_size=1, max_size=W, unique=True),
-       st.randoms(use_true_random=False))
+@given(
+    st.lists(st.integers(0, 2**40), min_size=1, max_size=W, unique=True),
+    st.randoms(use_true_random=False),
+)
 def test_window_accepts_any_order_of_distinct_timestamps_once(
-        stamps: list[int], rnd: object) -> None:
+    stamps: list[int], rnd: object
+) -> None:
     window = ReplayWindow(W)
     for ts in stamps:  # any order: hypothesis draws the list in any order
         assert not window.seen(ts)
@@ -268,10 +313,8 @@ def test_window_accepts_any_order_of_distinct_timestamps_once(
 
 
 @settings(max_examples=100, derandomize=True, deadline=None)
-@given(st.integers(W + 1, 6 * W), st.randoms(use_true_random=False),
-       st.integers(1, 1000))
-def test_window_accepts_reordering_up_to_half_the_window(n: int, rnd: object,
-                                                         step: int) -> None:
+@given(st.integers(W + 1, 6 * W), st.randoms(use_true_random=False), st.integers(1, 1000))
+def test_window_accepts_reordering_up_to_half_the_window(n: int, rnd: object, step: int) -> None:
     """Each timestamp arrives at most W/2 places from its place in order: all accepted once,
     and a repeat of any of them is refused, however late."""
     order = list(range(n))
@@ -279,7 +322,7 @@ def test_window_accepts_reordering_up_to_half_the_window(n: int, rnd: object,
     half = W // 2
     arrival: list[int] = []
     for i in range(0, n, half):
-        block = order[i:i + half]
+        block = order[i : i + half]
         rnd.shuffle(block)  # type: ignore[attr-defined]
         arrival += block
     window = ReplayWindow(W)
@@ -303,8 +346,7 @@ def test_window_refuses_what_fell_out_of_it() -> None:
 
 @settings(max_examples=50, derandomize=True, deadline=None)
 @given(st.permutations(list(range(24))), st.lists(st.integers(0, 23), max_size=10))
-def test_codec_accepts_reordered_signed_frames_once(order: list[int],
-                                                    repeats: list[int]) -> None:
+def test_codec_accepts_reordered_signed_frames_once(order: list[int], repeats: list[int]) -> None:
     """Through the whole codec: frames signed in order, delivered in any order (24 frames,
     a window of 128) are all accepted; every duplicate is refused as replayed."""
     tx, rx = gcs_codec(), vehicle_codec()
@@ -356,6 +398,7 @@ def test_signed_loop_over_a_reordering_link_loses_no_frame() -> None:
 
 # --------------------------------------------------------------------------- operator view
 
+
 def test_screen_and_log_show_rejections() -> None:
     import jsonschema
 
@@ -371,11 +414,13 @@ def test_screen_and_log_show_rejections() -> None:
     scenario = load_scenario(ROOT / "scenarios" / "device.toml")
     run = run_virtual(scenario, FakeController(), 1.0, seed=1)
     v = replace(run.station.snapshot(10**9), codec=codec_snapshot(rx))  # type: ignore[attr-defined]
-    snap = StationSnapshot(now_s=1.0, scenario=scenario.name, rate_hz=scenario.rate_hz,
-                           vehicles=(v,))
+    snap = StationSnapshot(
+        now_s=1.0, scenario=scenario.name, rate_hz=scenario.rate_hz, vehicles=(v,)
+    )
     for width, height in ((80, 24), (160, 48)):
-        console = Console(record=True, width=width, height=height, file=io.StringIO(),
-                          color_system=None)
+        console = Console(
+            record=True, width=width, height=height, file=io.StringIO(), color_system=None
+        )
         console.print(render(snap, width, height))
         text = console.export_text()
         assert "v1 rejected 12: unsigned" in text, text
