@@ -48,7 +48,12 @@ class ZeroController:
 
     def __init__(self, n_ages: int = 4, n_inputs: int = 2, n_states: int = 4) -> None:
         self.n_ages, self.n_inputs = n_ages, n_inputs
-        self.state = SimpleNamespace(estimate=np.zeros(n_states), sc_age=None, fused_stamp=None)
+        self.state = SimpleNamespace(
+            estimate=np.zeros(n_states), sc_age=None, fused_stamp=None, innovation_rad=None
+        )
+
+    def reset(self) -> None:
+        pass
 
     def on_measurement(self, stamp_sample: int, y: Any) -> None:
         self.state.fused_stamp = stamp_sample

@@ -91,7 +91,7 @@ class TruthSample:
     time_s: float
     x: tuple[float, ...]  # true state before the step
     y: tuple[float, ...]  # what the sensors reported
-    mode: str
+    mode: ApplyMode
     stamp: int | None
     age: int | None
     u: tuple[float, ...]  # command applied (plant units)
@@ -183,11 +183,11 @@ class VehicleCore:
         x = self.physics.x.copy()
         y = self.physics.measure()
         applied = self.selector.apply(clock)
-        mode = applied.mode.value
+        mode = applied.mode
         age = applied.age
         u = applied.u
         if applied.mode is ApplyMode.SAFE and self.onboard.engaged:
-            mode = "onboard"
+            mode = ApplyMode.ONBOARD
             age = None
             u = self.onboard.command(x)
         elif applied.mode is ApplyMode.SAFE:
@@ -198,9 +198,9 @@ class VehicleCore:
             self._holding = False
         if applied.mode is ApplyMode.FRESH and np.isfinite(x[2]):
             self._last_used_pitch = float(x[2])
-        setattr(self.counters, mode, getattr(self.counters, mode) + 1)
+        setattr(self.counters, mode.value, getattr(self.counters, mode.value) + 1)
         faults = self.scenario.faults.at(now_s)
-        flags = protocol.failure_flags_for(faults.theta, faults.omega, mode == "safe")
+        flags = protocol.failure_flags_for(faults.theta, faults.omega, mode is ApplyMode.SAFE)
         torque = self.physics.torque(u)
         messages: list[Any] = []
         if sample % self.heartbeat_every == 0:
@@ -221,7 +221,7 @@ class VehicleCore:
             floor = clock - 100 * protocol.RECEIPTS_EVERY
             self._rx_stamps = {t for t in self._rx_stamps if t >= floor}
         self._recent_use.appendleft(
-            age if mode == "fresh" else protocol.HELD if mode == "hold" else None
+            age if mode is ApplyMode.FRESH else protocol.HELD if mode is ApplyMode.HOLD else None
         )
         self.physics.step(u)
         key = (faults.theta, faults.omega)

@@ -115,7 +115,7 @@ def truth_records(t: TruthSample, dt_s: float) -> dict[str, dict[str, Any]]:
     applied = {
         "sample": t.sample,
         "time_usec": protocol.sample_to_usec(clock, dt_s),
-        "mode": t.mode,
+        "mode": t.mode.value,
         "stamp": t.stamp,
         "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp, dt_s),
         "age": t.age,

@@ -213,8 +213,14 @@ class FakeController:
         self.measurements: list[tuple[int, np.ndarray]] = []
         self.echoes: list[tuple[int, int | None, np.ndarray | None]] = []
         self.steps: list[tuple[int, float]] = []
-        self.state = SimpleNamespace(estimate=np.zeros(n_states), sc_age=None, fused_stamp=None)
+        self.state = SimpleNamespace(
+            estimate=np.zeros(n_states), sc_age=None, fused_stamp=None, innovation_rad=None
+        )
+        self.resets = 0
         self._gain_for = gain_for
+
+    def reset(self) -> None:
+        self.resets += 1
 
     def on_measurement(self, stamp_sample: int, y: np.ndarray) -> None:
         self.measurements.append((stamp_sample, np.asarray(y, dtype=float)))

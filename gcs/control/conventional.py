@@ -12,8 +12,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from gcs.control.remote import CommandSet, steady_state
-from gcs.model.plant import CAMERA_STATE_INDEX, PlantModel
+from gcs.control.interface import CommandSet, ControllerState
+from gcs.control.remote import steady_state
+from gcs.model.plant import CAMERA_STATE_INDEX, PlantModel, camera_row
 
 Vector = NDArray[np.float64]
 
@@ -51,6 +52,10 @@ class ConventionalController:
         self._u = np.zeros(m)
         self._newest: int | None = None
         self._pending: Vector | None = None
+        self._sample = -1
+        self._reference = 0.0
+        self._innovation: float | None = None
+        self._camera_row = camera_row(self.c)
 
     def on_measurement(self, stamp_sample: int, y: Vector) -> None:
         if self._newest is None or stamp_sample > self._newest:
@@ -64,8 +69,13 @@ class ConventionalController:
         x_now = self._x
         self._x = self.ad @ self._x + self.bd @ self._u
         if self._pending is not None:
-            self._x = self._x + self.gain_l @ (self._pending - self.c @ x_now)
+            residual = self._pending - self.c @ x_now
+            self._x = self._x + self.gain_l @ residual
+            row = self._camera_row
+            self._innovation = None if row is None else float(residual[row])
         self._pending = None
+        self._sample = sample
+        self._reference = reference_rad
         self._q += self.dt_s * (reference_rad - float(x_now[CAMERA_STATE_INDEX]))
         x_ss = reference_rad * self._x_ss_per_rad
         u_ss = reference_rad * self._u_ss_per_rad
@@ -73,3 +83,19 @@ class ConventionalController:
         self._u = u
         rows = np.tile(u, (self.n_ages, 1))
         return CommandSet(stamp=sample + 1, u_by_age=rows, gain_modes=(0,) * self.n_ages)
+
+    def reset(self) -> None:
+        """Nothing is restarted: a loop that does not model the network carries its observer
+        through a silence (which is part of what the comparison shows)."""
+
+    @property
+    def state(self) -> ControllerState:
+        return ControllerState(
+            sample=self._sample,
+            estimate=self._x.copy(),
+            fused_stamp=self._newest,
+            sc_age=None if self._newest is None else self._sample - self._newest,
+            integral=self._q,
+            reference_rad=self._reference,
+            innovation_rad=self._innovation,
+        )

@@ -19,40 +19,16 @@ mean-square test; ``tests/gcs/test_closedloop.py`` checks the two agree sample b
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.control.gains import GainSchedule
-from gcs.model.plant import CAMERA_STATE_INDEX
+from gcs.control.interface import CommandSet, ControllerState
+from gcs.model.plant import CAMERA_STATE_INDEX, camera_row
 
 Vector = NDArray[np.float64]
 #: The estimator predicts across at most this many samples between two steps.
 MAX_CATCH_UP = 10_000
-
-
-@dataclass(frozen=True)
-class CommandSet:
-    """One command packet: stamp (first sample it is meant for) and a row per age."""
-
-    stamp: int
-    u_by_age: NDArray[np.float64]
-    gain_modes: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class ControllerState:
-    """What the controller believes, for logs and screens."""
-
-    sample: int
-    estimate: Vector
-    filtered_stamp: int | None
-    fused_stamp: int | None
-    sc_age: int | None
-    integral: float
-    reference_rad: float
-    echo_known_through: int | None
 
 
 def steady_state(
@@ -103,12 +79,15 @@ class RemoteController:
         self._reference = 0.0
         self._restarting = False  # see reset()
         self._last_fused_y: Vector | None = None
+        self._innovation: Vector | None = None  #: residual of the newest fused measurement
         #: What the estimate added to the measurement before a reset (see _restart_filter).
         self._correction: Vector | None = None
         # the equilibrium is linear in the reference: solve it once for 1 rad
         self._x_ss_per_rad, self._u_ss_per_rad = steady_state(self.a, self.b, 1.0)
         self._precompute()
         self._pruned_below: int | None = None
+        #: The output row that measures the camera angle (None: no sensor sees it alone).
+        self._camera_row = camera_row(self.c)
 
     # -- inputs -------------------------------------------------------------------------
     def on_measurement(self, stamp_sample: int, y: Vector) -> None:
@@ -168,9 +147,11 @@ class RemoteController:
             xp = self.a @ self._xf + self.b @ self._applied(t - 1)
             y = self._meas.pop(t, None)
             if y is not None:
-                xp = xp + self.gain_l @ (y - self.c @ xp)
+                residual = y - self.c @ xp
+                xp = xp + self.gain_l @ residual
                 self._fused_stamp = t
                 self._last_fused_y = y
+                self._innovation = residual
             self._xf = xp
             self._xf_stamp = t
         plan = [self._assumed(t) for t in range(tau, sample + 1)]
@@ -261,6 +242,7 @@ class RemoteController:
         self._xf_stamp = None
         self._fused_stamp = None
         self._newest_meas = None
+        self._innovation = None
         self._restarting = True
 
     def _restart_filter(self, tau: int) -> None:
@@ -314,4 +296,11 @@ class RemoteController:
             integral=self._q,
             reference_rad=self._reference,
             echo_known_through=max(known) if known else None,
+            innovation_rad=self._camera_innovation(),
         )
+
+    def _camera_innovation(self) -> float | None:
+        residual = self._innovation
+        if residual is None or self._camera_row is None:
+            return None
+        return float(residual[self._camera_row])

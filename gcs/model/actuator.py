@@ -11,16 +11,19 @@ Sans-IO: the caller passes sample indices.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
 
-class ApplyMode(Enum):
+class ApplyMode(StrEnum):
     FRESH = "fresh"  # a row of the newest packet, chosen by its age
     HOLD = "hold"  # newest packet older than its table: last applied command held
     SAFE = "safe"  # no usable command within the timeout: zero torque
+    #: The vehicle's own pointing loop in place of the safe state (chosen by the vehicle's
+    #: failsafe, never by :class:`AgeSelector`).
+    ONBOARD = "onboard"
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,14 @@ class PlantModel:
         return zoh_discretize(self.a, self.b, self.dt_s)
 
 
+def camera_row(c: Matrix) -> int | None:
+    """Index of the output (row of ``C``) that measures the camera angle alone, if one does."""
+    for i, row in enumerate(c):
+        if row[CAMERA_STATE_INDEX] != 0.0 and not np.any(np.delete(row, CAMERA_STATE_INDEX)):
+            return i
+    return None
+
+
 def continuous_poles(model: PlantModel) -> NDArray[np.complex128]:
     """Eigenvalues of the continuous A, sorted by real part, largest first."""
     poles = np.linalg.eigvals(model.a)

@@ -25,22 +25,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
+from gcs.control.interface import Controller
 from gcs.log.mcaplog import McapLog
 from gcs.model.scenario import Scenario
 from gcs.shell.udp import ConnectionSpec, UdpEndpoint, parse_connection
-from gcs.station.core import ControllerLike, Station, StationConfig
+from gcs.station.core import Station, StationConfig
 from gcs.station.snapshot import CodecSnapshot, StationSnapshot
 from gcs.wire import protocol
 from gcs.wire.signing import GCS_FIRST_LINK_ID, SigningConfig, key_id
 
 NS = 1_000_000_000
-#: Housekeeping period (heartbeat, TIMESYNC, timeouts) of every station.
-POLL_INTERVAL_S = 0.02
-#: Housekeeping period while a vehicle is not synchronised: TIMESYNC requests go out this
-#: often (``StationConfig.sync_interval_s``), so that the few exchanges that cross both
-#: directions at the smallest delay come soon (at 50 Hz one start in ten took over 2 s
-#: on the paper's links; at 200 Hz none in 300 simulated starts).
-SYNC_POLL_INTERVAL_S = 0.005
 #: Period of the codec counters in the log.
 CODEC_LOG_INTERVAL_S = 1.0
 #: Display refresh rate.
@@ -69,8 +63,8 @@ class _Vehicle:
     station: Station
     endpoint: UdpEndpoint
     codec: protocol.MavlinkCodec
-    next_sample: int | None = None
     timer: asyncio.TimerHandle | None = None
+    timer_due_ns: int | None = None
     ticks: int = 0
     receive_ns: int = 0  #: spent on this vehicle's datagrams since the last tick
 
@@ -260,7 +254,7 @@ def minimal_render(snapshot: StationSnapshot) -> Any:
 
 async def run_station(
     scenario: Scenario,
-    controllers: Sequence[ControllerLike],
+    controllers: Sequence[Controller],
     masters: Sequence[ConnectionSpec],
     *,
     log_path: str | None = None,
@@ -324,49 +318,34 @@ async def run_station(
                 v.station.on_message(msg, recv_ns, where)
             flush(v)
             v.receive_ns += time.monotonic_ns() - begin
-            if v.next_sample is None and v.station.synced:
-                start_ticks(v)
+            if not stop.is_set():
+                arm(v)
 
         return on_datagram
 
-    def start_ticks(v: _Vehicle) -> None:
-        s = v.station.sample_at(time.monotonic_ns())
-        if s is None:
-            return
-        v.next_sample = s + 1
-        arm(v)
-
     def arm(v: _Vehicle) -> None:
-        assert v.next_sample is not None
-        due = v.station.tick_due_ns(v.next_sample)
-        if due is None:
-            return
-        v.timer = loop.call_at(due / NS, on_tick, v, due)
+        """Keep one timer per vehicle at the time its station asks for (at absolute times:
+        no drift)."""
+        due = v.station.next_timer_ns()
+        if v.timer is not None:
+            if v.timer_due_ns == due:
+                return
+            v.timer.cancel()
+        v.timer = loop.call_at(due / NS, on_timer, v)
+        v.timer_due_ns = due
 
-    def on_tick(v: _Vehicle, due_ns: int) -> None:
-        assert v.next_sample is not None
-        if not v.station.synced:
-            # LINK_LOST or a new vehicle clock: no commands; the ticks start again (on the
-            # clock then in use) once the station trusts it again
-            v.next_sample = None
-            v.timer = None
-            return
+    def on_timer(v: _Vehicle) -> None:
+        v.timer = None
         begin = time.monotonic_ns()
-        sample = v.next_sample
-        skipped = 0
-        current = v.station.sample_at(begin)
-        if current is not None and current > sample:
-            # late by a sample or more (or the clock estimate moved): run the current one
-            skipped = current - sample
-            sample = current
-            due_ns = v.station.tick_due_ns(sample) or due_ns
-        v.station.tick(sample, begin)
+        tick = v.station.handle_timer(begin)
         flush(v)
-        end = time.monotonic_ns()
-        v.station.record_timing(sample, due_ns, begin, end, skipped, v.receive_ns)
-        v.receive_ns = 0
-        v.ticks += 1
-        v.next_sample = sample + 1
+        if tick is not None:
+            end = time.monotonic_ns()
+            v.station.record_timing(
+                tick.sample, tick.due_ns, begin, end, tick.skipped, v.receive_ns
+            )
+            v.receive_ns = 0
+            v.ticks += 1
         if not stop.is_set():
             arm(v)
 
@@ -412,20 +391,10 @@ async def run_station(
                     codec_record(v.codec, v.station.rejected),
                 )
 
-    async def poller() -> None:
-        next_codec_log = time.monotonic_ns()
+    async def codec_logger() -> None:
         while not stop.is_set():
-            now = time.monotonic_ns()
-            if now >= next_codec_log:
-                log_codecs()
-                next_codec_log = now + round(CODEC_LOG_INTERVAL_S * NS)
-            for v in vehicles:
-                v.station.poll(now)
-                flush(v)
-                if v.next_sample is None and v.station.synced:
-                    start_ticks(v)
-            syncing = any(not v.station.synced for v in vehicles)
-            await asyncio.sleep(SYNC_POLL_INTERVAL_S if syncing else POLL_INTERVAL_S)
+            log_codecs()
+            await asyncio.sleep(CODEC_LOG_INTERVAL_S)
 
     def quit_from_screen() -> None:
         # q on the screen stops the run like Ctrl-C (called from the key thread)
@@ -441,7 +410,9 @@ async def run_station(
             await asyncio.sleep(1.0 / DISPLAY_HZ)
 
     deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
-    tasks = [asyncio.create_task(poller())]
+    for v in vehicles:
+        arm(v)
+    tasks = [asyncio.create_task(codec_logger())]
     if screen is not None:
         tasks.append(asyncio.create_task(displayer()))
     try:

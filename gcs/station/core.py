@@ -44,12 +44,14 @@ import math
 import statistics
 from collections import deque
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.control.interface import CommandSet, Controller
+from gcs.model.actuator import ApplyMode
 from gcs.model.faultbox import requested_box
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
@@ -119,24 +121,6 @@ def camera_bound_rad(scenario: Scenario) -> float | None:
     return amplitude
 
 
-class CommandLike(Protocol):
-    stamp: int
-    u_by_age: NDArray[np.float64]
-    gain_modes: tuple[int, ...]
-
-
-class ControllerLike(Protocol):
-    """What the station needs of a controller (``gcs.control.remote.RemoteController``)."""
-
-    def on_measurement(self, stamp_sample: int, y: NDArray[np.float64]) -> None: ...
-
-    def on_echo(self, sample: int, age: int | None, u: NDArray[np.float64] | None) -> None: ...
-
-    def step(self, sample: int, reference_rad: float) -> Any: ...
-
-    # ``state`` (estimate, sc_age, fused_stamp) is optional: shown and logged when present.
-
-
 @dataclass(frozen=True)
 class StationConfig:
     name: str = "v1"
@@ -159,6 +143,13 @@ class StationConfig:
     sync_interval_s: float = 0.005  #: TIMESYNC request period before sync
     resync_interval_s: float = 0.1  #: TIMESYNC request period once synced (keeps refining)
     heartbeat_interval_s: float = 1.0
+    #: Housekeeping (heartbeat, TIMESYNC, timeouts) runs this often between ticks.
+    poll_interval_s: float = 0.02
+    #: ... and this often while the clock is not trusted: TIMESYNC requests then go out at
+    #: ``sync_interval_s`` (at 50 Hz one start in ten took over 2 s on the paper's links,
+    #: because only exchanges that cross both directions at the smallest delay count; at
+    #: 200 Hz none of 300 simulated starts did).
+    sync_poll_interval_s: float = 0.005
     recent_events: int = 30
     timing_window: int = 1000  #: ticks kept for the median/p99 processing time
     error_window: int = 500  #: samples for the RMS tracking error
@@ -176,13 +167,23 @@ class TimedEvent:
     reason: str
 
 
+@dataclass(frozen=True)
+class Tick:
+    """What :meth:`Station.handle_timer` ran for a vehicle sample."""
+
+    sample: int
+    due_ns: int  #: when the tick for ``sample`` was due (local clock)
+    skipped: int  #: samples passed over because the tick came a sample or more late
+    command: CommandSet | None  #: the packet sent (None: nothing commanded)
+
+
 class Station:
     """One vehicle's loop: time sync, link statistics, controller, supervisor, log records."""
 
     def __init__(
         self,
         scenario: Scenario,
-        controller: ControllerLike,
+        controller: Controller,
         config: StationConfig | None = None,
         now_ns: int = 0,
         timesync: TimeSyncConfig | None = None,
@@ -226,6 +227,9 @@ class Station:
         self._gain_sample = -1
         self._next_sync_ns = now_ns
         self._next_heartbeat_ns = now_ns
+        self._next_poll_ns = now_ns
+        #: The vehicle sample of the next tick (None: no ticks, the clock is not trusted).
+        self._next_tick: int | None = None
         self._last_state_log_ns = now_ns
         self.system_id: int | None = None
         self.address: str | None = None
@@ -240,7 +244,7 @@ class Station:
         #: :meth:`placeable`).
         self._unplaced: list[_Unplaced] = []
         self._last_gain_modes: tuple[int, ...] | None = None
-        self._last_command: Any = None
+        self._last_command: CommandSet | None = None
         self._reference_now: float | None = None
         self._errors: deque[float] = deque(maxlen=cfg.error_window)
         self._processing_ms: deque[float] = deque(maxlen=cfg.timing_window)
@@ -292,7 +296,7 @@ class Station:
         self._newest_y: NDArray[np.float64] | None = None
         self._announced_offset: float | None = None
         #: The clock is trusted and ticks run (see :attr:`synced`).
-        self._synced = False
+        self._set_synced(False, now_ns)
         #: This clock was trusted once: packets are checked against it
         #: (:mod:`gcs.station.clockwatch`).
         self._established = False
@@ -330,7 +334,7 @@ class Station:
         if t.target is State.LINK_LOST and self._synced:
             # Stop commanding (the vehicle goes to its safe state on its own timeout) and
             # trust the clock again only once the vehicle's stamps agree with it.
-            self._synced = False
+            self._set_synced(False, now_ns)
             self._verifying = True
             self.watch.restart_run()
             self._restart_controller = True
@@ -363,6 +367,16 @@ class Station:
         return out, rec
 
     # ------------------------------------------------------------------ clock
+
+    def _set_synced(self, synced: bool, now_ns: int) -> None:
+        """Trust the clock or not; ticks run from the sample after ``now_ns`` while it is
+        trusted."""
+        self._synced = synced
+        self._next_tick = None if not synced else self._first_tick(now_ns)
+
+    def _first_tick(self, now_ns: int) -> int | None:
+        current = self.sample_at(now_ns)
+        return None if current is None else current + 1
 
     @property
     def synced(self) -> bool:
@@ -593,7 +607,7 @@ class Station:
     def _clock_verified(self, now_ns: int) -> None:
         """After a silence, the vehicle's stamps agree with the clock again: close the loop."""
         self._verifying = False
-        self._synced = True
+        self._set_synced(True, now_ns)
         self._notice(
             now_ns,
             "sync",
@@ -668,7 +682,7 @@ class Station:
         placed."""
         if self._synced or self._verifying or not self.sync.synced or self.phase.offset_ns is None:
             return
-        self._synced = True
+        self._set_synced(True, now_ns)
         self._established = True
         offset = self.sync.offset_ns
         self._announced_offset = offset
@@ -699,9 +713,52 @@ class Station:
         if now_ns - self._last_state_log_ns >= NS:
             self._log_state(now_ns)
 
+    # ------------------------------------------------------------------ timer
+
+    def next_timer_ns(self) -> int:
+        """When :meth:`handle_timer` is next due (local clock): the next tick's due time
+        while the clock is trusted, else the next housekeeping. Ask again after every
+        message and every timer: both can move it."""
+        due = self._next_poll_ns
+        if self._next_tick is not None:
+            tick_due = self.tick_due_ns(self._next_tick)
+            if tick_due is not None:
+                due = min(due, tick_due)
+        return due
+
+    def handle_timer(self, now_ns: int) -> Tick | None:
+        """Run what is due at ``now_ns``: housekeeping, then the tick, if due.
+
+        A tick that comes a sample or more late (a busy machine, or the clock estimate
+        moved) runs for the current sample and counts the ones passed over: commands for
+        samples already gone are of no use. Returns the tick run, if one was.
+        """
+        if now_ns >= self._next_poll_ns:
+            self.poll(now_ns)
+            interval_s = (
+                self.config.poll_interval_s if self._synced else self.config.sync_poll_interval_s
+            )
+            self._next_poll_ns = now_ns + round(interval_s * NS)
+        sample = self._next_tick
+        if sample is None:
+            return None
+        due_ns = self.tick_due_ns(sample)
+        if due_ns is None or due_ns > now_ns:
+            return None
+        skipped = 0
+        current = self.sample_at(now_ns)
+        if current is not None and current > sample:
+            skipped = current - sample
+            sample = current
+            due_ns = self.tick_due_ns(sample) or due_ns
+        command = self.tick(sample, now_ns)
+        if self._next_tick is not None:  # the tick itself can lose the clock
+            self._next_tick = sample + 1
+        return Tick(sample, due_ns, skipped, command)
+
     # ------------------------------------------------------------------ the tick
 
-    def tick(self, sample: int, now_ns: int) -> Any:
+    def tick(self, sample: int, now_ns: int) -> CommandSet | None:
         """Run the loop for vehicle sample ``sample``; queues the command stamped
         ``sample + 1`` and returns it (the controller's CommandSet).
 
@@ -712,10 +769,8 @@ class Station:
             return None
         if self._restart_controller:
             self._restart_controller = False
-            reset = getattr(self.controller, "reset", None)
-            if callable(reset):
-                reset()
-                self._notice(now_ns, "controller", "estimator restarted from the measurements")
+            self.controller.reset()
+            self._notice(now_ns, "controller", "estimator restarted from the measurements")
         self.last_tick_sample = sample
         sc_delays: list[int] = []
         status, self._status = self._status, []
@@ -762,7 +817,7 @@ class Station:
             if new:
                 self._echo_samples.add(echo.sample)
                 self.controller.on_echo(echo.sample, echo.age, echo.u)
-                self.uses.on_echo(echo.sample, echo.age, echo.mode == "fresh")
+                self.uses.on_echo(echo.sample, echo.age, echo.mode is ApplyMode.FRESH)
                 newest_echo = self._newest_echo
                 if newest_echo is None or echo.sample > newest_echo.sample:
                     self._newest_echo = echo
@@ -840,16 +895,16 @@ class Station:
                 },
             )
             self._last_gain_modes = gain_modes
-        state = getattr(self.controller, "state", None)  # optional: shown when present
-        estimate = np.asarray(getattr(state, "estimate", ()), dtype=float)
+        state = self.controller.state
+        estimate = np.asarray(state.estimate, dtype=float)
         self._log(
             "estimator",
             now_ns,
             {
                 "tick_sample": sample,
                 "estimate": estimate.tolist(),
-                "sc_age": getattr(state, "sc_age", None),
-                "fused_stamp": getattr(state, "fused_stamp", None),
+                "sc_age": state.sc_age,
+                "fused_stamp": state.fused_stamp,
                 "finite": bool(np.all(np.isfinite(estimate))),
             },
         )
@@ -885,7 +940,7 @@ class Station:
     def _note_gain(self, echo: protocol.Echo, now_ns: int) -> None:
         """Log the gain the actuator used at the newest echoed sample when it changes."""
         stamp = echo.stamp
-        if echo.age is None or stamp is None or echo.mode != "fresh":
+        if echo.age is None or stamp is None or echo.mode is not ApplyMode.FRESH:
             gain: int | None = None
         else:
             table = self._gain_tables.get(stamp)
@@ -920,9 +975,8 @@ class Station:
         """Why the loop itself is outside what the gains were certified for, if it is: the
         estimated camera angle beyond the amplitude the sensor's sector holds for."""
         bound = self._camera_bound_rad
-        state = getattr(self.controller, "state", None)
-        estimate = getattr(state, "estimate", None)
-        if bound is None or estimate is None or self._newest_status is None:
+        estimate = self.controller.state.estimate
+        if bound is None or self._newest_status is None:
             return None
         values = np.asarray(estimate, dtype=float)
         if values.size <= CAMERA_STATE_INDEX:
@@ -995,10 +1049,10 @@ class Station:
 
     def snapshot(self, now_ns: int) -> VehicleSnapshot:
         """Everything the operator screen shows for this vehicle, now."""
-        state = getattr(self.controller, "state", None)  # optional: shown when present
+        state = self.controller.state
         cmd = self._last_command
-        estimate = tuple(float(v) for v in np.asarray(getattr(state, "estimate", ()), dtype=float))
-        innovation = getattr(state, "innovation", None)
+        estimate = tuple(float(v) for v in np.asarray(state.estimate, dtype=float))
+        innovation = state.innovation_rad
         controller = ControllerSnapshot(
             kind=self.config.kind,
             gain_modes=() if cmd is None else tuple(int(g) for g in cmd.gain_modes),
@@ -1009,8 +1063,8 @@ class Station:
                 tuple(float(v) for v in row) for row in np.asarray(cmd.u_by_age, dtype=float)
             ),
             estimate=estimate,
-            sc_age=getattr(state, "sc_age", None),
-            fused_stamp=getattr(state, "fused_stamp", None),
+            sc_age=state.sc_age,
+            fused_stamp=state.fused_stamp,
             innovation_rad=None if innovation is None else float(innovation),
             estimate_finite=all(math.isfinite(v) for v in estimate),
             commands_sent=self.commands_sent,
@@ -1098,7 +1152,7 @@ def _ages_possible(echo: protocol.Echo) -> bool:
     """A fresh row is one of the packet's table, so its age is 0..N_AGES-1, and so is each
     age the echo repeats for earlier samples (or HELD, or unknown). A held command may show
     any age, even a negative one while a newer packet waits for its sample."""
-    if echo.mode == "fresh" and (echo.age is None or not 0 <= echo.age < protocol.N_AGES):
+    if echo.mode is ApplyMode.FRESH and (echo.age is None or not 0 <= echo.age < protocol.N_AGES):
         return False
     return all(a is None or a == protocol.HELD or 0 <= a < protocol.N_AGES for a in echo.history)
 

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.model.actuator import ApplyMode
 from gcs.wire.signing import SigningConfig, SigningState, Verdict
 
 MAVLinkMessage: TypeAlias = mavlink2.MAVLink_message
@@ -48,8 +49,13 @@ RECEIPTS_NAME = "CMD_RX"
 RECEIPTS_EVERY = 10
 
 #: Apply-mode codes carried in the echo's controls[3].
-APPLY_MODE_CODES: dict[str, int] = {"fresh": 0, "hold": 1, "safe": 2, "onboard": 3}
-APPLY_MODE_NAMES: dict[int, str] = {v: k for k, v in APPLY_MODE_CODES.items()}
+APPLY_MODE_CODES: dict[ApplyMode, int] = {
+    ApplyMode.FRESH: 0,
+    ApplyMode.HOLD: 1,
+    ApplyMode.SAFE: 2,
+    ApplyMode.ONBOARD: 3,
+}
+APPLY_MODES: dict[int, ApplyMode] = {v: k for k, v in APPLY_MODE_CODES.items()}
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
@@ -333,7 +339,7 @@ class Echo:
 
     sample: int
     age: int | None
-    mode: str  # "fresh", "hold", "safe", "onboard"
+    mode: ApplyMode
     u: NDArray[np.float64]
     #: What was applied at ``sample - 1 - i``: an age, ``HELD``, or None (not known).
     history: tuple[int | None, ...] = ()
@@ -353,7 +359,7 @@ HELD = -1
 def build_echo(
     sample: int,
     age: int | None,
-    mode: str,
+    mode: ApplyMode,
     u: NDArray[np.float64],
     full_scale: Sequence[float],
     dt_s: float,
@@ -388,7 +394,10 @@ def parse_echo(msg: Any, full_scale: Sequence[float], dt_s: float) -> Echo | Non
         return None
     age_value = from_wire(controls[2])
     mode_code = from_wire(controls[3])
-    mode = APPLY_MODE_NAMES.get(int(mode_code), "fresh") if mode_code is not None else "fresh"
+    # a device that does not report its mode (NaN) applied what it was sent
+    mode = ApplyMode.FRESH if mode_code is None else APPLY_MODES.get(int(mode_code))
+    if mode is None:
+        return None
     history: list[int | None] = []
     for value in controls[4 : 4 + ECHO_HISTORY]:
         v = from_wire(value)

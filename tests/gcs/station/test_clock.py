@@ -60,10 +60,13 @@ def state_at(run: StationVehicleRun, target: str, after_s: float = 0.0) -> float
 
 
 class WithoutReset:
-    """A controller that cannot be reset (to show what the reset is for)."""
+    """A controller whose reset does nothing (to show what the reset is for)."""
 
     def __init__(self, inner: Any) -> None:
         self._inner = inner
+
+    def reset(self) -> None:
+        pass
 
     def on_measurement(self, stamp_sample: int, y: Any) -> None:
         self._inner.on_measurement(stamp_sample, y)
