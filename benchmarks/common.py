@@ -60,7 +60,7 @@ def load_gains(scenario: Any, path: str | None) -> tuple[Any, str]:
 
     if path is not None:
         return GainSchedule.load(path, scenario.fingerprint), path
-    from gcs.cli.demo import gains_for
+    from gcs.design.cache import gains_for
 
     found, why = gains_for(scenario)
     if found is None:

@@ -78,7 +78,7 @@ def compose(case: str, where: Path) -> str:
 def device_gains() -> str:
     """The demo scenario's designed gains, cached as ``gcs demo`` does (designed the first
     time on a new machine: a minute or two)."""
-    from gcs.cli.demo import gains_for
+    from gcs.design.cache import gains_for
     from gcs.model.scenario import load_scenario
 
     gains, reason = gains_for(load_scenario(DEVICE))

@@ -49,7 +49,7 @@ TRACKING_BAND_RAD = 0.02
 @pytest.fixture(scope="module")
 def gains() -> str:
     """The device scenario's gains, designed once and cached as ``gcs demo`` does."""
-    from gcs.cli.demo import gains_for
+    from gcs.design.cache import gains_for
     from gcs.model.scenario import load_scenario
 
     path, reason = gains_for(load_scenario(DEVICE))

@@ -299,7 +299,8 @@ timeline = [{{ at_s = 3.0, arrival = 0.65 }}, {{ at_s = 6.0, arrival = 0.45 }},
 def demo_gains() -> tuple[str, str]:
     """The demo scenario and its gains, designed once and cached as ``gcs demo`` does
     (a minute or two the first time on a new machine)."""
-    from gcs.cli.demo import DEFAULT_CHOICES, SCENARIO_DIR, gains_for
+    from gcs.design.cache import gains_for
+    from gcs.design.choice import DEFAULT_CHOICES, SCENARIO_DIR
     from gcs.model.scenario import load_scenario
 
     for name in DEFAULT_CHOICES:

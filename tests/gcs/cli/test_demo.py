@@ -1,84 +1,105 @@
+"""``gcs demo``'s command line: argument errors before any design, and one whole demo."""
+
 from __future__ import annotations
 
-import argparse
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from gcs.cli import demo
-from gcs.errors import UsageError
+from gcs.cli.main import main
+from gcs.design.cache import GainsCache, design_digest
 from gcs.model.scenario import load_scenario
-from tests.helpers import PROJECT_ROOT
+from tests.helpers import PROJECT_ROOT, lqr_schedule
 
 SCENARIOS = PROJECT_ROOT / "scenarios"
+FAILED = "the design certifies no gain schedule (fault x1.000 sectors x1.000: failed at loop)"
 
 
-def seed(cache: Path, name: str, suffix: str, text: str) -> Path:
-    scenario = load_scenario(SCENARIOS / f"{name}.toml")
-    path = demo.cached(scenario)[0] if suffix == ".json" else demo.cached(scenario)[1]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+@pytest.fixture
+def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    path = tmp_path / "cache"
+    monkeypatch.setenv("GCS_CACHE_DIR", str(path))
     return path
 
 
-def test_cache_dir_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    monkeypatch.setenv("GCS_CACHE_DIR", str(tmp_path / "c"))
-    assert demo.cache_dir() == tmp_path / "c"
-    monkeypatch.delenv("GCS_CACHE_DIR")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
-    assert demo.cache_dir() == tmp_path / "x" / "gimbal-ftc"
+def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err.strip()
 
 
-@pytest.fixture(autouse=True)
-def _any_gains_load(monkeypatch: pytest.MonkeyPatch) -> None:
-    # the seeded files are placeholders: loading and the certified-set check are not tested
-    monkeypatch.setattr(demo, "_loads", lambda path, scenario: True)
-    monkeypatch.setattr(demo, "covers", lambda scenario, path: None)
-
-
-def test_default_scenario_falls_back_to_device(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_report_without_log_is_refused_before_any_design(
+    cache_dir: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setenv("GCS_CACHE_DIR", str(tmp_path))
-    seed(tmp_path, "paper", ".failed", "the design certifies no gain schedule (radius 1.03)")
-    gains = seed(tmp_path, "device", ".json", "{}")
-    scenario, path = demo.choose(argparse.Namespace(scenario=None))
-    assert scenario.name == "device" and path == gains
-    out = capsys.readouterr().out
-    assert "scenario device.toml" in out and "paper.toml: the design certifies no" in out
-
-
-def test_certified_set_too_small_is_said(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    monkeypatch.setenv("GCS_CACHE_DIR", str(tmp_path))
-    seed(tmp_path, "paper", ".json", "{}")
-    seed(tmp_path, "device", ".json", "{}")
-    monkeypatch.setattr(
-        demo,
-        "covers",
-        lambda scenario, path: (
-            None
-            if scenario.name == "device"
-            else "sensor effectiveness 0.6 outside the certified [0.9, 1.0]"
-        ),
+    assert main(["demo", "--report", "rep"]) == 2
+    assert one_line_error(capsys) == (
+        "gcs demo: --report: needs --log (the report is made from the log)"
     )
-    scenario, _ = demo.choose(argparse.Namespace(scenario=None))
-    assert scenario.name == "device"
-    assert "paper.toml: certified set too small: sensor" in capsys.readouterr().out
+    assert not cache_dir.exists()
 
 
-def test_paper_chosen_when_certified(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    monkeypatch.setenv("GCS_CACHE_DIR", str(tmp_path))
-    seed(tmp_path, "paper", ".json", "{}")
-    scenario, _ = demo.choose(argparse.Namespace(scenario=None))
-    assert scenario.name == "paper"
-
-
-def test_given_scenario_without_gains_is_a_usage_error(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+def test_bad_key_file_is_refused_before_any_design(
+    cache_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setenv("GCS_CACHE_DIR", str(tmp_path))
-    seed(tmp_path, "paper", ".failed", "the design certifies no gain schedule")
-    with pytest.raises(UsageError, match=r"paper\.toml: the design certifies no"):
-        demo.choose(argparse.Namespace(scenario=str(SCENARIOS / "paper.toml")))
+    key = tmp_path / "none.key"
+    assert main(["demo", "--signing-key-file", str(key)]) == 2
+    assert one_line_error(capsys) == f"gcs demo: {key}: signing key: no such file"
+    assert not cache_dir.exists()
+
+
+def test_duration_must_be_positive(cache_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--duration", "0"])
+    assert exc.value.code == 2
+    assert "argument --duration: must be > 0" in capsys.readouterr().err
+
+
+def test_a_scenario_the_design_does_not_certify_is_one_line(
+    cache_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    paper = SCENARIOS / "paper.toml"
+    GainsCache(cache_dir, design_digest()).store_failure(load_scenario(paper), FAILED)
+    assert main(["demo", "--scenario", str(paper), "--headless"]) == 2
+    assert one_line_error(capsys) == f"gcs demo: {paper}: {FAILED}"
+
+
+@pytest.mark.e2e
+def test_a_whole_demo_with_cached_gains(tmp_path: Path) -> None:
+    """The three programs on loopback, headless, with gains already in the cache (the
+    nominal LQR schedule: no minute of design), and the logs they leave."""
+    device = SCENARIOS / "device.toml"
+    scenario, schedule = lqr_schedule(str(device))
+    gains = GainsCache(tmp_path / "cache", design_digest()).store_gains(scenario, schedule)
+    log = tmp_path / "run.mcap"
+    demo = ["demo", "--scenario", str(device), "--headless", "--duration", "2"]
+    res = subprocess.run(
+        [sys.executable, "-m", "gcs.cli.main", *demo, "--log", str(log), "--seed", "3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "GCS_CACHE_DIR": str(tmp_path / "cache")},
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0] == f"gcs demo: scenario {device}; gains cached {gains}"
+    assert re.fullmatch(
+        r"gcs demo: running device\.toml for 2 s: sim-vehicle -> sim-link "
+        r"\(a=\d+, b=\d+\) -> gcs run",
+        lines[1],
+    )
+    assert any(line.startswith("gcs run: v1 master=") for line in lines)
+    assert any(re.match(r"gcs run: \d+\.\d s v1: state=\w+ ticks=\d+", line) for line in lines)
+    assert lines[-3].startswith("sim-link: sc: offered=")
+    assert lines[-2].startswith("sim-vehicle: samples=")
+    vehicle_log, link_log = tmp_path / "run.vehicle.mcap", tmp_path / "run.link.mcap"
+    assert lines[-1] == (
+        f"gcs demo: log {log} (vehicle truth and link decisions: {vehicle_log} {link_log}); "
+        f"check it with: gcs log check {log}"
+    )
+    assert "Traceback" not in res.stderr
+    assert main(["log", "check", str(log)]) == 0
+    assert vehicle_log.stat().st_size > 0 and link_log.stat().st_size > 0

@@ -128,7 +128,8 @@ def test_cli_verify_refuses_gains_of_another_scenario(
 def test_demo_scenario_certifies_its_whole_set_with_its_weights() -> None:
     """device.toml's weights certify the whole fault box with the full sectors (the
     design ``gcs demo`` flies; cached, as the demo caches it)."""
-    from gcs.cli.demo import SCENARIO_DIR, gains_for
+    from gcs.design.cache import gains_for
+    from gcs.design.choice import SCENARIO_DIR
 
     scenario = load_scenario(SCENARIO_DIR / "device.toml")
     assert scenario.design.state_weights is not None
