@@ -1,4 +1,4 @@
-"""``gcs run``: close the loop over MAVLink/UDP with one or more vehicles.
+"""``gcs run``: the ground station; closes each vehicle's loop over MAVLink/UDP.
 
 ``gcs run --scenario F --gains G.json --master udpin:HOST:PORT [--master ...]
 [--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]
@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import importlib
 import sys
-from typing import Any
 
 from gcs.cli.argtypes import positive_float
+from gcs.control.factory import CONTROLLER_KINDS, make_controllers
+from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
-from gcs.model.scenario import Scenario, load_scenario
+from gcs.model.scenario import load_scenario
 from gcs.shell.runtime import parse_master, run_station
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
@@ -47,38 +47,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--controller",
-        choices=("ftc", "conventional"),
+        choices=CONTROLLER_KINDS,
         default="ftc",
         help="ftc: the designed gain schedule; conventional: LQR + observer",
     )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
-def make_controllers(
-    scenario: Scenario, kind: str, gains: str | None, count: int
-) -> tuple[list[Any], tuple[float, float] | None]:
-    """One controller per vehicle, and the arrivals the gains were certified for."""
-    if kind == "ftc":
-        if gains is None:
-            raise UsageError("--gains: required with --controller ftc (run gcs design)")
-        from gcs.control.gains import GainSchedule
-        from gcs.control.remote import RemoteController
-
-        schedule = GainSchedule.load(gains, fingerprint=scenario.fingerprint)
-        certified = (schedule.certified.sc_arrival, schedule.certified.ca_arrival)
-        return [RemoteController(schedule) for _ in range(count)], certified
-    try:
-        conventional = importlib.import_module("gcs.control.conventional")
-    except ImportError:
-        raise UsageError("--controller: conventional controller is not available") from None
-    return [conventional.ConventionalController(scenario.plant) for _ in range(count)], None
-
-
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     masters = [parse_master(m) for m in args.master]
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
-    controllers, certified = make_controllers(scenario, args.controller, args.gains, len(masters))
+    schedule = None
+    if args.controller == "ftc":
+        if args.gains is None:
+            raise UsageError("--gains: required with --controller ftc (run gcs design)")
+        schedule = GainSchedule.load(args.gains, fingerprint=scenario.fingerprint)
+    made = make_controllers(args.controller, scenario, schedule, len(masters))
 
     def announce(line: str) -> None:
         print(line, flush=True)
@@ -86,13 +71,13 @@ def run(args: argparse.Namespace) -> int:
     summary = asyncio.run(
         run_station(
             scenario,
-            controllers,
+            made.controllers,
             masters,
             log_path=args.log,
             duration_s=args.duration,
             display=not args.headless and sys.stdout.isatty(),
             kind=args.controller,
-            certified_arrival=certified,
+            certified_arrival=made.certified_arrival,
             announce=announce,
             metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
             signing_key=key,

@@ -1,0 +1,41 @@
+"""The ground station's controllers by kind: ``ftc``, the designed gain schedule
+(:class:`gcs.control.remote.RemoteController`), or ``conventional``, the LQR and observer
+that ignores the network (:class:`gcs.control.conventional.ConventionalController`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from gcs.control.conventional import ConventionalController
+from gcs.control.gains import GainSchedule
+from gcs.control.interface import Controller
+from gcs.control.remote import RemoteController
+from gcs.model.scenario import Scenario
+
+ControllerKind = Literal["ftc", "conventional"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("ftc", "conventional")
+
+
+@dataclass(frozen=True)
+class ControllerSet:
+    """One controller per vehicle, and the (S/C, C/A) arrival probabilities their gains are
+    certified for (None: no certificate; the links are judged by the scenario's arrivals)."""
+
+    controllers: tuple[Controller, ...]
+    certified_arrival: tuple[float, float] | None
+
+
+def make_controllers(
+    kind: ControllerKind, scenario: Scenario, schedule: GainSchedule | None, count: int
+) -> ControllerSet:
+    """``count`` independent controllers of ``kind``; ``ftc`` flies ``schedule`` (which
+    must be given), ``conventional`` is designed from the scenario's plant."""
+    if kind == "conventional":
+        return ControllerSet(
+            tuple(ConventionalController(scenario.plant) for _ in range(count)), None
+        )
+    if schedule is None:
+        raise ValueError("the ftc controller needs a gain schedule")
+    certified = (schedule.certified.sc_arrival, schedule.certified.ca_arrival)
+    return ControllerSet(tuple(RemoteController(schedule) for _ in range(count)), certified)
