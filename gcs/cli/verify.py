@@ -1,19 +1,24 @@
-"""``gcs verify SCENARIO --gains G.json --runs N --seed S [--json]``.
+"""``gcs verify SCENARIO --gains G.json [--runs N] [--seed S] [--json]``: check a gain
+schedule without trusting the synthesis.
 
-Independent of the synthesis: the exact mean-square test of the full linear loop and a
-seeded Monte Carlo of the true nonlinear, faulted plant for ftc, conventional and ideal.
+Runs the exact mean-square test of the full linear loop (every vertex of the certified
+gain box on every completion of the C/A delay matrix; skipped with ``--no-mss``) and a
+seeded Monte Carlo of the true nonlinear, faulted plant over the random network for the
+designed (``ftc``), the ``conventional`` and the ``ideal`` controller. Prints a table, or
+one JSON object with ``--json``; progress on stderr unless ``-q``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 
+from gcs.cli.argtypes import positive_float, positive_int
 from gcs.cli.progress import ProgressLog
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
 from gcs.verify.campaign import exact_mss, monte_carlo
+from gcs.verify.outcome import Verification
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gains", required=True, help="gain schedule from gcs design")
     parser.add_argument("--runs", type=int, default=200, help="Monte Carlo runs per controller")
     parser.add_argument("--seed", type=int, default=1, help="seed of the first run")
-    parser.add_argument("--duration", type=float, default=20.0, help="seconds per run")
-    parser.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    parser.add_argument("--duration", type=positive_float, default=20.0, help="seconds per run")
+    parser.add_argument("--workers", type=positive_int, default=None, help="processes (default 2)")
     parser.add_argument("--no-mss", action="store_true", help="skip the exact test")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
@@ -31,37 +36,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.runs < 0:
         raise UsageError("--runs: must be >= 0")
-    if not args.duration > 0:
-        raise UsageError("--duration: must be > 0")
     scenario = load_scenario(args.scenario)
     schedule = GainSchedule.load(args.gains, scenario.fingerprint)
     log = ProgressLog(args.quiet)
-    result: dict[str, object] = {}
+    mss = None
     if not args.no_mss:
         log.message("exact mean-square test: every gain-box vertex x every completion")
-        result["mss"] = exact_mss(schedule, scenario, progress=log.count, workers=args.workers)
+        mss = exact_mss(schedule, scenario, progress=log.count, workers=args.workers)
     log.message(f"Monte Carlo: {args.runs} runs x {args.duration:g} s x 3 controllers")
-    result["controllers"] = monte_carlo(
+    controllers = monte_carlo(
         schedule, scenario, args.runs, args.seed, args.duration, args.workers, progress=log.count
     )
+    verification = Verification(mss, controllers)
     if args.json:
-        print(json.dumps(result))
+        print(verification.to_json())
     else:
-        _print_table(result)
+        for line in verification.table_lines():
+            print(line)
     return 0
-
-
-def _print_table(result: dict[str, object]) -> None:
-    mss = result.get("mss")
-    if isinstance(mss, dict):
-        verdict = "mean-square stable" if mss["stable"] else "NOT mean-square stable"
-        print(
-            f"exact test: radius max {mss['radius_max']:.4f} over {mss['cases']} cases: {verdict}"
-        )
-    controllers = result["controllers"]
-    assert isinstance(controllers, dict)
-    print(f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}")
-    for name, row in controllers.items():
-        rms = "-" if row["rms"] is None else f"{row['rms']:.4f}"
-        mu = "-" if row["max_abs_input"] is None else f"{row['max_abs_input']:.3f}"
-        print(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")

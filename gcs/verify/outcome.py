@@ -1,0 +1,41 @@
+"""What a verification found: the exact mean-square test's result and the Monte Carlo's
+rows per controller, as one JSON object or as a table."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Verification:
+    """The results of :func:`gcs.verify.campaign.exact_mss` (None: not run) and of
+    :func:`gcs.verify.campaign.monte_carlo`."""
+
+    mss: dict[str, Any] | None
+    controllers: dict[str, Any]
+
+    def to_json(self) -> str:
+        """One JSON object: ``controllers``, and ``mss`` when the exact test ran."""
+        data: dict[str, Any] = {} if self.mss is None else {"mss": self.mss}
+        data["controllers"] = self.controllers
+        return json.dumps(data)
+
+    def table_lines(self) -> list[str]:
+        """The exact test's verdict (when it ran), then one row per controller."""
+        lines = []
+        if self.mss is not None:
+            verdict = "mean-square stable" if self.mss["stable"] else "NOT mean-square stable"
+            lines.append(
+                f"exact test: radius max {self.mss['radius_max']:.4f} over "
+                f"{self.mss['cases']} cases: {verdict}"
+            )
+        lines.append(
+            f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"
+        )
+        for name, row in self.controllers.items():
+            rms = "-" if row["rms"] is None else f"{row['rms']:.4f}"
+            mu = "-" if row["max_abs_input"] is None else f"{row['max_abs_input']:.3f}"
+            lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+        return lines

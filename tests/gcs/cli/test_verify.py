@@ -1,0 +1,50 @@
+"""``gcs verify``'s command line: the table and the JSON object."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcs.cli.main import main
+from tests.helpers import PROJECT_ROOT, lqr_schedule
+
+DEVICE = str(PROJECT_ROOT / "scenarios" / "device.toml")
+QUICK = ["--runs", "1", "--duration", "2", "--no-mss", "--workers", "1", "-q"]
+
+
+@pytest.fixture(scope="module")
+def gains(tmp_path_factory: pytest.TempPathFactory) -> str:
+    _, schedule = lqr_schedule(DEVICE)
+    path = tmp_path_factory.mktemp("verify") / "device.json"
+    schedule.save(path)
+    return str(path)
+
+
+def test_table_has_a_row_per_controller(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["verify", DEVICE, "--gains", gains, *QUICK]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert lines[0].split() == ["controller", "runs", "diverged", "rms", "(rad)", "max", "|u|"]
+    assert [line.split()[:3] for line in lines[1:]] == [
+        ["ftc", "1", "0"],
+        ["conventional", "1", "0"],
+        ["ideal", "1", "0"],
+    ]
+    assert captured.err == ""  # -q
+
+
+def test_json_is_one_object(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out) == ["controllers"]  # no exact test asked for
+    assert list(out["controllers"]) == ["ftc", "conventional", "ideal"]
+    assert out["controllers"]["ftc"]["runs"] == 1 and out["controllers"]["ftc"]["rms"] > 0
+
+
+def test_negative_runs_is_one_line(
+    gains: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["verify", DEVICE, "--gains", gains, "--runs", "-1"]) == 2
+    assert capsys.readouterr().err == "gcs verify: --runs: must be >= 0\n"
