@@ -10,11 +10,10 @@ two ends can check they hold the same key without showing it.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
-from gcs.errors import UsageError
-from gcs.wire.signing import format_key, key_id, new_key
+from gcs.wire.keyfile import write_new_key
+from gcs.wire.signing import key_id, new_key
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,24 +24,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PATH",
         help="key file to create (refused if it exists)",
     )
-
-
-def write_new_key(path: Path, key: bytes) -> None:
-    """Create ``path`` with mode 0600 holding ``key``; a UsageError if it exists."""
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        raise UsageError(
-            f"{path}: already exists; not overwritten (choose a new name to rotate keys)"
-        ) from None
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot create ({exc.strerror or exc})") from None
-    try:
-        os.fchmod(fd, 0o600)  # whatever the umask
-        os.write(fd, format_key(key).encode("ascii"))
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def run(args: argparse.Namespace) -> int:
