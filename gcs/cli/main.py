@@ -1,7 +1,20 @@
-"""``gcs`` command line: design, verify, run, demo, log check, report, keygen.
+"""``gcs``: the ground station's command line.
 
-Each subcommand lives in its own module and is imported only when used, so ``gcs --help``
-stays fast. Bad input exits with status 2 and one line naming the file and field.
+=============  ==========================================================================
+command        what it does
+=============  ==========================================================================
+``design``     synthesises a scenario's gain schedule with LMIs and says what it certifies
+``verify``     checks a gain schedule: exact mean-square test and Monte Carlo
+``run``        the ground station: closes each vehicle's loop over MAVLink/UDP
+``demo``       vehicle, link emulator and ground station on this machine, one command
+``log``        checks a run's MCAP log (``check``), or repairs a killed run's (``recover``)
+``report``     figures and a summary of a run, from its MCAP log
+``keygen``     makes a MAVLink 2 signing key file (for ``--signing-key-file``)
+=============  ==========================================================================
+
+Each command parses its arguments and calls the library; its module is imported only when
+it is used, so ``gcs --help`` stays fast. Bad input exits with status 2 and one line naming
+the file and field.
 """
 
 from __future__ import annotations
@@ -13,7 +26,7 @@ from collections.abc import Sequence
 
 from gcs.errors import UsageError
 
-#: subcommand -> module providing ``add_arguments(parser)`` and ``run(args) -> int``
+#: command -> (module providing ``add_arguments(parser)`` and ``run(args) -> int``, help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "design": ("gcs.cli.design", "synthesise the gain schedule and its certificate (LMIs)"),
     "verify": ("gcs.cli.verify", "check a gain schedule: exact mean-square test and Monte Carlo"),
@@ -26,7 +39,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gcs", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="gcs", description="the ground station's command line")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
