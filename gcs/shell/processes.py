@@ -73,10 +73,12 @@ class ChildProcess:
 
     @property
     def running(self) -> bool:
+        """It has not ended yet."""
         return self.proc.poll() is None
 
     @property
     def returncode(self) -> int | None:
+        """Its exit status (negative: the signal that ended it), None while it runs."""
         return self.proc.poll()
 
     def _output_done(self) -> bool:
@@ -122,7 +124,7 @@ class ChildProcess:
         if not self.running:
             for thread in self._readers:
                 thread.join(timeout=1.0)
-        said = [*self._stderr] or self.seen[-3:]
+        said = [*self._stderr] or self.seen
         return said[-1] if said else "no output"
 
     def stop(self, timeout_s: float = 10.0) -> int:
