@@ -19,15 +19,15 @@ import json, sys, time
 role, where, args = sys.argv[1], sys.argv[2], sys.argv[3:]
 with open(f"{where}/{role}.json", "w") as f:
     json.dump(args, f)
-if role == "link":
-    print("sim-link: a=udpin:127.0.0.1:40001 b=udpin:127.0.0.1:40002", flush=True)
-elif role == "vehicle":
-    print("sim-vehicle: out=" + args[args.index("--out") + 1], flush=True)
-elif role == "broken-link":
+if role == "broken-link":
     print("sim-link: bad.toml: plant: missing", file=sys.stderr, flush=True)
     sys.exit(2)
 if role in ("link", "vehicle"):
-    try:
+    try:  # from the start-up line on, SIGINT is a clean stop
+        if role == "link":
+            print("sim-link: a=udpin:127.0.0.1:40001 b=udpin:127.0.0.1:40002", flush=True)
+        else:
+            print("sim-vehicle: out=" + args[args.index("--out") + 1], flush=True)
         time.sleep(60)
     except KeyboardInterrupt:
         print(f"{role}: closing", flush=True)
@@ -48,8 +48,9 @@ def test_wait_for_a_line_then_stop_cleanly() -> None:
     child = ChildProcess(
         "p",
         python(
-            "import time\nprint('ready port=4242', flush=True)\n"
-            "try:\n    time.sleep(60)\nexcept KeyboardInterrupt:\n    print('stopped')"
+            # the line inside the try: a stop may come as soon as it is printed
+            "import time\ntry:\n    print('ready port=4242', flush=True)\n    time.sleep(60)\n"
+            "except KeyboardInterrupt:\n    print('stopped')"
         ),
     )
     assert child.wait_for(r"port=(\d+)", timeout_s=20).group(1) == "4242"
