@@ -43,7 +43,43 @@ IntMatrix = tuple[tuple[int, ...], ...]
 
 
 @dataclass(frozen=True)
-class LinkSnapshot:
+class LinkFigures:
+    """What the ground station measures of one network direction, as the screen shows it and
+    the log records it (``/V/link/sc``, ``/V/link/ca``: the fields of
+    :class:`gcs.station.records.LinkStatsRecord` are these and a few of its own)."""
+
+    tau_max: int  #: largest delay mode the design allows (samples)
+    #: Delay of the newest packet, in samples and ms (None before the first packet).
+    delay_now_samples: int | None
+    delay_now_ms: float | None
+    #: Packets counted per delay 0..tau_max, and a last bin for delays beyond tau_max.
+    delay_histogram: tuple[int, ...]
+    received: int  #: distinct stamps received (duplicates not counted)
+    duplicates: int  #: packets whose stamp had already been received
+    reordered: int  #: packets that arrived after a packet with a newer stamp
+    #: Packets older than the statistics' memory (late beyond use, or old duplicates).
+    stale: int
+    #: C/A: command stamps whose use the echoes cannot tell (echoes lost); not counted.
+    unobserved: int
+    expected: int  #: stamps from the first to the newest (the packets that should have come)
+    lost: int  #: expected minus received (raw, never negative)
+    #: Estimated loss probability (C/A: corrected for overtaken commands).
+    loss_rate: float | None
+    #: Loss on the recent window the certification test uses (packets later than tau_max
+    #: count as lost there: an estimator waiting tau_max cannot use them).
+    window_loss_rate: float | None
+    window_samples: int
+    #: Empirical transitions between delay modes of consecutive stamps (counts).
+    transition_counts: IntMatrix
+    #: Whether the measured link lies in the certified set (None: too few packets to say),
+    #: and why not (one short sentence per violated condition).
+    inside_certified_set: bool | None
+    violations: tuple[str, ...]
+    designed_arrival: float  #: arrival probability the gains were certified for
+
+
+@dataclass(frozen=True)
+class LinkSnapshot(LinkFigures):
     """One direction of the network as the ground station measures it.
 
     For S/C every sensor packet (GIMBAL_DEVICE_ATTITUDE_STATUS) counts, its delay being the
@@ -55,41 +91,13 @@ class LinkSnapshot:
     """
 
     name: str  #: "sc" or "ca"
-    tau_max: int  #: largest delay mode the design allows (samples)
     dt_ms: float  #: one sample in milliseconds
-    #: Delay of the newest packet, in samples and ms (None before the first packet).
-    delay_now_samples: int | None
-    delay_now_ms: float | None
-    #: Packets counted per delay 0..tau_max, and a last bin for delays beyond tau_max.
-    delay_histogram: tuple[int, ...]
-    received: int  #: distinct stamps received (duplicates not counted)
-    duplicates: int  #: packets whose stamp had already been received
-    reordered: int  #: packets that arrived after a packet with a newer stamp
-    expected: int  #: stamps from the first to the newest (the packets that should have come)
-    lost: int  #: expected minus received (raw, never negative)
-    #: Estimated loss probability (C/A: corrected for overtaken commands) and its Wilson
-    #: interval at the configured confidence.
-    loss_rate: float | None
+    #: Wilson interval of ``loss_rate`` at the configured confidence.
     loss_ci: tuple[float, float] | None
-    #: Loss on the recent window the certification test uses (packets later than tau_max
-    #: count as lost there: an estimator waiting tau_max cannot use them).
-    window_loss_rate: float | None
-    window_samples: int
-    #: Empirical transitions between delay modes of consecutive stamps: counts and the
-    #: row-normalised matrix (rows without counts are all zero).
-    transition_counts: IntMatrix
+    #: The row-normalised ``transition_counts`` (rows without counts are all zero).
     transition_matrix: FloatMatrix
-    designed_arrival: float  #: arrival probability the gains were certified for
     designed_matrix: PartialMatrix  #: the design's transition matrix, None = unknown
     loss_margin: float  #: allowed loss above the designed loss before "outside"
-    #: Whether the measured link lies in the certified set (None: too few packets to say),
-    #: and why not (one short sentence per violated condition).
-    inside_certified_set: bool | None
-    violations: tuple[str, ...]
-    #: Packets older than the statistics' memory (late beyond use, or old duplicates).
-    stale: int = 0
-    #: C/A: command stamps whose use the echoes cannot tell (echoes lost); not counted.
-    unobserved: int = 0
 
 
 @dataclass(frozen=True)

@@ -77,10 +77,11 @@ def without_nonfinite(value: Any) -> Any:
 def assert_round_trip(record: LogRecord) -> None:
     """Encodes to strict JSON that its type's schema accepts, and decodes back equal (after
     non-finite numbers became None)."""
-    data = encode(record)
-    text = data.decode()
-    assert "NaN" not in text and "Infinity" not in text
-    loaded = json.loads(data)
+
+    def no_literal(name: str) -> None:
+        raise AssertionError(f"{name} is not JSON")
+
+    loaded = json.loads(encode(record), parse_constant=no_literal)
     schema = json_schema(type(record))
     jsonschema.Draft202012Validator.check_schema(schema)
     jsonschema.Draft202012Validator(schema).validate(loaded)
@@ -275,3 +276,58 @@ def test_a_record_type_names_its_schema() -> None:
 def test_a_value_of_no_json_type_is_refused_when_encoded() -> None:
     with pytest.raises(TypeError, match="cannot log a value of type object"):
         encode(Inner(count=object(), level=None))  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- the product's records
+
+
+def product_record_types() -> list[type[LogRecord]]:
+    """Every record type the product defines (those nested in others too)."""
+    import gcs.log.stats
+    import gcs.station.records
+    import sim_vehicle.records
+
+    found = []
+    for module in (gcs.log.stats, gcs.station.records, sim_vehicle.records):
+        for value in vars(module).values():
+            if (
+                isinstance(value, type)
+                and issubclass(value, LogRecord)
+                and value.__module__ == module.__name__
+            ):
+                found.append(value)
+    return found
+
+
+PRODUCT_RECORDS = product_record_types()
+
+
+def test_the_product_has_its_record_types() -> None:
+    names = {cls.SCHEMA for cls in PRODUCT_RECORDS}
+    assert len(names) == len(PRODUCT_RECORDS) == 24  # one schema name per type
+    assert {"gcs.SensorPacket", "gcs.LinkStats", "gcs.LogStats", "truth.State"} <= names
+    assert {"link.Decision", "link.Info", "link.RunStats", "link.DirectionStats"} <= names
+
+
+@pytest.mark.parametrize("cls", PRODUCT_RECORDS, ids=lambda cls: cls.SCHEMA)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_every_product_record_round_trips(cls: type[LogRecord], data: st.DataObject) -> None:
+    assert_round_trip(data.draw(records_of(cls)))
+
+
+@pytest.mark.parametrize("cls", PRODUCT_RECORDS, ids=lambda cls: cls.SCHEMA)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_every_product_record_writes_nonfinite_as_null(
+    cls: type[LogRecord], data: st.DataObject
+) -> None:
+    assert_round_trip(data.draw(records_of(cls, nonfinite=True)))
+
+
+@pytest.mark.parametrize("cls", PRODUCT_RECORDS, ids=lambda cls: cls.SCHEMA)
+def test_every_product_schema_is_a_valid_draft_2020_12_schema(cls: type[LogRecord]) -> None:
+    schema = json_schema(cls)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    assert schema["required"] == list(schema["properties"]) == list(fields_of(cls))
+    assert schema["title"] and schema["title"] != cls.__name__  # a title of its own

@@ -1,0 +1,322 @@
+"""The ground station's log records: one type per topic shape, the only place it is written.
+
+:class:`gcs.station.core.Station` appends ``(topic, local_time_ns, record)`` to its
+``records``; the runtime hands them to :class:`gcs.log.writer.McapLog`, which stores each
+type's jsonschema (:func:`gcs.log.record.json_schema`) with its channel, so Foxglove and
+``gcs log check`` know every field.
+
+Topics
+------
+Per vehicle ``V`` (``v1``, ``v2``, ... in the order of ``--master``); times in records are
+vehicle samples (``*_sample``), ground-station seconds (``*_s``) or ms. ``log_time`` is
+the ground station's clock (epoch ns) when the record was made (for packets: the tick that
+took them; their receive time, from the kernel where available, is ``receive_s``).
+
+===========================  =========================  ===================================
+topic                        record (schema)            one message per
+===========================  =========================  ===================================
+``/V/sensor``                SensorRecord               sensor packet processed (its stamp,
+                             (gcs.SensorPacket)         delay in samples and ms,
+                                                        duplicate/reordered, measured
+                                                        vector, failure flags)
+``/V/command``               CommandRecord              command sent (stamp, torques per
+                             (gcs.Command)              age in N m and normalised, gain per
+                                                        age row)
+``/V/echo``                  EchoRecord                 echo received (sample, age, mode,
+                             (gcs.Echo)                 torques, ages of earlier samples)
+``/V/link/sc``               LinkStatsRecord            S/C statistics, 10 Hz (loss and
+                             (gcs.LinkStats)            interval, reorder, duplicates,
+                                                        histogram, transition counts,
+                                                        inside certified set)
+``/V/link/ca``               LinkStatsRecord            C/A statistics, 10 Hz (same fields)
+                             (gcs.LinkStats)
+``/V/delay_modes``           DelayModesRecord           tick: S/C delays of the packets
+                             (gcs.DelayModes)           taken, newest S/C mode, C/A age
+                                                        now, commands settled with their
+                                                        first-use delay
+``/V/estimator``             EstimatorRecord            tick: state estimate, fused stamp,
+                             (gcs.Estimator)            S/C age
+``/V/gains``                 GainsRecord                change of the gain table (gain per
+                             (gcs.Gains)                age row)
+``/V/gain_in_use``           GainInUseRecord            change of the gain the actuator
+                             (gcs.GainInUse)            applied (the row chosen by the age,
+                                                        from the echo)
+``/V/supervisor/state``      SupervisorStateRecord      state change, and once a second
+                             (gcs.SupervisorState)
+``/V/supervisor/events``     SupervisorEventRecord      transition (source, target,
+                             (gcs.SupervisorEvent)      reason) or notice
+``/V/timing``                LoopTimingRecord           tick: due time, lateness,
+                             (gcs.LoopTiming)           processing time (packets in to
+                                                        command out: receive + tick)
+``/V/timesync``              TimeSyncRecord             TIMESYNC reply (round trip, offset,
+                             (gcs.TimeSync)             used?)
+``/V/reference``             ReferenceRecord            tick: reference and tracking error
+                             (gcs.Reference)
+``/V/codec``                 CodecRecord                once a second and at the end:
+                             (gcs.Codec)                datagrams, garbage, bad CRC, and
+                                                        with signing the frames refused
+                                                        (unsigned, bad signature, replayed);
+                                                        then what the station's input checks
+                                                        refused, by reason
+``/log/stats``               LogStatsRecord             end of run: records written and
+                             (gcs.LogStats)             dropped (:mod:`gcs.log.stats`)
+===========================  =========================  ===================================
+
+:data:`STATION_TOPICS` maps a topic (after ``/V/``) to its record type;
+:func:`record_type_of` a whole topic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import ClassVar, Literal
+
+from gcs.log.record import LogRecord
+from gcs.log.stats import LOG_STATS_TOPIC, LogStatsRecord
+from gcs.station.snapshot import LinkFigures, LinkSnapshot
+
+#: How the S/C statistics took a sensor packet: a :class:`gcs.station.linkstats.PacketKind`
+#: value, or ``presync`` (older than the packets they could count once the clock was
+#: trusted).
+SensorKind = Literal["new", "reordered", "duplicate", "stale", "reset", "presync"]
+
+
+@dataclass(frozen=True, slots=True)
+class SensorRecord(LogRecord):
+    """Sensor packet (GIMBAL_DEVICE_ATTITUDE_STATUS) as processed"""
+
+    SCHEMA: ClassVar[str] = "gcs.SensorPacket"
+    stamp: int  #: its vehicle sample (from ``time_boot_ms``)
+    time_boot_ms: int
+    tick_sample: int  #: the tick that took it
+    delay_samples: int  #: S/C delay mode: the sample its arrival falls in minus its stamp
+    delay_ms: float
+    kind: SensorKind
+    measured: tuple[float | None, ...] | None  #: the scenario's sensor vector (None: unusable)
+    failure_flags: int  #: GIMBAL_DEVICE_ERROR_FLAGS
+    receive_s: float  #: when it arrived (ground-station monotonic clock)
+
+
+@dataclass(frozen=True, slots=True)
+class CommandRecord(LogRecord):
+    """Command sent (SET_ACTUATOR_CONTROL_TARGET, group 2)"""
+
+    SCHEMA: ClassVar[str] = "gcs.Command"
+    stamp: int  #: the vehicle sample it is for
+    tick_sample: int
+    u_by_age_nm: tuple[tuple[float | None, ...], ...]  #: torque pair per age row
+    controls: tuple[float | None, ...]  #: the normalised values on the wire
+    gain_modes: tuple[int, ...]  #: gain per age row
+    reference_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class EchoRecord(LogRecord):
+    """Echo of the applied command (ACTUATOR_CONTROL_TARGET)"""
+
+    SCHEMA: ClassVar[str] = "gcs.Echo"
+    sample: int  #: the vehicle sample it reports
+    age: int | None  #: age of the packet used (None: none)
+    stamp: int | None  #: stamp of that packet
+    mode: str  #: :class:`gcs.model.actuator.ApplyMode` value
+    u_nm: tuple[float | None, ...]  #: torques applied
+    tick_sample: int
+    history: tuple[int | None, ...]  #: ages at the samples before (HELD: held, None: unknown)
+    receive_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkStatsRecord(LinkFigures, LogRecord):
+    """Link statistics from packet stamps"""
+
+    SCHEMA: ClassVar[str] = "gcs.LinkStats"
+    link: str  #: "sc" or "ca"
+    tick_sample: int
+    #: Wilson interval of ``loss_rate`` (None: not known yet).
+    loss_ci_low: float | None
+    loss_ci_high: float | None
+
+    @classmethod
+    def of(cls, snapshot: LinkSnapshot, tick_sample: int) -> LinkStatsRecord:
+        """The record of a link's snapshot at a tick: its :class:`LinkFigures` as they are."""
+        figures = {f.name: getattr(snapshot, f.name) for f in _LINK_FIGURES}
+        ci = snapshot.loss_ci
+        return cls(
+            **figures,
+            link=snapshot.name,
+            tick_sample=tick_sample,
+            loss_ci_low=None if ci is None else ci[0],
+            loss_ci_high=None if ci is None else ci[1],
+        )
+
+
+_LINK_FIGURES = dataclasses.fields(LinkFigures)
+
+
+@dataclass(frozen=True, slots=True)
+class DelayModesRecord(LogRecord):
+    """Delay modes seen at one tick"""
+
+    SCHEMA: ClassVar[str] = "gcs.DelayModes"
+    tick_sample: int
+    sc_delays: tuple[int, ...]  #: S/C delays of the packets taken
+    sc_mode: int | None  #: newest S/C delay mode
+    ca_age: int | None  #: age of the command the newest echo reports
+    ca_first_use: tuple[tuple[int, ...], ...]  #: [stamp, delay] of commands first used
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorRecord(LogRecord):
+    """Controller state after the tick"""
+
+    SCHEMA: ClassVar[str] = "gcs.Estimator"
+    tick_sample: int
+    estimate: tuple[float | None, ...]  #: angle 1, rate 1, angle 2, rate 2, ...
+    sc_age: int | None
+    fused_stamp: int | None
+    finite: bool  #: False once the estimate has diverged
+
+
+@dataclass(frozen=True, slots=True)
+class GainsRecord(LogRecord):
+    """Gain used per age row (logged when it changes)"""
+
+    SCHEMA: ClassVar[str] = "gcs.Gains"
+    tick_sample: int
+    stamp: int
+    gain_modes: tuple[int, ...]
+    previous: tuple[int, ...] | None
+
+
+@dataclass(frozen=True, slots=True)
+class GainInUseRecord(LogRecord):
+    """Gain the actuator used (from the echo), logged when it changes"""
+
+    SCHEMA: ClassVar[str] = "gcs.GainInUse"
+    sample: int
+    stamp: int | None
+    age: int | None
+    mode: str
+    gain: int | None  #: None: holding, safe, or not known
+    previous: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorStateRecord(LogRecord):
+    """Supervisor state"""
+
+    SCHEMA: ClassVar[str] = "gcs.SupervisorState"
+    #: A :class:`gcs.station.supervisor.State` value.
+    state: Literal["WAITING", "SYNCING", "ACTIVE", "DEGRADED", "LINK_LOST"]
+    since_s: float
+    synced: bool
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorEventRecord(LogRecord):
+    """Supervisor transition or notice"""
+
+    SCHEMA: ClassVar[str] = "gcs.SupervisorEvent"
+    at_s: float
+    kind: str  #: "transition", or the notice's kind ("sync", "clock", "controller")
+    source: str | None  #: states of a transition (None for a notice)
+    target: str | None
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTimingRecord(LogRecord):
+    """Timing of one tick"""
+
+    SCHEMA: ClassVar[str] = "gcs.LoopTiming"
+    tick_sample: int
+    due_s: float
+    lateness_ms: float
+    processing_ms: float  #: packets in to command out: receive + tick
+    tick_ms: float
+    receive_ms: float
+    sensor_packets: int
+    echoes: int
+    skipped: int
+
+
+@dataclass(frozen=True, slots=True)
+class TimeSyncRecord(LogRecord):
+    """TIMESYNC exchange"""
+
+    SCHEMA: ClassVar[str] = "gcs.TimeSync"
+    rtt_ms: float
+    offset_ms: float
+    accepted: bool
+    reason: str
+    offset_estimate_ms: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceRecord(LogRecord):
+    """Reference and tracking error at a tick"""
+
+    SCHEMA: ClassVar[str] = "gcs.Reference"
+    tick_sample: int
+    reference_rad: float
+    output_rad: float | None  #: newest camera-channel measurement
+    output_stamp: int | None  #: its vehicle sample
+    error_rad: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class CodecRecord(LogRecord):
+    """MAVLink codec counters of one vehicle's link (cumulative)"""
+
+    SCHEMA: ClassVar[str] = "gcs.Codec"
+    signing: bool
+    datagrams: int
+    messages: int
+    garbage: int
+    bad_crc: int
+    unknown: int
+    other_system: int
+    sent: int
+    unsigned: int
+    bad_signature: int
+    replayed: int
+    rejected: int  #: unsigned + bad signature + replayed
+    #: What the station's input checks refused after the codec, by reason.
+    station_rejected: dict[str, int]
+
+
+#: Topic (after the vehicle's ``/V/``) -> the record type it carries.
+STATION_TOPICS: Mapping[str, type[LogRecord]] = MappingProxyType(
+    {
+        "sensor": SensorRecord,
+        "command": CommandRecord,
+        "echo": EchoRecord,
+        "link/sc": LinkStatsRecord,
+        "link/ca": LinkStatsRecord,
+        "delay_modes": DelayModesRecord,
+        "estimator": EstimatorRecord,
+        "gains": GainsRecord,
+        "gain_in_use": GainInUseRecord,
+        "supervisor/state": SupervisorStateRecord,
+        "supervisor/events": SupervisorEventRecord,
+        "timing": LoopTimingRecord,
+        "timesync": TimeSyncRecord,
+        "reference": ReferenceRecord,
+        "codec": CodecRecord,
+    }
+)
+
+
+def record_type_of(topic: str) -> type[LogRecord] | None:
+    """The record type a topic of the ground station's log carries (``/v1/link/sc`` ->
+    :class:`LinkStatsRecord`, ``/log/stats`` -> :class:`LogStatsRecord`); None for a topic
+    that is not the station's."""
+    if topic == LOG_STATS_TOPIC:
+        return LogStatsRecord
+    vehicle, sep, suffix = topic.removeprefix("/").partition("/")
+    if not topic.startswith("/") or not vehicle or not sep:
+        return None
+    return STATION_TOPICS.get(suffix)
