@@ -71,7 +71,8 @@ _SCHEMAS: dict[type, JsonSchema] = {}
 def _field_names(cls: type[LogRecord]) -> tuple[str, ...]:
     names = _NAMES.get(cls)
     if names is None:
-        names = _NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[arg-type]
+        fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+        names = _NAMES[cls] = tuple(f.name for f in fields)
     return names
 
 
@@ -101,7 +102,24 @@ def _plain(value: Any) -> Any:
 
 def encode(record: LogRecord) -> bytes:
     """Strict JSON of a record (no NaN literals: non-finite numbers become null)."""
-    return json.dumps(as_dict(record), allow_nan=False, separators=(",", ":")).encode()
+    try:  # the C encoder walks the fields; most records hold no non-finite number
+        text = json.dumps(record, default=_json_value, allow_nan=False, separators=(",", ":"))
+    except ValueError:
+        text = json.dumps(as_dict(record), allow_nan=False, separators=(",", ":"))
+    return text.encode()
+
+
+def _json_value(value: Any) -> Any:
+    """What the JSON encoder writes for a value it does not know."""
+    if isinstance(value, LogRecord):
+        return {name: getattr(value, name) for name in _field_names(type(value))}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return dict(value)
+    raise TypeError(f"cannot log a value of type {type(value).__name__}")
 
 
 def decode(cls: type[R], data: Mapping[str, Any]) -> R:
