@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.log.mcaplog import read_log
+from gcs.log.reader import read_log
 from gcs.wire import protocol
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.log.mcaplog import read_log
+from gcs.log.reader import read_log
 from gcs.model.scenario import load_scenario
 from gcs.shell.runtime import parse_master, run_station
 

@@ -1,4 +1,4 @@
-"""MCAP log throughput: what the writer thread of ``gcs.log.mcaplog.McapLog`` sustains.
+"""MCAP log throughput: what the writer thread of ``gcs.log.writer.McapLog`` sustains.
 
 1. Records a real run: ``gcs run`` with one simulated vehicle for ``--record`` seconds
    (the tooling of ``runtime_capacity.py``), and reads its log back: the record mix of the
@@ -23,33 +23,37 @@ import shutil
 import tempfile
 import time
 from collections import Counter
-from typing import Any
 
 from common import SCENARIOS, load_gains, machine, median, percentile, table
 from runtime_capacity import run_capacity
 
-from gcs.log.mcaplog import McapLog, read_log
+from gcs.log.reader import read_log
+from gcs.log.record import LogRecord, decode
+from gcs.log.writer import McapLog
 from gcs.model.scenario import load_scenario
+from gcs.station.records import record_type_of
 
 
 def record_mix(
     scenario_path: str, gains: str, seconds: float, pin: bool, tmp: str
-) -> tuple[list[tuple[str, dict[str, Any], int]], float]:
-    """The records of a real one-vehicle run: (topic, data, JSON bytes), and the seconds
+) -> tuple[list[tuple[str, LogRecord, int]], float]:
+    """The records of a real one-vehicle run: (topic, record, JSON bytes), and the seconds
     they span."""
     result = run_capacity(scenario_path, gains, 1, seconds, True, pin, tmp, keep_log=True)
     if result.log_path is None:
         raise SystemExit("the recorded run left no log")
     contents = read_log(result.log_path)
-    mix = [(m.topic, json.loads(m.data), len(m.data)) for m in contents.messages]
+    mix = []
+    for m in contents.messages:
+        cls = record_type_of(m.topic)
+        if cls is not None:
+            mix.append((m.topic, decode(cls, json.loads(m.data)), len(m.data)))
     times = [m.log_time_ns for m in contents.messages]
     span = (max(times) - min(times)) / 1e9 if len(times) > 1 else seconds
     return mix, span
 
 
-def replay(
-    mix: list[tuple[str, dict[str, Any], int]], n_records: int, tmp: str
-) -> dict[str, float]:
+def replay(mix: list[tuple[str, LogRecord, int]], n_records: int, tmp: str) -> dict[str, float]:
     """Write ``n_records`` of the mix (cycled) into a new log; time the writer."""
     path = os.path.join(tmp, "replay.mcap")
     log = McapLog(path, queue_size=n_records + 16)
@@ -57,9 +61,9 @@ def replay(
     payload = 0
     t0 = time.perf_counter()
     for i in range(n_records):
-        topic, data, size = mix[i % len(mix)]
+        topic, record, size = mix[i % len(mix)]
         c0 = time.perf_counter_ns()
-        log.write(topic, 1_700_000_000_000_000_000 + i * 100_000, data)
+        log.write(topic, 1_700_000_000_000_000_000 + i * 100_000, record)
         calls.append((time.perf_counter_ns() - c0) / 1e3)
         payload += size
     queued = time.perf_counter() - t0

@@ -288,7 +288,7 @@ def run_capacity(
 ) -> RunResult:
     """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
     is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
-    from gcs.log.mcaplog import read_log
+    from gcs.log.reader import read_log
 
     log_path = os.path.join(tmp, f"run-{n}-{int(log)}.mcap")
     cmd = [

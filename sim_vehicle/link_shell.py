@@ -14,132 +14,43 @@ import signal
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
 
+from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
-from sim_vehicle.emulator import DIRECTION_FROM_SIDE, DIRECTIONS, EmulatorCore, PacketFate
-from sim_vehicle.jsonlog import (
-    BOOLEAN,
-    INTEGER,
-    NULLABLE_INTEGER,
-    NULLABLE_NUMBER,
-    NUMBER,
-    STRING,
-    TopicSchemaLog,
-    array_of,
-    object_schema,
+from sim_vehicle.emulator import DIRECTION_FROM_SIDE, DIRECTIONS, EmulatorCore
+from sim_vehicle.records import (
+    DecisionRecord,
+    DirectionStatsRecord,
+    LinkInfoRecord,
+    LinkRunStatsRecord,
 )
 
 LEAD_S = 0.0001
-
-_DECISION_SCHEMA = {
-    "index": INTEGER,
-    "direction": STRING,
-    "received_time_ns": INTEGER,
-    "received_s": NUMBER,
-    "received_monotonic_s": NUMBER,
-    "link_time_s": NUMBER,
-    "sample": INTEGER,
-    "mode": INTEGER,
-    "dropped": BOOLEAN,
-    "reason": STRING,
-    "delay_ms": NUMBER,
-    "duplicate": BOOLEAN,
-    "due_s": NULLABLE_NUMBER,
-    "size": INTEGER,
-    "msg_id": NULLABLE_INTEGER,
-    "msg_type": {"type": ["string", "null"]},
-    "seq": NULLABLE_INTEGER,
-    "stamp": NULLABLE_INTEGER,
-    "msg_ids": array_of(INTEGER),
-    "seqs": array_of(INTEGER),
-    "stamps": array_of(NULLABLE_INTEGER),
-}
-
-LINK_SCHEMAS: dict[str, dict[str, Any]] = {
-    "/link/sc/decision": object_schema("link.Decision", _DECISION_SCHEMA),
-    "/link/ca/decision": object_schema("link.Decision", _DECISION_SCHEMA),
-    "/link/info": object_schema(
-        "link.Info",
-        {
-            "scenario": STRING,
-            "seed": INTEGER,
-            "dt_s": NUMBER,
-            "a": STRING,
-            "b": STRING,
-            "sc_completion": array_of(array_of(NUMBER)),
-            "ca_completion": array_of(array_of(NUMBER)),
-            "final": BOOLEAN,
-            "stats": {"type": "object"},
-        },
-    ),
-}
-
-
-def decision_record(
-    fate: PacketFate, received_time_ns: int, clock_origin_s: float = 0.0
-) -> dict[str, Any]:
-    """The log record of one datagram's fate.
-
-    ``received_s`` and ``due_s`` count from the emulator's start; ``received_monotonic_s``
-    is the same instant on the machine's monotonic clock (``clock_origin_s`` + received_s),
-    so that other processes on the machine can compare their own timestamps.
-    """
-    info = fate.info
-    return {
-        "index": fate.index,
-        "direction": fate.direction,
-        "received_time_ns": received_time_ns,
-        "received_s": fate.received_s,
-        "received_monotonic_s": clock_origin_s + fate.received_s,
-        "link_time_s": fate.link_time_s,
-        "sample": fate.sample,
-        "mode": fate.mode,
-        "dropped": fate.dropped,
-        "reason": fate.reason,
-        "delay_ms": fate.delay_s * 1e3,
-        "duplicate": fate.duplicate,
-        "due_s": fate.due_s,
-        "size": fate.size,
-        "msg_id": info.msg_ids[0] if info.msg_ids else None,
-        "msg_type": info.msg_types[0] if info.msg_types else None,
-        "seq": info.seqs[0] if info.seqs else None,
-        "stamp": info.stamps[0] if info.stamps else None,
-        "msg_ids": list(info.msg_ids),
-        "seqs": list(info.seqs),
-        "stamps": list(info.stamps),
-    }
 
 
 @dataclass
 class LinkRun:
     core: EmulatorCore
     sides: dict[str, UdpEndpoint]
-    log: TopicSchemaLog | None
+    log: McapLog | None
     errors_s: list[float] = field(default_factory=list)  # actual - scheduled send time
     not_sent: int = 0
 
-    def stats(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for name, st in self.core.stats.items():
-            out[name] = {
-                "offered": st.offered,
-                "delivered": st.delivered,
-                "dropped": dict(st.dropped),
-                "duplicated": st.duplicated,
-                "unparsed": st.unparsed,
-                "sent": st.sent,
-            }
-        out["not_sent"] = self.not_sent
+    def stats(self) -> LinkRunStatsRecord:
+        median_ms = p99_ms = None
         if self.errors_s:
             ordered = sorted(abs(e) for e in self.errors_s)
-            out["timing_error_ms_median"] = statistics.median(ordered) * 1e3
-            out["timing_error_ms_p99"] = (
-                ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e3
-            )
-        return out
+            median_ms = statistics.median(ordered) * 1e3
+            p99_ms = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e3
+        return LinkRunStatsRecord(
+            sc=DirectionStatsRecord.of(self.core.stats["sc"]),
+            ca=DirectionStatsRecord.of(self.core.stats["ca"]),
+            not_sent=self.not_sent,
+            timing_error_ms_median=median_ms,
+            timing_error_ms_p99=p99_ms,
+        )
 
     def stats_line(self) -> str:
         parts = ["sim-link:"]
@@ -152,10 +63,10 @@ class LinkRun:
                 f"dup={st.duplicated} unparsed={st.unparsed};"
             )
         s = self.stats()
-        if "timing_error_ms_median" in s:
+        if s.timing_error_ms_median is not None and s.timing_error_ms_p99 is not None:
             parts.append(
-                f"timing_error_ms median={s['timing_error_ms_median']:.3f} "
-                f"p99={s['timing_error_ms_p99']:.3f}"
+                f"timing_error_ms median={s.timing_error_ms_median:.3f} "
+                f"p99={s.timing_error_ms_p99:.3f}"
             )
         parts.append(f"not_sent={self.not_sent}")
         if self.log:
@@ -186,7 +97,7 @@ async def run_link(
     timer: list[asyncio.TimerHandle | None] = [None]
     timer_when: list[float | None] = [None]
     sides: dict[str, UdpEndpoint] = {}
-    log: TopicSchemaLog | None = None
+    log: McapLog | None = None
     run = LinkRun(core, sides, None)
 
     def on_timer() -> None:
@@ -227,9 +138,8 @@ async def run_link(
             fate = core.offer(direction, data, now, has_peer=sides[other].peer is not None)
             if log:
                 now_ns = time.time_ns()
-                log.write(
-                    f"/link/{direction}/decision", now_ns, decision_record(fate, now_ns, t_start)
-                )
+                record = DecisionRecord.of(fate, now_ns, t_start)
+                log.write(f"/link/{direction}/decision", now_ns, record)
             if not fate.dropped:
                 if fate.delay_s == 0.0:
                     deliver()
@@ -247,18 +157,18 @@ async def run_link(
         sides["a"].close()
         raise
     if log_path:
-        log = run.log = TopicSchemaLog(log_path, LINK_SCHEMAS)
-    info = {
-        "scenario": scenario.name,
-        "seed": seed,
-        "dt_s": scenario.dt_s,
-        "a": sides["a"].describe(),
-        "b": sides["b"].describe(),
-        "sc_completion": core.completion("sc").tolist(),
-        "ca_completion": core.completion("ca").tolist(),
-        "final": False,
-        "stats": {},
-    }
+        log = run.log = McapLog(log_path)
+    info = LinkInfoRecord(
+        scenario=scenario.name,
+        seed=seed,
+        dt_s=scenario.dt_s,
+        a=sides["a"].describe(),
+        b=sides["b"].describe(),
+        sc_completion=tuple(tuple(row) for row in core.completion("sc").tolist()),
+        ca_completion=tuple(tuple(row) for row in core.completion("ca").tolist()),
+        final=False,
+        stats=None,
+    )
     if log:
         log.write("/link/info", time.time_ns(), info)
     b_local = "{}:{}".format(*sides["b"].local_address)
@@ -279,7 +189,7 @@ async def run_link(
         for side in sides.values():
             side.close()
         if log:
-            log.write("/link/info", time.time_ns(), {**info, "final": True, "stats": run.stats()})
+            log.write("/link/info", time.time_ns(), replace(info, final=True, stats=run.stats()))
             log.close()
         if handle_signals:  # after the log is finished: a second signal changes nothing
             for sig in (signal.SIGINT, signal.SIGTERM):

@@ -13,117 +13,24 @@ import asyncio
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
 
+from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
 from gcs.wire import protocol
 from gcs.wire.signing import VEHICLE_LINK_ID, SigningConfig, key_id
-from sim_vehicle.jsonlog import (
-    BOOLEAN,
-    INTEGER,
-    NULLABLE_INTEGER,
-    NULLABLE_NUMBER,
-    NUMBER,
-    STRING,
-    TopicSchemaLog,
-    array_of,
-    object_schema,
+from sim_vehicle.records import (
+    ClockJumpRecord,
+    FaultsRecord,
+    TruthAppliedRecord,
+    TruthStateRecord,
+    VehicleInfoRecord,
 )
-from sim_vehicle.vehicle import ClockJump, TruthSample, VehicleCore
+from sim_vehicle.vehicle import ClockJump, VehicleCore
 
 #: Boot a little after start-up so the first samples are not late.
 START_DELAY_S = 0.05
-
-TRUTH_SCHEMAS: dict[str, dict[str, Any]] = {
-    "/truth/state": object_schema(
-        "truth.State",
-        {
-            "sample": INTEGER,
-            "time_boot_ms": INTEGER,
-            "time_s": NUMBER,
-            # null once a diverged state is no longer finite (JSON has no NaN or inf)
-            "angle1_rad": NULLABLE_NUMBER,
-            "rate1_rad_s": NULLABLE_NUMBER,
-            "angle2_rad": NULLABLE_NUMBER,
-            "rate2_rad_s": NULLABLE_NUMBER,
-            "y": array_of(NULLABLE_NUMBER),
-        },
-    ),
-    "/truth/applied": object_schema(
-        "truth.Applied",
-        {
-            "sample": INTEGER,
-            "time_usec": INTEGER,
-            "mode": STRING,
-            "stamp": NULLABLE_INTEGER,
-            "stamp_usec": NULLABLE_INTEGER,
-            "age": NULLABLE_INTEGER,
-            "u": array_of(NULLABLE_NUMBER),
-            "torque": array_of(NULLABLE_NUMBER),
-            "failure_flags": INTEGER,
-        },
-    ),
-    "/truth/clock": object_schema(
-        "truth.ClockJump",
-        {
-            "sample": INTEGER,
-            "time_s": NUMBER,
-            "jump_samples": INTEGER,
-            "jump_ms": NUMBER,
-            "clock_sample": INTEGER,
-        },
-    ),
-    "/truth/faults": object_schema(
-        "truth.Faults",
-        {"sample": INTEGER, "time_s": NUMBER, "theta": array_of(NUMBER), "omega": array_of(NUMBER)},
-    ),
-    "/vehicle/info": object_schema(
-        "vehicle.Info",
-        {
-            "scenario": STRING,
-            "fingerprint": STRING,
-            "seed": INTEGER,
-            "dt_s": NUMBER,
-            "sensor_set": STRING,
-            "connection": STRING,
-            "final": BOOLEAN,
-        },
-    ),
-}
-
-
-def truth_records(t: TruthSample, dt_s: float) -> dict[str, dict[str, Any]]:
-    """The log records of one sample, by topic.
-
-    ``sample`` and ``time_s`` are the simulation's true time; ``time_boot_ms``,
-    ``time_usec`` and the stamps are the vehicle's clock as sent (they differ after a clock
-    jump).
-    """
-    clock = t.sample if t.clock_sample < 0 else t.clock_sample
-    state = {
-        "sample": t.sample,
-        "time_boot_ms": protocol.sample_to_ms(clock, dt_s),
-        "time_s": t.time_s,
-        "angle1_rad": t.x[0],
-        "rate1_rad_s": t.x[1],
-        "angle2_rad": t.x[2],
-        "rate2_rad_s": t.x[3],
-        "y": list(t.y),
-    }
-    applied = {
-        "sample": t.sample,
-        "time_usec": protocol.sample_to_usec(clock, dt_s),
-        "mode": t.mode.value,
-        "stamp": t.stamp,
-        "stamp_usec": None if t.stamp is None else protocol.sample_to_usec(t.stamp, dt_s),
-        "age": t.age,
-        "u": list(t.u),
-        "torque": list(t.torque),
-        "failure_flags": t.failure_flags,
-    }
-    return {"/truth/state": state, "/truth/applied": applied}
 
 
 @dataclass
@@ -133,7 +40,7 @@ class VehicleRun:
     core: VehicleCore
     endpoint: UdpEndpoint
     codec: protocol.MavlinkCodec
-    log: TopicSchemaLog | None
+    log: McapLog | None
     t0: float = 0.0
     not_sent: int = 0
     handler_errors: int = 0
@@ -215,19 +122,19 @@ async def run_vehicle(
 
     endpoint = UdpEndpoint(spec, on_datagram, learn_peer=signing is None)
     await endpoint.open()
-    log = TopicSchemaLog(log_path, TRUTH_SCHEMAS) if log_path else None
+    log = McapLog(log_path) if log_path else None
     run = VehicleRun(core, endpoint, codec, log)
     run.t0 = loop.time() + START_DELAY_S
     dt = scenario.dt_s
-    info = {
-        "scenario": scenario.name,
-        "fingerprint": scenario.fingerprint,
-        "seed": seed,
-        "dt_s": dt,
-        "sensor_set": scenario.sensor_set,
-        "connection": endpoint.describe(),
-        "final": False,
-    }
+    info = VehicleInfoRecord(
+        scenario=scenario.name,
+        fingerprint=scenario.fingerprint,
+        seed=seed,
+        dt_s=dt,
+        sensor_set=scenario.sensor_set,
+        connection=endpoint.describe(),
+        final=False,
+    )
     if log:
         log.write("/vehicle/info", time.time_ns(), info)
     signed = "off" if signing_key is None else f"on key={key_id(signing_key)}"
@@ -250,30 +157,30 @@ async def run_vehicle(
                 run.not_sent += 1
         if log:
             now_ns = time.time_ns()
-            for topic, record in truth_records(out.truth, dt).items():
-                log.write(topic, now_ns, record)
+            log.write("/truth/state", now_ns, TruthStateRecord.of(out.truth, dt))
+            log.write("/truth/applied", now_ns, TruthAppliedRecord.of(out.truth, dt))
             if out.clock_jump:
                 log.write(
                     "/truth/clock",
                     now_ns,
-                    {
-                        "sample": k,
-                        "time_s": out.truth.time_s,
-                        "jump_samples": out.clock_jump,
-                        "jump_ms": out.clock_jump * dt * 1e3,
-                        "clock_sample": core.clock_sample,
-                    },
+                    ClockJumpRecord(
+                        sample=k,
+                        time_s=out.truth.time_s,
+                        jump_samples=out.clock_jump,
+                        jump_ms=out.clock_jump * dt * 1e3,
+                        clock_sample=core.clock_sample,
+                    ),
                 )
             if out.faults_changed:
                 log.write(
                     "/truth/faults",
                     now_ns,
-                    {
-                        "sample": k,
-                        "time_s": out.truth.time_s,
-                        "theta": list(out.truth.theta),
-                        "omega": list(out.truth.omega),
-                    },
+                    FaultsRecord(
+                        sample=k,
+                        time_s=out.truth.time_s,
+                        theta=out.truth.theta,
+                        omega=out.truth.omega,
+                    ),
                 )
         if last_sample is not None and core.next_sample >= last_sample:
             stop.set()
@@ -287,7 +194,7 @@ async def run_vehicle(
         run_handle[0].cancel()
         endpoint.close()
         if log:
-            log.write("/vehicle/info", time.time_ns(), {**info, "final": True})
+            log.write("/vehicle/info", time.time_ns(), replace(info, final=True))
             log.close()
         if handle_signals:  # after the log is finished: a second signal changes nothing
             for sig in (signal.SIGINT, signal.SIGTERM):

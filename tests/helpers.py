@@ -481,7 +481,7 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
 
     import jsonschema
 
-    from gcs.log.mcaplog import read_log
+    from gcs.log.reader import read_log
 
     contents = read_log(path)
     validators = {

@@ -1,38 +1,22 @@
 """``gcs log check RUN.mcap``: validate a run log and print a summary;
 ``gcs log recover BROKEN.mcap -o FIXED.mcap``: make a finished file of a killed run's log.
 
-Checks every message against the JSON schema stored with its channel (and that ground
-station topics use the schema they are documented with, see :mod:`gcs.log.mcaplog`), that log
-times never go back and sequence numbers increase on each topic, and that the writer's own
-count (``/log/stats``) matches what is in the file. An unfinished file (a killed run) is
-read up to its last finished chunk and reported as such; it passes unless
-``--require-finished``. Exit status 0 when the log is valid, 1 when it is not, 2 when the
-file cannot be read at all.
+``check`` (:func:`gcs.log.check.check_log`) validates every message against the schema
+stored in its file, the order of log times and sequence numbers, and the writer's count.
+An unfinished file
+(a killed run) passes unless ``--require-finished``. Exit status 0 when the log is valid, 1
+when it is not, 2 when the file cannot be read at all.
 
-``recover`` reads the file front to back without its summary (a killed run has none),
-keeps every record up to the first one that is not whole (a chunk cut short, or whose CRC
-does not match), and writes them to a finished file (summary, footer, indexes) with a
-``recovery`` metadata record saying what was kept; ``gcs log check`` then passes on it. It
-prints how many messages and what time span were recovered.
+``recover`` (:func:`gcs.log.recover.recover_log`) keeps every whole record of an unfinished
+file in a finished one and prints how many messages and what time span were recovered.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-from collections import Counter, defaultdict
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
-import jsonschema
-
-from gcs.errors import UsageError
-from gcs.log.mcaplog import LOG_STATS_TOPIC, LogContents, read_log, schema_for_topic
-
-#: Name of the metadata record a recovered file carries.
-RECOVERY_METADATA = "recovery"
+from gcs.log.check import CheckResult, check_log
+from gcs.log.recover import RECOVERY_METADATA, recover_log
 
 #: At most this many problems are printed (all are counted).
 MAX_PRINTED = 20
@@ -54,105 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     recover.add_argument("path", help="the unfinished (or damaged) MCAP file")
     recover.add_argument("-o", "--output", required=True, help="the finished file to write")
-
-
-@dataclass
-class CheckResult:
-    """Outcome of :func:`check_log`."""
-
-    contents: LogContents
-    problems: list[str] = field(default_factory=list)
-    counts: Counter[str] = field(default_factory=Counter)
-    first_ns: dict[str, int] = field(default_factory=dict)
-    last_ns: dict[str, int] = field(default_factory=dict)
-    transitions: list[dict[str, Any]] = field(default_factory=list)
-    writer_stats: dict[str, Any] | None = None
-    decoded: dict[str, list[dict[str, Any]]] = field(default_factory=lambda: defaultdict(list))
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-
-#: Topics whose decoded records the summary uses (kept in memory; others are not).
-_KEEP = ("supervisor/events", "link/sc", "link/ca", "timing", "reference")
-
-
-def check_log(path: str | Path) -> CheckResult:
-    """Read and validate a log (see the module docstring)."""
-    p = Path(path)
-    if not p.exists():
-        raise UsageError(f"{p}: file: no such file")
-    contents = read_log(p)
-    result = CheckResult(contents)
-    problems = result.problems
-    if contents.error and not contents.messages and not contents.schemas:
-        problems.append(f"not a readable MCAP file ({contents.error})")
-        return result
-    validators: dict[str, jsonschema.protocols.Validator] = {}
-    for name, raw in contents.schemas.items():
-        try:
-            schema = json.loads(raw)
-            cls = jsonschema.validators.validator_for(schema)
-            cls.check_schema(schema)
-            validators[name] = cls(schema)
-        except (ValueError, jsonschema.SchemaError) as exc:
-            problems.append(f"schema {name}: not a valid JSON schema ({exc})")
-    for topic, name in contents.channel_schema.items():
-        expected = schema_for_topic(topic)
-        if expected is not None and name != expected:
-            problems.append(f"topic {topic}: schema {name!r}, expected {expected!r}")
-    last_seq: dict[str, int] = {}
-    for m in contents.messages:
-        result.counts[m.topic] += 1
-        prev = result.last_ns.get(m.topic)
-        if prev is not None and m.log_time_ns < prev:
-            problems.append(
-                f"topic {m.topic}: log time goes back at message "
-                f"{result.counts[m.topic]} ({m.log_time_ns} < {prev})"
-            )
-        seq = last_seq.get(m.topic)
-        if seq is not None and m.sequence <= seq:
-            problems.append(f"topic {m.topic}: sequence {m.sequence} after {seq}")
-        last_seq[m.topic] = m.sequence
-        result.first_ns.setdefault(m.topic, m.log_time_ns)
-        result.last_ns[m.topic] = m.log_time_ns
-        try:
-            data = json.loads(m.data)
-        except ValueError as exc:
-            problems.append(
-                f"topic {m.topic}: message {result.counts[m.topic]} is not JSON ({exc})"
-            )
-            continue
-        validator = validators.get(m.schema_name)
-        if validator is None:
-            problems.append(f"topic {m.topic}: no schema")
-            continue
-        error = next(iter(validator.iter_errors(data)), None)
-        if error is not None:
-            where = "/".join(str(x) for x in error.absolute_path) or "(record)"
-            problems.append(
-                f"topic {m.topic}: message {result.counts[m.topic]}: {where}: {error.message}"
-            )
-            continue  # the summary uses valid records only
-        if m.topic == LOG_STATS_TOPIC:
-            result.writer_stats = data
-        elif m.topic.split("/", 2)[-1] in _KEEP:
-            result.decoded[m.topic].append(data)
-        if m.topic.endswith("/supervisor/events") and data.get("kind") == "transition":
-            result.transitions.append({"topic": m.topic, "log_time_ns": m.log_time_ns, **data})
-    if contents.finished:
-        stats = result.writer_stats
-        if stats is None and RECOVERY_METADATA in contents.metadata:
-            pass  # recovered from a killed run: the writer never wrote its statistics
-        elif stats is None:
-            problems.append(f"{LOG_STATS_TOPIC}: missing in a finished file")
-        elif stats.get("written") != len(contents.messages):
-            problems.append(
-                f"{LOG_STATS_TOPIC}: writer wrote {stats.get('written')} messages, "
-                f"the file holds {len(contents.messages)}"
-            )
-    return result
 
 
 def _summary_lines(result: CheckResult) -> list[str]:
@@ -224,125 +109,6 @@ def _summary_lines(result: CheckResult) -> list[str]:
     return lines
 
 
-@dataclass
-class Recovery:
-    """What :func:`recover_log` kept."""
-
-    messages: int = 0
-    chunks: int = 0
-    first_ns: int | None = None
-    last_ns: int | None = None
-    finished: bool = False  #: the source had its footer (nothing was lost)
-    stopped: str = ""  #: why reading stopped before the end, if it did
-    skipped: int = 0  #: messages of a channel never declared (cannot be kept)
-
-    @property
-    def span_s(self) -> float:
-        if self.first_ns is None or self.last_ns is None:
-            return 0.0
-        return (self.last_ns - self.first_ns) / 1e9
-
-
-def recover_log(source: str | Path, output: str | Path) -> Recovery:
-    """Copy every whole record of ``source`` (read sequentially, CRCs checked) into the
-    finished file ``output``; see the module docstring."""
-    from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
-    from mcap.writer import CompressionType, Writer
-
-    src, dst = Path(source), Path(output)
-    if not src.exists():
-        raise UsageError(f"{src}: file: no such file")
-    if src.resolve() == dst.resolve():
-        raise UsageError(f"{dst}: --output: must differ from the file recovered")
-    out = Recovery()
-    schemas: dict[int, int] = {}  # source schema id -> output id
-    channels: dict[int, int] = {}
-    metadata: list[tuple[str, dict[str, str]]] = []
-    with open(src, "rb") as fh, open(dst, "wb") as sink:
-        try:
-            writer = Writer(sink, compression=CompressionType.ZSTD)
-        except Exception:  # zstandard missing
-            writer = Writer(sink, compression=CompressionType.NONE)
-        started = False
-
-        def start(profile: str = "", library: str = "gimbal-ftc (recovered)") -> None:
-            nonlocal started
-            if not started:
-                writer.start(profile=profile, library=library)
-                started = True
-
-        def take(record: object) -> None:
-            if isinstance(record, Header):
-                start(record.profile, record.library)
-            elif isinstance(record, Schema):
-                start()
-                schemas[record.id] = writer.register_schema(
-                    record.name, record.encoding, record.data
-                )
-            elif isinstance(record, Channel):
-                start()
-                channels[record.id] = writer.register_channel(
-                    record.topic,
-                    record.message_encoding,
-                    schemas.get(record.schema_id, 0),
-                    dict(record.metadata),
-                )
-            elif isinstance(record, Message):
-                start()
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    out.skipped += 1
-                    return
-                writer.add_message(
-                    channel, record.log_time, record.data, record.publish_time, record.sequence
-                )
-                out.messages += 1
-                out.first_ns = (
-                    record.log_time if out.first_ns is None else min(out.first_ns, record.log_time)
-                )
-                out.last_ns = (
-                    record.log_time if out.last_ns is None else max(out.last_ns, record.log_time)
-                )
-            elif isinstance(record, Metadata) and record.name != RECOVERY_METADATA:
-                metadata.append((record.name, dict(record.metadata)))
-            elif isinstance(record, Footer):
-                out.finished = True
-
-        try:
-            for record in StreamReader(fh, emit_chunks=True).records:
-                if isinstance(record, Chunk):
-                    inner = breakup_chunk(record, validate_crc=True)  # whole, or none of it
-                    out.chunks += 1
-                    for r in inner:
-                        take(r)
-                else:
-                    take(record)
-        except Exception as exc:  # a truncated tail, a bad CRC: keep what came before
-            where = fh.tell()
-            out.stopped = f"at byte {where}: {type(exc).__name__}: {exc}".strip().rstrip(":")
-        if not started and out.messages == 0 and not schemas:
-            sink.close()
-            dst.unlink(missing_ok=True)
-            raise UsageError(f"{src}: not a readable MCAP file ({out.stopped or 'empty'})")
-        start()
-        for name, data in metadata:
-            writer.add_metadata(name, data)
-        writer.add_metadata(
-            RECOVERY_METADATA,
-            {
-                "source": os.path.basename(src),
-                "messages": str(out.messages),
-                "chunks": str(out.chunks),
-                "first_log_time_ns": str(out.first_ns or 0),
-                "last_log_time_ns": str(out.last_ns or 0),
-                "stopped": out.stopped or ("footer (finished)" if out.finished else "end of file"),
-            },
-        )
-        writer.finish()  # type: ignore[no-untyped-call]
-    return out
-
-
 def run_recover(args: argparse.Namespace) -> int:
     r = recover_log(args.path, args.output)
     state = "finished already" if r.finished else "unfinished"
@@ -364,8 +130,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.path}:")
         for line in _summary_lines(result):
             print(line)
-    if result.contents.error and result.contents.finished is False and not args.quiet:
-        print(f"  note: reading stopped at: {result.contents.error}")
+        if result.contents.error and not result.contents.finished:
+            print(f"  note: reading stopped at: {result.contents.error}")
     if args.require_finished and not result.contents.finished:
         result.problems.append("file is not finished (no footer)")
     for problem in result.problems[:MAX_PRINTED]:

@@ -2,7 +2,7 @@
 
 ``gcs report RUN.mcap -o DIR [--compare OTHER.mcap ...] [--window-s S]``
 
-Reads the ground station's log (JSON messages, see :mod:`gcs.log.mcaplog`; an unfinished log is
+Reads the ground station's log (JSON messages, see :mod:`gcs.station.records`; an unfinished log is
 read to its last whole chunk) and, when they lie beside it as ``gcs demo`` writes them,
 ``RUN.vehicle.mcap`` (the simulation's true state) and ``RUN.link.mcap``. Writes PNG figures
 in the spirit of the paper's Figures 3-9 and ``summary.md`` with the numbers:
@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.errors import UsageError
-from gcs.log.mcaplog import LogContents, read_log
+from gcs.log.reader import LogContents, read_log
 
 STATES = ("WAITING", "SYNCING", "ACTIVE", "DEGRADED", "LINK_LOST")
 STATE_NAMES = ("angle 1 (rad)", "rate 1 (rad/s)", "angle 2 = camera (rad)", "rate 2 (rad/s)")

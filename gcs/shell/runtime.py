@@ -6,7 +6,7 @@ station with their receive time, sends what the station queues, and runs each st
 tick on a timer aligned to that vehicle's sample instants (``Station.tick_due_ns``): timers
 are set at absolute times with ``loop.call_at``, so they do not drift; a tick that fires a
 sample or more late skips to the current sample and counts the skipped ones. Log records go
-to :class:`gcs.log.mcaplog.McapLog` (a writer thread); the display, if any, renders immutable
+to :class:`gcs.log.writer.McapLog` (a writer thread); the display, if any, renders immutable
 snapshots in its own thread. SIGINT/SIGTERM and ``duration_s`` stop the loop cleanly and the
 log is finished (exit status 0; the handlers are in place before the first line is printed).
 A station without a trusted clock (LINK_LOST, or a vehicle clock measured anew) has no
@@ -26,10 +26,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
 from gcs.control.interface import Controller
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
 from gcs.shell.udp import ConnectionSpec, UdpEndpoint, parse_connection
 from gcs.station.core import Station, StationConfig
+from gcs.station.records import CodecRecord
 from gcs.station.snapshot import CodecSnapshot, StationSnapshot
 from gcs.wire import protocol
 from gcs.wire.signing import GCS_FIRST_LINK_ID, SigningConfig, key_id
@@ -87,15 +88,25 @@ def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
 
 def codec_record(
     codec: protocol.MavlinkCodec, station_rejected: dict[str, int] | None = None
-) -> dict[str, Any]:
-    """The ``/V/codec`` log record (schema ``gcs.Codec``), with what the station's input
-    checks refused after the codec (``Station.rejected``)."""
-    return {
-        "signing": codec.signing is not None,
-        **codec.counters.as_dict(),
-        "rejected": codec.counters.rejected,
-        "station_rejected": dict(station_rejected or {}),
-    }
+) -> CodecRecord:
+    """The ``/V/codec`` log record, with what the station's input checks refused after the
+    codec (``Station.rejected``)."""
+    c = codec.counters
+    return CodecRecord(
+        signing=codec.signing is not None,
+        datagrams=c.datagrams,
+        messages=c.messages,
+        garbage=c.garbage,
+        bad_crc=c.bad_crc,
+        unknown=c.unknown,
+        other_system=c.other_system,
+        sent=c.sent,
+        unsigned=c.unsigned,
+        bad_signature=c.bad_signature,
+        replayed=c.replayed,
+        rejected=c.rejected,
+        station_rejected=dict(station_rejected or {}),
+    )
 
 
 @dataclass
@@ -303,8 +314,8 @@ async def run_station(
             for msg in out:
                 v.endpoint.send(v.codec.encode(msg, now_unix_ns))
         if log is not None:
-            for topic, t_ns, data in records:
-                log.write(topic, t_ns + clock_shift_ns, data)
+            for topic, t_ns, record in records:
+                log.write(topic, t_ns + clock_shift_ns, record)
 
     def receiver(v_ref: list[_Vehicle]) -> Callable[[bytes, tuple[str, int], int], None]:
         def on_datagram(data: bytes, addr: tuple[str, int], recv_ns: int) -> None:

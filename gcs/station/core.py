@@ -34,8 +34,9 @@ At the tick for vehicle sample ``s`` (due ``tick_guard_ms`` after the vehicle's 
 4. every ``stats_every`` samples, tests both links against the certified set and feeds the
    supervisor, and logs the link statistics.
 
-All logging is plain dicts appended to :attr:`Station.records` as
-``(topic, local_time_ns, dict)``; topics are listed in :mod:`gcs.log.mcaplog`.
+All logging is typed records appended to :attr:`Station.records` as
+``(topic, local_time_ns, record)``; topics and records are listed in
+:mod:`gcs.station.records`.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.control.interface import CommandSet, Controller
+from gcs.log.record import LogRecord
 from gcs.model.actuator import ApplyMode
 from gcs.model.faultbox import requested_box
 from gcs.model.plant import CAMERA_STATE_INDEX
@@ -58,12 +60,27 @@ from gcs.model.scenario import Scenario
 from gcs.station.clockwatch import ClockChange, ClockVerdict, ClockWatch, ClockWatchConfig
 from gcs.station.linkstats import CommandUseTracker, LinkDesign, LinkStats, LinkStatsConfig
 from gcs.station.receipts import CommandReceipts
+from gcs.station.records import (
+    CommandRecord,
+    DelayModesRecord,
+    EchoRecord,
+    EstimatorRecord,
+    GainInUseRecord,
+    GainsRecord,
+    LinkStatsRecord,
+    LoopTimingRecord,
+    ReferenceRecord,
+    SensorKind,
+    SensorRecord,
+    SupervisorEventRecord,
+    SupervisorStateRecord,
+    TimeSyncRecord,
+)
 from gcs.station.snapshot import (
     ControllerSnapshot,
     EventSnapshot,
     FaultSnapshot,
     GimbalSnapshot,
-    LinkSnapshot,
     SupervisorSnapshot,
     TimeSyncSnapshot,
     TimingSnapshot,
@@ -221,7 +238,7 @@ class Station:
             now_s=now_ns / NS,
         )
         self.outbox: list[Any] = []
-        self.records: list[tuple[str, int, dict[str, Any]]] = []
+        self.records: list[tuple[str, int, LogRecord]] = []
         self.events: deque[TimedEvent] = deque(maxlen=cfg.recent_events)
         self._gain_in_use: int | None = None
         self._gain_sample = -1
@@ -311,8 +328,8 @@ class Station:
 
     # ------------------------------------------------------------------ helpers
 
-    def _log(self, topic: str, now_ns: int, data: dict[str, Any]) -> None:
-        self.records.append((f"{self.prefix}/{topic}", now_ns, data))
+    def _log(self, topic: str, now_ns: int, record: LogRecord) -> None:
+        self.records.append((f"{self.prefix}/{topic}", now_ns, record))
 
     def _feed(self, event: Event, now_ns: int) -> None:
         for t in self.supervisor.handle(event):
@@ -323,13 +340,13 @@ class Station:
         self._log(
             "supervisor/events",
             now_ns,
-            {
-                "at_s": t.at_s,
-                "kind": "transition",
-                "source": t.source.value,
-                "target": t.target.value,
-                "reason": t.reason,
-            },
+            SupervisorEventRecord(
+                at_s=t.at_s,
+                kind="transition",
+                source=t.source.value,
+                target=t.target.value,
+                reason=t.reason,
+            ),
         )
         if t.target is State.LINK_LOST and self._synced:
             # Stop commanding (the vehicle goes to its safe state on its own timeout) and
@@ -345,7 +362,9 @@ class Station:
         self._log(
             "supervisor/events",
             now_ns,
-            {"at_s": now_ns / NS, "kind": kind, "source": None, "target": None, "reason": reason},
+            SupervisorEventRecord(
+                at_s=now_ns / NS, kind=kind, source=None, target=None, reason=reason
+            ),
         )
 
     def _log_state(self, now_ns: int) -> None:
@@ -353,14 +372,14 @@ class Station:
         self._log(
             "supervisor/state",
             now_ns,
-            {
-                "state": self.supervisor.state.value,
-                "since_s": self.supervisor.since_s,
-                "synced": self._synced,
-            },
+            SupervisorStateRecord(
+                state=self.supervisor.state.value,
+                since_s=self.supervisor.since_s,
+                synced=self._synced,
+            ),
         )
 
-    def drain(self) -> tuple[list[Any], list[tuple[str, int, dict[str, Any]]]]:
+    def drain(self) -> tuple[list[Any], list[tuple[str, int, LogRecord]]]:
         """Take the messages to send and the log records produced so far."""
         out, rec = self.outbox, self.records
         self.outbox, self.records = [], []
@@ -653,13 +672,13 @@ class Station:
         self._log(
             "timesync",
             now_ns,
-            {
-                "rtt_ms": result.rtt_ns / 1e6,
-                "offset_ms": result.offset_ns / 1e6,
-                "accepted": result.accepted,
-                "reason": result.reason,
-                "offset_estimate_ms": None if offset is None else offset / 1e6,
-            },
+            TimeSyncRecord(
+                rtt_ms=result.rtt_ns / 1e6,
+                offset_ms=result.offset_ns / 1e6,
+                accepted=result.accepted,
+                reason=result.reason,
+                offset_estimate_ms=None if offset is None else offset / 1e6,
+            ),
         )
         if (
             self._synced
@@ -781,7 +800,7 @@ class Station:
             delay = self.delay_of(report.sample, recv_ns, sample)
             y = report.measurement(self.scenario.sensor_set)
             if report.sample <= self._presync_floor:
-                kind_name = "presync"
+                kind_name: SensorKind = "presync"
                 if y is not None:
                     self.controller.on_measurement(report.sample, y)
             else:
@@ -798,17 +817,17 @@ class Station:
             self._log(
                 "sensor",
                 now_ns,
-                {
-                    "stamp": report.sample,
-                    "time_boot_ms": report.time_boot_ms,
-                    "tick_sample": sample,
-                    "delay_samples": delay,
-                    "delay_ms": delay * self.dt_s * 1e3,
-                    "kind": kind_name,
-                    "measured": None if y is None else y.tolist(),
-                    "failure_flags": report.failure_flags,
-                    "receive_s": recv_ns / NS,
-                },
+                SensorRecord(
+                    stamp=report.sample,
+                    time_boot_ms=report.time_boot_ms,
+                    tick_sample=sample,
+                    delay_samples=delay,
+                    delay_ms=delay * self.dt_s * 1e3,
+                    kind=kind_name,
+                    measured=None if y is None else tuple(y.tolist()),
+                    failure_flags=report.failure_flags,
+                    receive_s=recv_ns / NS,
+                ),
             )
         echoes, self._echoes = self._echoes, []
         self._tick_counts = (len(status), len(echoes))
@@ -841,16 +860,16 @@ class Station:
             self._log(
                 "echo",
                 now_ns,
-                {
-                    "sample": echo.sample,
-                    "age": echo.age,
-                    "stamp": echo.stamp,
-                    "mode": echo.mode,
-                    "u_nm": echo.u.tolist(),
-                    "tick_sample": sample,
-                    "history": list(history),
-                    "receive_s": recv_ns / NS,
-                },
+                EchoRecord(
+                    sample=echo.sample,
+                    age=echo.age,
+                    stamp=echo.stamp,
+                    mode=echo.mode.value,
+                    u_nm=tuple(echo.u.tolist()),
+                    tick_sample=sample,
+                    history=tuple(history),
+                    receive_s=recv_ns / NS,
+                ),
             )
         if len(self._echo_samples) > 4000:
             self._echo_floor = sample - 2000
@@ -872,27 +891,27 @@ class Station:
         self._log(
             "command",
             now_ns,
-            {
-                "stamp": int(cmd.stamp),
-                "tick_sample": sample,
-                "u_by_age_nm": np.asarray(cmd.u_by_age, dtype=float).tolist(),
-                "controls": [float(c) for c in msg.controls],
-                "gain_modes": list(gain_modes),
-                "reference_rad": reference,
-            },
+            CommandRecord(
+                stamp=int(cmd.stamp),
+                tick_sample=sample,
+                u_by_age_nm=tuple(
+                    tuple(row) for row in np.asarray(cmd.u_by_age, dtype=float).tolist()
+                ),
+                controls=tuple(float(c) for c in msg.controls),
+                gain_modes=gain_modes,
+                reference_rad=reference,
+            ),
         )
         if gain_modes != self._last_gain_modes:
             self._log(
                 "gains",
                 now_ns,
-                {
-                    "tick_sample": sample,
-                    "stamp": int(cmd.stamp),
-                    "gain_modes": list(gain_modes),
-                    "previous": None
-                    if self._last_gain_modes is None
-                    else list(self._last_gain_modes),
-                },
+                GainsRecord(
+                    tick_sample=sample,
+                    stamp=int(cmd.stamp),
+                    gain_modes=gain_modes,
+                    previous=self._last_gain_modes,
+                ),
             )
             self._last_gain_modes = gain_modes
         state = self.controller.state
@@ -900,37 +919,37 @@ class Station:
         self._log(
             "estimator",
             now_ns,
-            {
-                "tick_sample": sample,
-                "estimate": estimate.tolist(),
-                "sc_age": state.sc_age,
-                "fused_stamp": state.fused_stamp,
-                "finite": bool(np.all(np.isfinite(estimate))),
-            },
+            EstimatorRecord(
+                tick_sample=sample,
+                estimate=tuple(estimate.tolist()),
+                sc_age=state.sc_age,
+                fused_stamp=state.fused_stamp,
+                finite=bool(np.all(np.isfinite(estimate))),
+            ),
         )
         echo_now = self._newest_echo
         self._log(
             "delay_modes",
             now_ns,
-            {
-                "tick_sample": sample,
-                "sc_delays": sc_delays,
-                "sc_mode": self.sc.last_delay,
-                "ca_age": None if echo_now is None else echo_now.age,
-                "ca_first_use": [[s, d] for s, d in first_uses],
-            },
+            DelayModesRecord(
+                tick_sample=sample,
+                sc_delays=tuple(sc_delays),
+                sc_mode=self.sc.last_delay,
+                ca_age=None if echo_now is None else echo_now.age,
+                ca_first_use=tuple((s, d) for s, d in first_uses),
+            ),
         )
         output, output_stamp, error = self._tracking()
         self._log(
             "reference",
             now_ns,
-            {
-                "tick_sample": sample,
-                "reference_rad": reference,
-                "output_rad": output,
-                "output_stamp": output_stamp,
-                "error_rad": error,
-            },
+            ReferenceRecord(
+                tick_sample=sample,
+                reference_rad=reference,
+                output_rad=output,
+                output_stamp=output_stamp,
+                error_rad=error,
+            ),
         )
         if sample % self.config.stats_every == 0:
             self._assess(sample, now_ns)
@@ -949,14 +968,14 @@ class Station:
             self._log(
                 "gain_in_use",
                 now_ns,
-                {
-                    "sample": echo.sample,
-                    "stamp": stamp,
-                    "age": echo.age,
-                    "mode": echo.mode,
-                    "gain": gain,
-                    "previous": self._gain_in_use,
-                },
+                GainInUseRecord(
+                    sample=echo.sample,
+                    stamp=stamp,
+                    age=echo.age,
+                    mode=echo.mode.value,
+                    gain=gain,
+                    previous=self._gain_in_use,
+                ),
             )
             self._gain_in_use = gain
 
@@ -993,7 +1012,7 @@ class Station:
         verdicts = []
         reasons: list[str] = []
         for snap in (self._sc_snap, self._ca_snap):
-            self._log(f"link/{snap.name}", now_ns, _link_record(snap, sample))
+            self._log(f"link/{snap.name}", now_ns, LinkStatsRecord.of(snap, sample))
             verdicts.append(snap.inside_certified_set)
             reasons.extend(f"{snap.name.upper()}: {v}" for v in snap.violations)
         loop = self._loop_violation()
@@ -1032,17 +1051,17 @@ class Station:
         self._log(
             "timing",
             end_ns,
-            {
-                "tick_sample": sample,
-                "due_s": due_ns / NS,
-                "lateness_ms": lateness_ms,
-                "processing_ms": processing_ms,
-                "tick_ms": (end_ns - start_ns) / 1e6,
-                "receive_ms": receive_ns / 1e6,
-                "sensor_packets": self._tick_counts[0],
-                "echoes": self._tick_counts[1],
-                "skipped": skipped,
-            },
+            LoopTimingRecord(
+                tick_sample=sample,
+                due_s=due_ns / NS,
+                lateness_ms=lateness_ms,
+                processing_ms=processing_ms,
+                tick_ms=(end_ns - start_ns) / 1e6,
+                receive_ms=receive_ns / 1e6,
+                sensor_packets=self._tick_counts[0],
+                echoes=self._tick_counts[1],
+                skipped=skipped,
+            ),
         )
 
     # ------------------------------------------------------------------ snapshot
@@ -1155,31 +1174,3 @@ def _ages_possible(echo: protocol.Echo) -> bool:
     if echo.mode is ApplyMode.FRESH and (echo.age is None or not 0 <= echo.age < protocol.N_AGES):
         return False
     return all(a is None or a == protocol.HELD or 0 <= a < protocol.N_AGES for a in echo.history)
-
-
-def _link_record(snap: LinkSnapshot, sample: int) -> dict[str, Any]:
-    ci = snap.loss_ci
-    return {
-        "link": snap.name,
-        "tick_sample": sample,
-        "delay_now_samples": snap.delay_now_samples,
-        "delay_now_ms": snap.delay_now_ms,
-        "delay_histogram": list(snap.delay_histogram),
-        "received": snap.received,
-        "duplicates": snap.duplicates,
-        "reordered": snap.reordered,
-        "stale": snap.stale,
-        "unobserved": snap.unobserved,
-        "expected": snap.expected,
-        "lost": snap.lost,
-        "loss_rate": snap.loss_rate,
-        "loss_ci_low": None if ci is None else ci[0],
-        "loss_ci_high": None if ci is None else ci[1],
-        "window_loss_rate": snap.window_loss_rate,
-        "window_samples": snap.window_samples,
-        "transition_counts": [list(r) for r in snap.transition_counts],
-        "inside_certified_set": snap.inside_certified_set,
-        "violations": list(snap.violations),
-        "designed_arrival": snap.designed_arrival,
-        "tau_max": snap.tau_max,
-    }

@@ -35,8 +35,8 @@ from typing import Any
 
 import pytest
 
-from gcs.cli.log import check_log
-from gcs.log.mcaplog import read_log
+from gcs.log.check import check_log
+from gcs.log.reader import read_log
 from tests.helpers import PROJECT_ROOT, LoopRun, crash_signs, run_loop
 
 #: generous: the first test may design the gains (a minute or two) in its setup

@@ -23,8 +23,9 @@ from typing import Any
 
 import pytest
 
-from gcs.cli.log import check_log, recover_log
-from gcs.log.mcaplog import read_log
+from gcs.log.check import check_log
+from gcs.log.reader import read_log
+from gcs.log.recover import recover_log
 from tests.helpers import (
     PROJECT_ROOT,
     ManagedProcess,

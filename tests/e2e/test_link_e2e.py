@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.log.mcaplog import read_log
+from gcs.log.reader import read_log
 from gcs.wire import protocol
 from tests.helpers import (
     PROJECT_ROOT,

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.cli.log import check_log
-from gcs.log.mcaplog import read_log
+from gcs.log.check import check_log
+from gcs.log.reader import read_log
 from gcs.wire import protocol, signing
 from tests.helpers import (
     PROJECT_ROOT,

@@ -56,7 +56,7 @@ class Tmux:
 @pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")
 def test_demo_screen_in_tmux(tmp_path: Path) -> None:
     from gcs.cli.demo import default_cached
-    from gcs.cli.log import check_log
+    from gcs.log.check import check_log
 
     if default_cached() is None:
         pytest.skip("no cached demo gains (run gcs demo once; the design takes about a minute)")

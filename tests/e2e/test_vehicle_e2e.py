@@ -22,7 +22,7 @@ import pytest
 import scipy.linalg
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.log.mcaplog import read_log
+from gcs.log.reader import read_log
 from tests.helpers import (
     PROJECT_ROOT,
     ManagedProcess,

@@ -200,7 +200,7 @@ def test_clock_jump_and_failsafe_options_reach_the_vehicle(tmp_path: Path) -> No
     )
     import json
 
-    from gcs.log.mcaplog import read_log
+    from gcs.log.reader import read_log
 
     jumps = [json.loads(m.data) for m in read_log(log).messages if m.topic == "/truth/clock"]
     assert [(j["sample"], j["jump_samples"], j["jump_ms"]) for j in jumps] == [

@@ -291,7 +291,17 @@ def test_any_field_values_never_break_the_vehicle(
 
 def test_a_diverged_plant_still_reports(device: Scenario) -> None:
     """Once the state overflows, the vehicle keeps sending (NaN/inf on the wire)."""
-    from sim_vehicle.vehicle_shell import truth_records
+    import json
+
+    import jsonschema
+
+    from gcs.log.record import encode, json_schema
+    from sim_vehicle.records import TruthAppliedRecord, TruthStateRecord
+
+    validators = [
+        jsonschema.Draft202012Validator(json_schema(cls))
+        for cls in (TruthStateRecord, TruthAppliedRecord)
+    ]
 
     core = VehicleCore(device, x0=np.full(4, np.finfo(float).max))
     tx = protocol.MavlinkCodec(1, 154)
@@ -301,8 +311,11 @@ def test_a_diverged_plant_still_reports(device: Scenario) -> None:
             out = core.tick(t)
             for m in out.messages:
                 assert len(rx.decode(tx.encode(m))) == 1
-            records = truth_records(out.truth, core.dt_s)
-            assert records["/truth/state"]["sample"] == t
+            state = TruthStateRecord.of(out.truth, core.dt_s)
+            applied = TruthAppliedRecord.of(out.truth, core.dt_s)
+            assert state.sample == applied.sample == t
+            for validator, record in zip(validators, (state, applied), strict=True):
+                validator.validate(json.loads(encode(record)))  # non-finite: null
     assert not np.all(np.isfinite(core.physics.x))
 
 

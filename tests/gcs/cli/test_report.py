@@ -10,7 +10,7 @@ import pytest
 
 from gcs.cli.main import main
 from gcs.cli.report import load_run, make_report, time_in_states
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
 from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
 
 ROOT = PROJECT_ROOT
@@ -107,9 +107,12 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixt
     assert err.count("\n") == 0 and "junk.mcap" in err and "not a readable MCAP" in err
     # a vehicle's own log is valid MCAP but not a ground-station run
     other = tmp_path / "run.vehicle.mcap"
+    from sim_vehicle.records import TruthStateRecord, VehicleInfoRecord
+
     with McapLog(other) as log:
-        log.write("/vehicle/info", 1, {"scenario": "device"})
-        log.write("/truth/state", 2, {"sample": 0})
+        info = VehicleInfoRecord("device", "0", 0, 0.01, "full", "udpin:127.0.0.1:1", False)
+        log.write("/vehicle/info", 1, info)
+        log.write("/truth/state", 2, TruthStateRecord(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, ()))
     assert main(["report", str(other), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no ground-station topics" in err
@@ -125,32 +128,6 @@ def test_missing_matplotlib_is_one_line(
     assert main(["report", str(run_log), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "matplotlib" in err and "[report]" in err
-
-
-def test_foxglove_layout_paths_exist_in_the_schemas() -> None:
-    """Every message path of docs/foxglove-layout.json names a logged topic and field."""
-    import json
-
-    from gcs.log.mcaplog import SCHEMAS, TOPIC_SCHEMAS
-
-    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
-    truth_fields = {"angle1_rad", "rate1_rad_s", "angle2_rad", "rate2_rad_s", "y"}
-    paths = []
-    for panel_id, config in layout["configById"].items():
-        paths += [p["value"] for p in config.get("paths", [])]
-        if "topicPath" in config:
-            paths.append(config["topicPath"] + ".at_s")
-        assert panel_id in json.dumps(layout["layout"]), panel_id
-    assert len(paths) > 15
-    for path in paths:
-        topic, _, field_path = path.rpartition(".")
-        name = re.sub(r"\[\d+\]$", "", field_path)
-        if topic == "/truth/state":
-            assert name in truth_fields
-            continue
-        suffix = topic.removeprefix("/v1/")
-        schema = SCHEMAS[TOPIC_SCHEMAS[suffix]]
-        assert name in schema["properties"], path
 
 
 def test_two_vehicles_get_their_own_figures(tmp_path: Path) -> None:

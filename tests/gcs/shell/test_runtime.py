@@ -7,7 +7,7 @@ import pytest
 
 from gcs.cli.main import main
 from gcs.errors import UsageError
-from gcs.log.mcaplog import read_log
+from gcs.log.reader import read_log
 from gcs.model.scenario import load_scenario
 from gcs.shell.runtime import minimal_render, parse_master, run_station
 from gcs.shell.udp import ConnectionSpec as Master

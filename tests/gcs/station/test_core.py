@@ -8,10 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.log.mcaplog import SCHEMAS, McapLog, read_log, schema_for_topic
+from gcs.log.reader import read_log
+from gcs.log.record import encode, json_schema
+from gcs.log.writer import McapLog
 from gcs.model.linkmodel import Blackout, LinkChange
 from gcs.model.scenario import Scenario, load_scenario
 from gcs.station.core import Station, flag_names
+from gcs.station.records import STATION_TOPICS, record_type_of
 from gcs.station.supervisor import State
 from gcs.wire import protocol
 from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
@@ -102,14 +105,15 @@ def test_commands_stamped_next_sample(paper_run) -> None:  # type: ignore[no-unt
 def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-untyped-def]
     import jsonschema
 
-    validators = {name: jsonschema.Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
+    types = set(STATION_TOPICS.values())
+    validators = {cls: jsonschema.Draft202012Validator(json_schema(cls)) for cls in types}
     seen = set()
-    for topic, _, data in paper_run.records:
-        name = schema_for_topic(topic)
-        assert name is not None, topic
+    for topic, _, record in paper_run.records:
+        cls = record_type_of(topic)
+        assert cls is type(record), topic
         seen.add(topic.split("/", 2)[2])
         # through JSON, as in the file
-        validators[name].validate(json.loads(json.dumps(data)))
+        validators[cls].validate(json.loads(encode(record)))
     assert {
         "sensor",
         "command",

@@ -400,11 +400,14 @@ def test_signed_loop_over_a_reordering_link_loses_no_frame() -> None:
 
 
 def test_screen_and_log_show_rejections() -> None:
+    import json
+
     import jsonschema
 
-    from gcs.log.mcaplog import SCHEMAS, schema_for_topic
+    from gcs.log.record import encode, json_schema
     from gcs.model.scenario import load_scenario
     from gcs.shell.runtime import codec_record, codec_snapshot
+    from gcs.station.records import CodecRecord, record_type_of
     from gcs.station.snapshot import StationSnapshot
     from gcs.ui.tui import render
     from tests.helpers import FakeController, run_virtual
@@ -427,7 +430,7 @@ def test_screen_and_log_show_rejections() -> None:
         if width >= 160:
             assert "rejected 12 (unsigned 10, bad sig 1, replay 1)" in text, text
     record = codec_record(rx, {"future_stamp": 2})
-    assert schema_for_topic("/v1/codec") == "gcs.Codec"
-    jsonschema.validate(record, SCHEMAS["gcs.Codec"])
+    assert record_type_of("/v1/codec") is CodecRecord
+    jsonschema.validate(json.loads(encode(record)), json_schema(CodecRecord))
     assert record["rejected"] == 12 and record["signing"] is True
     assert record["station_rejected"] == {"future_stamp": 2}
