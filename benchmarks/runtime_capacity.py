@@ -5,7 +5,7 @@
    ``pack`` and ``parse_buffer``, for the four messages of the loop.
 2. Capacity: for each N in ``--vehicles``, one ``gcs run`` process with N ``--master``
    (MCAP log on, pinned to core 0 with ``taskset``) and N simulated vehicles
-   (``sim_vehicle.vehicle_shell.run_vehicle`` coroutines in one host process, pinned to
+   (``sim_vehicle.vehicle_shell.VehicleShell`` runs in one host process, pinned to
    core 1) sending directly over loopback UDP (no link emulator), for ``--duration``
    seconds. From the station's ``/vK/timing`` records after ``--warmup`` seconds: the
    per-sample processing (packets in to command out), the tick timer's lateness, and the
@@ -149,7 +149,7 @@ async def _vehicles(
     scenario_path: str, targets: list[str], duration_s: float, stagger: bool
 ) -> str:
     from gcs.shell.udp import parse_connection
-    from sim_vehicle.vehicle_shell import run_vehicle
+    from sim_vehicle.vehicle_shell import VehicleShell, VehicleShellConfig
 
     scenario = load_scenario(scenario_path)
     stop = asyncio.Event()
@@ -160,15 +160,14 @@ async def _vehicles(
     async def one(i: int, target: str) -> Any:
         if stagger:  # spread the vehicles' sample instants over one sample period
             await asyncio.sleep(i * scenario.dt_s / len(targets))
-        return await run_vehicle(
+        config = VehicleShellConfig(
             scenario,
             parse_connection(f"udpout:{target}", "--target"),
             seed=i,
             duration_s=duration_s,
-            announce=lambda _line: None,
-            stop=stop,
-            handle_signals=False,
         )
+        shell = VehicleShell(config, announce=lambda _line: None)
+        return await shell.run(stop, handle_signals=False)
 
     runs = await asyncio.gather(*(one(i, t) for i, t in enumerate(targets)))
     late = sorted(v for r in runs for v in getattr(r, "late_s", []))

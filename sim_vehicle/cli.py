@@ -210,7 +210,7 @@ def _main(
 
 def _vehicle(args: argparse.Namespace) -> str:
     from sim_vehicle.vehicle import ClockJump
-    from sim_vehicle.vehicle_shell import run_vehicle
+    from sim_vehicle.vehicle_shell import VehicleShell, VehicleShellConfig
 
     scenario = load_scenario(args.scenario)
     spec = parse_connection(args.out, "--out")
@@ -218,42 +218,36 @@ def _vehicle(args: argparse.Namespace) -> str:
     jumps = tuple(
         ClockJump(at_s, round(jump_ms / (scenario.dt_s * 1e3))) for at_s, jump_ms in args.clock_jump
     )
+    config = VehicleShellConfig(
+        scenario,
+        spec,
+        seed=args.seed,
+        duration_s=args.duration,
+        log_path=args.log,
+        signing_key=key,
+        failsafe=args.failsafe,
+        clock_jumps=jumps,
+    )
     with realtime_priority("sim-vehicle", args.realtime):
-        run = run_precise(
-            run_vehicle(
-                scenario,
-                spec,
-                seed=args.seed,
-                duration_s=args.duration,
-                log_path=args.log,
-                announce=_announce,
-                signing_key=key,
-                failsafe=args.failsafe,
-                clock_jumps=jumps,
-            )
-        )
-    return run.stats_line()
+        shell = run_precise(VehicleShell(config, announce=_announce).run())
+    return shell.stats_line()
 
 
 def _link(args: argparse.Namespace) -> str:
-    from sim_vehicle.link_shell import run_link
+    from sim_vehicle.link_shell import LinkShell, LinkShellConfig
 
     scenario = load_scenario(args.scenario)
-    spec_a = parse_connection(args.a, "--a")
-    spec_b = parse_connection(args.b, "--b")
+    config = LinkShellConfig(
+        scenario,
+        parse_connection(args.a, "--a"),
+        parse_connection(args.b, "--b"),
+        seed=args.seed,
+        duration_s=args.duration,
+        log_path=args.log,
+    )
     with realtime_priority("sim-link", args.realtime):
-        run = run_precise(
-            run_link(
-                scenario,
-                spec_a,
-                spec_b,
-                seed=args.seed,
-                duration_s=args.duration,
-                log_path=args.log,
-                announce=_announce,
-            )
-        )
-    return run.stats_line()
+        shell = run_precise(LinkShell(config, announce=_announce).run())
+    return shell.stats_line()
 
 
 def vehicle_main(argv: Sequence[str] | None = None) -> int:

@@ -14,7 +14,8 @@ import signal
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from functools import partial
 
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
@@ -28,17 +29,172 @@ from sim_vehicle.records import (
 )
 
 LEAD_S = 0.0001
+#: Send-time errors are kept for at most this many deliveries.
+MAX_TIMING_ERRORS = 1_000_000
 
 
-@dataclass
-class LinkRun:
-    core: EmulatorCore
-    sides: dict[str, UdpEndpoint]
-    log: McapLog | None
-    errors_s: list[float] = field(default_factory=list)  # actual - scheduled send time
-    not_sent: int = 0
+@dataclass(frozen=True)
+class LinkShellConfig:
+    """What an emulator run is: the scenario's links and the two sides (``sim-link``).
+
+    Side ``a`` is the vehicle (a->b crosses ``links.sc``), side ``b`` the ground station
+    (b->a crosses ``links.ca``).
+    """
+
+    scenario: Scenario
+    a: ConnectionSpec
+    b: ConnectionSpec
+    seed: int = 0  #: seed of the link models
+    duration_s: float | None = None  #: seconds to run for (None: until stopped)
+    log_path: str | None = None  #: MCAP file of every decision
+
+
+class LinkShell:
+    """The emulator core between two UDP endpoints in real time, with its log.
+
+    :meth:`run` proxies datagrams until ``duration_s``, SIGINT/SIGTERM or ``stop``; the
+    counters (:attr:`not_sent`, :attr:`errors_s`), :meth:`stats` and :meth:`stats_line`
+    tell what it did.
+    """
+
+    def __init__(self, config: LinkShellConfig, announce: Callable[[str], None] = print):
+        self.config = config
+        self._announce = announce
+        scenario = config.scenario
+        self.core = EmulatorCore(scenario.sc, scenario.ca, config.seed)
+        self.sides: dict[str, UdpEndpoint] = {
+            side: UdpEndpoint(spec, partial(self.on_datagram, side))
+            for side, spec in (("a", config.a), ("b", config.b))
+        }
+        self.log: McapLog | None = None
+        self.errors_s: list[float] = []  #: actual - scheduled send time
+        self.not_sent = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop = asyncio.Event()
+        self._t_start = 0.0  #: loop time of the emulator's start (its clock's origin)
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_when: float | None = None
+        self._info: LinkInfoRecord | None = None
+        self._closed = False
+
+    async def run(
+        self, stop: asyncio.Event | None = None, *, handle_signals: bool = True
+    ) -> LinkShell:
+        """Open both sides, proxy until stopped, then close (see the class docstring)."""
+        loop = self._loop = asyncio.get_running_loop()
+        self._stop = stop or self._stop
+        if handle_signals:  # before anything is announced: from then on a signal stops cleanly
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self._stop.set)
+        self._t_start = loop.time()
+        deadline: asyncio.TimerHandle | None = None
+        try:
+            await self.sides["a"].open()
+            await self.sides["b"].open()
+            self._start()
+            if self.config.duration_s is not None:
+                deadline = loop.call_later(self.config.duration_s, self._stop.set)
+            await self._stop.wait()
+        finally:
+            if deadline is not None:
+                deadline.cancel()
+            self.close()
+            if handle_signals:  # after the log is finished: a second signal changes nothing
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+        return self
+
+    def _start(self) -> None:
+        cfg = self.config
+        a, b = self.sides["a"], self.sides["b"]
+        if cfg.log_path:
+            self.log = McapLog(cfg.log_path)
+        self._info = LinkInfoRecord(
+            scenario=cfg.scenario.name,
+            seed=cfg.seed,
+            dt_s=cfg.scenario.dt_s,
+            a=a.describe(),
+            b=b.describe(),
+            sc_completion=tuple(tuple(row) for row in self.core.completion("sc").tolist()),
+            ca_completion=tuple(tuple(row) for row in self.core.completion("ca").tolist()),
+            final=False,
+            stats=None,
+        )
+        if self.log:
+            self.log.write("/link/info", time.time_ns(), self._info)
+        b_local = "{}:{}".format(*b.local_address)
+        a_local = "{}:{}".format(*a.local_address)
+        self._announce(
+            f"sim-link: a={a.describe()} b={b.describe()} "
+            f"a_local={a_local} b_local={b_local} scenario={cfg.scenario.name} seed={cfg.seed} "
+            f"(a->b: links.sc, b->a: links.ca)"
+        )
+
+    def on_datagram(self, side: str, data: bytes, addr: Address, arrival: float) -> None:
+        """A datagram from ``side``: its fate decided and logged, then sent or scheduled."""
+        direction = DIRECTION_FROM_SIDE[side]
+        other = self.sides["b" if side == "a" else "a"]
+        # the delay counts from the kernel's arrival time, not from when we got to it
+        now = arrival - self._t_start
+        fate = self.core.offer(direction, data, now, has_peer=other.peer is not None)
+        if self.log:
+            now_ns = time.time_ns()
+            record = DecisionRecord.of(fate, now_ns, self._t_start)
+            self.log.write(f"/link/{direction}/decision", now_ns, record)
+        if not fate.dropped:
+            if fate.delay_s == 0.0:
+                self._deliver()
+            else:
+                self._arm()
+
+    def on_timer(self) -> None:
+        """The delivery timer: send what is due, re-arm for the next."""
+        self._timer = None
+        self._timer_when = None
+        self._deliver()
+
+    def _deliver(self) -> None:
+        assert self._loop is not None
+        now = self._loop.time() - self._t_start
+        for d in self.core.pop_due(now + LEAD_S):
+            target = self.sides[DIRECTIONS[d.direction][1]]
+            if target.send(d.datagram):
+                if len(self.errors_s) < MAX_TIMING_ERRORS:
+                    self.errors_s.append((self._loop.time() - self._t_start) - d.due_s)
+            else:
+                self.not_sent += 1
+        self._arm()
+
+    def _arm(self) -> None:
+        assert self._loop is not None
+        due = self.core.next_due_s()
+        if due is None:
+            return
+        when = self._t_start + due - LEAD_S
+        if self._timer_when is not None and self._timer_when <= when:
+            return
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer_when = when
+        self._timer = self._loop.call_at(when, self.on_timer)
+
+    def close(self) -> None:
+        """Stop the timer, close both sides, finish the log (once)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        for side in self.sides.values():
+            side.close()
+        if self.log and self._info is not None:
+            final = replace(self._info, final=True, stats=self.stats())
+            self.log.write("/link/info", time.time_ns(), final)
+            self.log.close()
 
     def stats(self) -> LinkRunStatsRecord:
+        """What each direction did, what the sockets refused, how precise the sends were."""
         median_ms = p99_ms = None
         if self.errors_s:
             ordered = sorted(abs(e) for e in self.errors_s)
@@ -72,126 +228,3 @@ class LinkRun:
         if self.log:
             parts.append(f"log_dropped={self.log.dropped}")
         return " ".join(parts)
-
-
-async def run_link(
-    scenario: Scenario,
-    spec_a: ConnectionSpec,
-    spec_b: ConnectionSpec,
-    *,
-    seed: int = 0,
-    duration_s: float | None = None,
-    log_path: str | None = None,
-    announce: Callable[[str], None] = print,
-    stop: asyncio.Event | None = None,
-    handle_signals: bool = True,
-) -> LinkRun:
-    """Proxy datagrams between sides a (vehicle) and b (ground station) until stopped."""
-    loop = asyncio.get_running_loop()
-    stop = stop or asyncio.Event()
-    if handle_signals:  # before anything is announced: from then on a signal stops cleanly
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-    core = EmulatorCore(scenario.sc, scenario.ca, seed)
-    t_start = loop.time()
-    timer: list[asyncio.TimerHandle | None] = [None]
-    timer_when: list[float | None] = [None]
-    sides: dict[str, UdpEndpoint] = {}
-    log: McapLog | None = None
-    run = LinkRun(core, sides, None)
-
-    def on_timer() -> None:
-        timer[0] = None
-        timer_when[0] = None
-        deliver()
-
-    def deliver() -> None:
-        now = loop.time() - t_start
-        for d in core.pop_due(now + LEAD_S):
-            target = sides[DIRECTIONS[d.direction][1]]
-            if target.send(d.datagram):
-                if len(run.errors_s) < 1_000_000:
-                    run.errors_s.append((loop.time() - t_start) - d.due_s)
-            else:
-                run.not_sent += 1
-        arm()
-
-    def arm() -> None:
-        due = core.next_due_s()
-        if due is None:
-            return
-        when = t_start + due - LEAD_S
-        if timer_when[0] is not None and timer_when[0] <= when:
-            return
-        if timer[0] is not None:
-            timer[0].cancel()
-        timer_when[0] = when
-        timer[0] = loop.call_at(when, on_timer)
-
-    def receiver(side: str) -> Callable[[bytes, Address, float], None]:
-        direction = DIRECTION_FROM_SIDE[side]
-        other = "b" if side == "a" else "a"
-
-        def on_datagram(data: bytes, addr: Address, arrival: float) -> None:
-            # the delay counts from the kernel's arrival time, not from when we got to it
-            now = arrival - t_start
-            fate = core.offer(direction, data, now, has_peer=sides[other].peer is not None)
-            if log:
-                now_ns = time.time_ns()
-                record = DecisionRecord.of(fate, now_ns, t_start)
-                log.write(f"/link/{direction}/decision", now_ns, record)
-            if not fate.dropped:
-                if fate.delay_s == 0.0:
-                    deliver()
-                else:
-                    arm()
-
-        return on_datagram
-
-    sides["a"] = UdpEndpoint(spec_a, receiver("a"))
-    sides["b"] = UdpEndpoint(spec_b, receiver("b"))
-    await sides["a"].open()
-    try:
-        await sides["b"].open()
-    except BaseException:
-        sides["a"].close()
-        raise
-    if log_path:
-        log = run.log = McapLog(log_path)
-    info = LinkInfoRecord(
-        scenario=scenario.name,
-        seed=seed,
-        dt_s=scenario.dt_s,
-        a=sides["a"].describe(),
-        b=sides["b"].describe(),
-        sc_completion=tuple(tuple(row) for row in core.completion("sc").tolist()),
-        ca_completion=tuple(tuple(row) for row in core.completion("ca").tolist()),
-        final=False,
-        stats=None,
-    )
-    if log:
-        log.write("/link/info", time.time_ns(), info)
-    b_local = "{}:{}".format(*sides["b"].local_address)
-    a_local = "{}:{}".format(*sides["a"].local_address)
-    announce(
-        f"sim-link: a={sides['a'].describe()} b={sides['b'].describe()} "
-        f"a_local={a_local} b_local={b_local} scenario={scenario.name} seed={seed} "
-        f"(a->b: links.sc, b->a: links.ca)"
-    )
-    deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
-    try:
-        await stop.wait()
-    finally:
-        if deadline is not None:
-            deadline.cancel()
-        if timer[0] is not None:
-            timer[0].cancel()
-        for side in sides.values():
-            side.close()
-        if log:
-            log.write("/link/info", time.time_ns(), replace(info, final=True, stats=run.stats()))
-            log.close()
-        if handle_signals:  # after the log is finished: a second signal changes nothing
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
-    return run

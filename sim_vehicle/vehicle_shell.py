@@ -10,10 +10,12 @@ cleanly: the socket is closed, the log finished, the stats line printed, exit st
 from __future__ import annotations
 
 import asyncio
+import math
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
@@ -27,24 +29,190 @@ from sim_vehicle.records import (
     TruthStateRecord,
     VehicleInfoRecord,
 )
-from sim_vehicle.vehicle import ClockJump, VehicleCore
+from sim_vehicle.vehicle import ClockJump, TickOutput, VehicleCore
 
 #: Boot a little after start-up so the first samples are not late.
 START_DELAY_S = 0.05
+#: Lateness is kept for at most this many samples (a run of hours must not grow without end).
+MAX_LATENESS_SAMPLES = 1_000_000
 
 
-@dataclass
-class VehicleRun:
-    """The running vehicle: core, endpoint, codec, optional log."""
+@dataclass(frozen=True)
+class VehicleShellConfig:
+    """What a vehicle run is: the scenario, where to send, and the options of ``sim-vehicle``.
 
-    core: VehicleCore
-    endpoint: UdpEndpoint
-    codec: protocol.MavlinkCodec
-    log: McapLog | None
-    t0: float = 0.0
-    not_sent: int = 0
-    handler_errors: int = 0
-    late_s: list[float] = field(default_factory=list)  # how late each sample ran
+    With ``signing_key`` everything sent is signed, only authentic frames are handled, and
+    a listening (``udpin``) vehicle answers only a sender whose frames were authentic.
+    """
+
+    scenario: Scenario
+    connection: ConnectionSpec
+    seed: int = 0  #: recorded in the log
+    duration_s: float | None = None  #: vehicle time to run for (None: until stopped)
+    log_path: str | None = None  #: the ground truth's MCAP file
+    signing_key: bytes | None = None
+    failsafe: str = "zero"  #: see :data:`sim_vehicle.vehicle.FAILSAFES`
+    clock_jumps: tuple[ClockJump, ...] = ()
+
+
+class VehicleShell:
+    """The vehicle core on a UDP endpoint in real time, with its log.
+
+    :meth:`run` serves until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``; the
+    counters (:attr:`not_sent`, :attr:`handler_errors`, :attr:`late_s`) and
+    :meth:`stats_line` tell what it did.
+    """
+
+    def __init__(self, config: VehicleShellConfig, announce: Callable[[str], None] = print):
+        self.config = config
+        self._announce = announce
+        scenario = config.scenario
+        self.core = VehicleCore(scenario, failsafe=config.failsafe, clock_jumps=config.clock_jumps)
+        key = config.signing_key
+        self._signing = None if key is None else SigningConfig(key, VEHICLE_LINK_ID)
+        self.codec = protocol.MavlinkCodec(
+            protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=self._signing
+        )
+        self.endpoint = UdpEndpoint(
+            config.connection, self.on_datagram, learn_peer=self._signing is None
+        )
+        self.log: McapLog | None = None
+        #: Loop time of sample 0 (infinite until booted: the vehicle clock reads 0 before).
+        self.t0 = math.inf
+        self.not_sent = 0
+        self.handler_errors = 0
+        self.late_s: list[float] = []  #: how late each sample ran
+        duration = config.duration_s
+        self._last_sample = None if duration is None else max(1, round(duration / scenario.dt_s))
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop = asyncio.Event()
+        self._timer: asyncio.TimerHandle | None = None
+        self._info: VehicleInfoRecord | None = None
+        self._closed = False
+
+    async def run(
+        self, stop: asyncio.Event | None = None, *, handle_signals: bool = True
+    ) -> VehicleShell:
+        """Boot, run the samples until stopped, then close (see the class docstring)."""
+        loop = self._loop = asyncio.get_running_loop()
+        self._stop = stop or self._stop
+        if handle_signals:  # before anything is announced: a signal from then on stops cleanly
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self._stop.set)
+        try:
+            await self.endpoint.open()
+            self._start(loop)
+            await self._stop.wait()
+        finally:
+            self.close()
+            if handle_signals:  # after the log is finished: a second signal changes nothing
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+        return self
+
+    def _start(self, loop: asyncio.AbstractEventLoop) -> None:
+        cfg = self.config
+        scenario = cfg.scenario
+        if cfg.log_path:
+            self.log = McapLog(cfg.log_path)
+        self.t0 = loop.time() + START_DELAY_S
+        self._info = VehicleInfoRecord(
+            scenario=scenario.name,
+            fingerprint=scenario.fingerprint,
+            seed=cfg.seed,
+            dt_s=scenario.dt_s,
+            sensor_set=scenario.sensor_set,
+            connection=self.endpoint.describe(),
+            final=False,
+        )
+        if self.log:
+            self.log.write("/vehicle/info", time.time_ns(), self._info)
+        key = cfg.signing_key
+        signed = "off" if key is None else f"on key={key_id(key)}"
+        self._announce(
+            f"sim-vehicle: out={self.endpoint.describe()} scenario={scenario.name} "
+            f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set} signing={signed} "
+            f"failsafe={cfg.failsafe}"
+        )
+        self._timer = loop.call_at(self.t0, self.on_sample)
+
+    def on_datagram(self, data: bytes, addr: Address, arrival: float) -> None:
+        """Messages from the ground station (or the link): each handled, replies sent."""
+        now_s = max(0.0, arrival - self.t0)
+        messages = self.codec.decode(data, time.time_ns())
+        if messages and self._signing is not None:
+            self.endpoint.adopt_peer(addr)
+        for msg in messages:
+            try:
+                replies = self.core.on_message(msg, now_s)
+            except Exception:  # a message we did not foresee must not stop the gimbal
+                self.handler_errors += 1
+                continue
+            for reply in replies:
+                self._send(reply, time.time_ns())
+
+    def on_sample(self) -> None:
+        """The timer of the next sample: run it, send what it made, log it, re-arm."""
+        assert self._loop is not None
+        core = self.core
+        dt = self.config.scenario.dt_s
+        k = core.next_sample
+        if len(self.late_s) < MAX_LATENESS_SAMPLES:
+            self.late_s.append(self._loop.time() - (self.t0 + k * dt))
+        out = core.tick(k)
+        now_ns = time.time_ns()
+        for msg in out.messages:
+            self._send(msg, now_ns)
+        if self.log:
+            self._log_sample(self.log, k, out)
+        if self._last_sample is not None and core.next_sample >= self._last_sample:
+            self._timer = None
+            self._stop.set()
+            return
+        self._timer = self._loop.call_at(self.t0 + core.next_sample * dt, self.on_sample)
+
+    def _send(self, msg: Any, now_ns: int) -> None:
+        if not self.endpoint.send(self.codec.encode(msg, now_ns)):
+            self.not_sent += 1
+
+    def _log_sample(self, log: McapLog, k: int, out: TickOutput) -> None:
+        dt = self.config.scenario.dt_s
+        now_ns = time.time_ns()
+        log.write("/truth/state", now_ns, TruthStateRecord.of(out.truth, dt))
+        log.write("/truth/applied", now_ns, TruthAppliedRecord.of(out.truth, dt))
+        if out.clock_jump:
+            log.write(
+                "/truth/clock",
+                now_ns,
+                ClockJumpRecord(
+                    sample=k,
+                    time_s=out.truth.time_s,
+                    jump_samples=out.clock_jump,
+                    jump_ms=out.clock_jump * dt * 1e3,
+                    clock_sample=self.core.clock_sample,
+                ),
+            )
+        if out.faults_changed:
+            log.write(
+                "/truth/faults",
+                now_ns,
+                FaultsRecord(
+                    sample=k, time_s=out.truth.time_s, theta=out.truth.theta, omega=out.truth.omega
+                ),
+            )
+
+    def close(self) -> None:
+        """Stop the samples, close the socket, finish the log (once)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self.endpoint.close()
+        if self.log and self._info is not None:
+            self.log.write("/vehicle/info", time.time_ns(), replace(self._info, final=True))
+            self.log.close()
 
     def lateness_ms(self) -> tuple[float, float, float]:
         """Median, 99th percentile and maximum of how late the samples ran, in ms."""
@@ -71,132 +239,3 @@ class VehicleRun:
             "late_ms median={:.2f} p99={:.2f} max={:.1f}".format(*self.lateness_ms())
             + (f" log_dropped={self.log.dropped}" if self.log else "")
         )
-
-
-async def run_vehicle(
-    scenario: Scenario,
-    spec: ConnectionSpec,
-    *,
-    seed: int = 0,
-    duration_s: float | None = None,
-    log_path: str | None = None,
-    announce: Callable[[str], None] = print,
-    stop: asyncio.Event | None = None,
-    handle_signals: bool = True,
-    signing_key: bytes | None = None,
-    failsafe: str = "zero",
-    clock_jumps: tuple[ClockJump, ...] = (),
-) -> VehicleRun:
-    """Run the vehicle until ``duration_s`` (vehicle time), SIGINT/SIGTERM or ``stop``.
-
-    With ``signing_key`` everything sent is signed, only authentic frames are handled, and
-    a listening (``udpin``) vehicle answers only a sender whose frames were authentic.
-    """
-    loop = asyncio.get_running_loop()
-    stop = stop or asyncio.Event()
-    if handle_signals:  # before anything is announced: a signal from then on stops cleanly
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-    core = VehicleCore(scenario, failsafe=failsafe, clock_jumps=clock_jumps)
-    signing = None if signing_key is None else SigningConfig(signing_key, VEHICLE_LINK_ID)
-    codec = protocol.MavlinkCodec(
-        protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=signing
-    )
-    run: VehicleRun
-
-    def on_datagram(data: bytes, addr: Address, arrival: float) -> None:
-        # before boot (a request right after start-up) the vehicle clock reads 0
-        now_s = max(0.0, arrival - run.t0)
-        messages = codec.decode(data, time.time_ns())
-        if messages and signing is not None:
-            endpoint.adopt_peer(addr)
-        for msg in messages:
-            try:
-                replies = core.on_message(msg, now_s)
-            except Exception:  # a message we did not foresee must not stop the gimbal
-                run.handler_errors += 1
-                continue
-            for reply in replies:
-                if not endpoint.send(codec.encode(reply, time.time_ns())):
-                    run.not_sent += 1
-
-    endpoint = UdpEndpoint(spec, on_datagram, learn_peer=signing is None)
-    await endpoint.open()
-    log = McapLog(log_path) if log_path else None
-    run = VehicleRun(core, endpoint, codec, log)
-    run.t0 = loop.time() + START_DELAY_S
-    dt = scenario.dt_s
-    info = VehicleInfoRecord(
-        scenario=scenario.name,
-        fingerprint=scenario.fingerprint,
-        seed=seed,
-        dt_s=dt,
-        sensor_set=scenario.sensor_set,
-        connection=endpoint.describe(),
-        final=False,
-    )
-    if log:
-        log.write("/vehicle/info", time.time_ns(), info)
-    signed = "off" if signing_key is None else f"on key={key_id(signing_key)}"
-    announce(
-        f"sim-vehicle: out={endpoint.describe()} scenario={scenario.name} "
-        f"rate_hz={scenario.rate_hz:g} sensors={scenario.sensor_set} signing={signed} "
-        f"failsafe={failsafe}"
-    )
-    last_sample = None if duration_s is None else max(1, round(duration_s / dt))
-
-    def tick() -> None:
-        k = core.next_sample
-        late = loop.time() - (run.t0 + k * dt)
-        if len(run.late_s) < 1_000_000:
-            run.late_s.append(late)
-        out = core.tick(k)
-        now_ns = time.time_ns()
-        for msg in out.messages:
-            if not endpoint.send(codec.encode(msg, now_ns)):
-                run.not_sent += 1
-        if log:
-            now_ns = time.time_ns()
-            log.write("/truth/state", now_ns, TruthStateRecord.of(out.truth, dt))
-            log.write("/truth/applied", now_ns, TruthAppliedRecord.of(out.truth, dt))
-            if out.clock_jump:
-                log.write(
-                    "/truth/clock",
-                    now_ns,
-                    ClockJumpRecord(
-                        sample=k,
-                        time_s=out.truth.time_s,
-                        jump_samples=out.clock_jump,
-                        jump_ms=out.clock_jump * dt * 1e3,
-                        clock_sample=core.clock_sample,
-                    ),
-                )
-            if out.faults_changed:
-                log.write(
-                    "/truth/faults",
-                    now_ns,
-                    FaultsRecord(
-                        sample=k,
-                        time_s=out.truth.time_s,
-                        theta=out.truth.theta,
-                        omega=out.truth.omega,
-                    ),
-                )
-        if last_sample is not None and core.next_sample >= last_sample:
-            stop.set()
-            return
-        run_handle[0] = loop.call_at(run.t0 + core.next_sample * dt, tick)
-
-    run_handle = [loop.call_at(run.t0, tick)]
-    try:
-        await stop.wait()
-    finally:
-        run_handle[0].cancel()
-        endpoint.close()
-        if log:
-            log.write("/vehicle/info", time.time_ns(), replace(info, final=True))
-            log.close()
-        if handle_signals:  # after the log is finished: a second signal changes nothing
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
-    return run

@@ -13,8 +13,8 @@ from gcs.model.scenario import load_scenario
 from gcs.shell.udp import ConnectionSpec, parse_connection
 from gcs.wire import protocol
 from sim_vehicle.cli import link_main, run_precise, vehicle_main
-from sim_vehicle.link_shell import run_link
-from sim_vehicle.vehicle_shell import run_vehicle
+from sim_vehicle.link_shell import LinkShell, LinkShellConfig
+from sim_vehicle.vehicle_shell import VehicleShell, VehicleShellConfig
 from tests.helpers import PROJECT_ROOT
 
 ROOT = PROJECT_ROOT
@@ -80,25 +80,22 @@ def test_vehicle_and_link_in_process(tmp_path: Path) -> None:
         gcs.bind(("127.0.0.1", 0))
         gcs.setblocking(False)
         gcs_port = gcs.getsockname()[1]
+        link_config = LinkShellConfig(
+            scenario,
+            parse_connection("udpin:127.0.0.1:0"),
+            parse_connection(f"udpout:127.0.0.1:{gcs_port}"),
+        )
         link_task = asyncio.create_task(
-            run_link(
-                scenario,
-                parse_connection("udpin:127.0.0.1:0"),
-                parse_connection(f"udpout:127.0.0.1:{gcs_port}"),
-                stop=stop,
-                announce=lines.append,
-                handle_signals=False,
-            )
+            LinkShell(link_config, announce=lines.append).run(stop, handle_signals=False)
         )
         while not lines:
             await asyncio.sleep(0.01)
         a_port = int(lines[0].split()[1].rsplit(":", 1)[1])
-        vehicle = await run_vehicle(
-            scenario,
-            parse_connection(f"udpout:127.0.0.1:{a_port}"),
-            duration_s=1.0,
-            announce=lines.append,
-            handle_signals=False,
+        vehicle_config = VehicleShellConfig(
+            scenario, parse_connection(f"udpout:127.0.0.1:{a_port}"), duration_s=1.0
+        )
+        vehicle = await VehicleShell(vehicle_config, announce=lines.append).run(
+            handle_signals=False
         )
         await asyncio.sleep(0.05)
         stop.set()
