@@ -2,8 +2,8 @@
 ``gcs log recover BROKEN.mcap -o FIXED.mcap``: make a finished file of a killed run's log.
 
 ``check`` (:func:`gcs.log.check.check_log`) validates every message against the schema
-stored in its file, the order of log times and sequence numbers, and the writer's count.
-An unfinished file
+stored in its file, the order of log times and sequence numbers, and the writer's count;
+for the ground station's topics it notes a schema of another version. An unfinished file
 (a killed run) passes unless ``--require-finished``. Exit status 0 when the log is valid, 1
 when it is not, 2 when the file cannot be read at all.
 
@@ -17,6 +17,7 @@ import argparse
 
 from gcs.log.check import CheckResult, check_log
 from gcs.log.recover import RECOVERY_METADATA, recover_log
+from gcs.station.records import record_type_of
 
 #: At most this many problems are printed (all are counted).
 MAX_PRINTED = 20
@@ -125,13 +126,15 @@ def run_recover(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.log_command == "recover":
         return run_recover(args)
-    result = check_log(args.path)
+    result = check_log(args.path, record_type_of)
     if not args.quiet:
         print(f"{args.path}:")
         for line in _summary_lines(result):
             print(line)
         if result.contents.error and not result.contents.finished:
             print(f"  note: reading stopped at: {result.contents.error}")
+        for note in result.other_version:
+            print(f"note: {note}")
     if args.require_finished and not result.contents.finished:
         result.problems.append("file is not finished (no footer)")
     for problem in result.problems[:MAX_PRINTED]:

@@ -4,12 +4,18 @@
 checks that log times never go back and sequence numbers increase on each topic, and that
 the writer's own count (``/log/stats``) matches what is in the file. An unfinished file (a
 killed run) is read up to its last finished chunk and reported as such.
+
+A log of another version is still checked against its own schemas; for each topic whose
+record type this version knows (``record_type_of``), a difference between the stored schema
+and this version's (:func:`gcs.log.record.json_schema`) is noted, with the fields that
+differ, so that a reader of the log knows why its fields are not what it expects.
 """
 
 from __future__ import annotations
 
 import json
 from collections import Counter, defaultdict
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,8 +24,12 @@ import jsonschema
 
 from gcs.errors import UsageError
 from gcs.log.reader import LogContents, read_log
+from gcs.log.record import LogRecord, json_schema
 from gcs.log.recover import RECOVERY_METADATA
 from gcs.log.stats import LOG_STATS_TOPIC
+
+#: Topic -> the record type this version writes on it (None: not one it knows).
+RecordTypes = Callable[[str], type[LogRecord] | None]
 
 #: Topics (after ``/V/``) whose decoded records a summary uses (kept in memory; others not).
 KEPT_TOPICS = ("supervisor/events", "link/sc", "link/ca", "timing", "reference")
@@ -31,6 +41,8 @@ class CheckResult:
 
     contents: LogContents
     problems: list[str] = field(default_factory=list)
+    #: Topics written with another version's schema, one line each (not problems).
+    other_version: list[str] = field(default_factory=list)
     counts: Counter[str] = field(default_factory=Counter)
     first_ns: dict[str, int] = field(default_factory=dict)
     last_ns: dict[str, int] = field(default_factory=dict)
@@ -43,7 +55,7 @@ class CheckResult:
         return not self.problems
 
 
-def check_log(path: str | Path) -> CheckResult:
+def check_log(path: str | Path, record_type_of: RecordTypes | None = None) -> CheckResult:
     """Read and validate a log (see the module docstring).
 
     Raises
@@ -60,6 +72,7 @@ def check_log(path: str | Path) -> CheckResult:
     if contents.error and not contents.messages and not contents.schemas:
         problems.append(f"not a readable MCAP file ({contents.error})")
         return result
+    stored: dict[str, Any] = {}
     validators: dict[str, jsonschema.protocols.Validator] = {}
     for name, raw in contents.schemas.items():
         try:
@@ -69,7 +82,13 @@ def check_log(path: str | Path) -> CheckResult:
         except (ValueError, jsonschema.SchemaError) as exc:
             problems.append(f"schema {name}: not a valid JSON schema ({exc})")
             continue
+        stored[name] = schema
         validators[name] = cls(schema)
+    if record_type_of is not None:
+        for topic, name in contents.channel_schema.items():
+            note = _version_note(topic, name, stored.get(name), record_type_of(topic))
+            if note is not None:
+                result.other_version.append(note)
     last_seq: dict[str, int] = {}
     for m in contents.messages:
         result.counts[m.topic] += 1
@@ -121,3 +140,58 @@ def check_log(path: str | Path) -> CheckResult:
                 f"the file holds {len(contents.messages)}"
             )
     return result
+
+
+def _version_note(
+    topic: str, name: str, stored: Mapping[str, Any] | None, cls: type[LogRecord] | None
+) -> str | None:
+    """What differs between a topic's stored schema and this version's record type (None:
+    nothing, or a topic this version does not know, or a stored schema that is unusable)."""
+    if cls is None or stored is None:
+        return None
+    current = json_schema(cls)
+    same = _same(stored, current)
+    if name == cls.SCHEMA and same:
+        return None
+    note = f"topic {topic}: written by another version"
+    if name != cls.SCHEMA:
+        note += f" (schema {name!r}, this version's is {cls.SCHEMA!r})"
+    if not same:
+        note += ": " + (schema_difference(stored, current) or "the same fields, other keywords")
+    return note
+
+
+def _same(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Equal schemas, whatever the order of ``required``."""
+
+    def normal(s: Mapping[str, Any]) -> dict[str, Any]:
+        required = s.get("required")
+        if not isinstance(required, list):
+            return dict(s)
+        return {**s, "required": sorted(map(str, required))}
+
+    return normal(a) == normal(b)
+
+
+def schema_difference(stored: Mapping[str, Any], current: Mapping[str, Any]) -> str:
+    """How the object schema ``stored`` differs from ``current``, field by field: fields only
+    in one of them, fields of another type, fields required in only one ('' when the fields
+    are the same and only the title or other keywords differ)."""
+    old = stored.get("properties") or {}
+    new = current.get("properties") or {}
+    old_required = set(stored.get("required") or ())
+    new_required = set(current.get("required") or ())
+    parts = []
+    changes = (
+        ("fields only in the file", [k for k in old if k not in new]),
+        ("fields only in this version", [k for k in new if k not in old]),
+        ("of another type", [k for k in new if k in old and old[k] != new[k]]),
+        ("required only in this version", sorted((new_required - old_required) & set(old))),
+        ("required only in the file", sorted((old_required - new_required) & set(new))),
+    )
+    for label, names in changes:
+        if names:
+            parts.append(f"{label}: {', '.join(names)}")
+    if not parts and stored.get("title") != current.get("title"):
+        parts.append(f"title {stored.get('title')!r}, this version's {current.get('title')!r}")
+    return "; ".join(parts)

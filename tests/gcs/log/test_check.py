@@ -1,4 +1,5 @@
-"""``gcs log check``: every message against the schema in its file, order and counts."""
+"""``gcs log check``: every message against the schema in its file, order and counts, and a
+note for a topic written by another version."""
 
 from __future__ import annotations
 
@@ -10,11 +11,16 @@ import pytest
 from mcap.writer import Writer
 
 from gcs.cli.main import main
-from gcs.log.check import check_log
+from gcs.log.check import check_log, schema_difference
 from gcs.log.record import json_schema
 from gcs.log.stats import LOG_STATS_TOPIC, LogStatsRecord
 from gcs.log.writer import McapLog
-from gcs.station.records import EchoRecord, LoopTimingRecord, SupervisorEventRecord
+from gcs.station.records import (
+    EchoRecord,
+    LoopTimingRecord,
+    SupervisorEventRecord,
+    record_type_of,
+)
 
 
 def timing(i: int, **changes: Any) -> LoopTimingRecord:
@@ -73,15 +79,15 @@ def echo(sample: int) -> dict[str, Any]:
 def test_a_good_log_passes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "ok.mcap"
     good_log(path)
-    result = check_log(path)
-    assert result.ok and result.contents.finished
+    result = check_log(path, record_type_of)
+    assert result.ok and result.contents.finished and result.other_version == []
     assert result.counts["/v1/timing"] == 200 and result.writer_stats is not None
     assert [t["target"] for t in result.transitions] == ["SYNCING"]
     assert len(result.decoded["/v1/timing"]) == 200
     assert main(["log", "check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "gcs log check: OK" in out and "/v1/timing" in out
-    assert "WAITING -> SYNCING" in out
+    assert "WAITING -> SYNCING" in out and "note:" not in out
 
 
 def test_bad_records_and_order_fail(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -90,7 +96,7 @@ def test_bad_records_and_order_fail(tmp_path: Path, capsys: pytest.CaptureFixtur
         log.write("/v1/timing", 2_000, timing(0))
         log.write("/v1/timing", 1_000, timing(1))  # time goes back
         log.write("/v1/timing", 3_000, timing(2, skipped="many"))  # not what the type says
-    result = check_log(path)
+    result = check_log(path, record_type_of)
     assert result.problems == [
         "topic /v1/timing: log time goes back at message 2 (1000 < 2000)",
         "topic /v1/timing: message 3: skipped: 'many' is not of type 'integer'",
@@ -131,8 +137,59 @@ def test_messages_are_checked_against_the_schema_in_their_file(tmp_path: Path) -
     schema = {"type": "object", "properties": {"x": {"type": "integer"}}, "required": ["x"]}
     path = tmp_path / "own.mcap"
     raw_log(path, "/other/thing", "other.Thing", schema, [{"x": 1}, {"x": "a"}])
-    result = check_log(path)
+    result = check_log(path, record_type_of)
     assert result.problems == ["topic /other/thing: message 2: x: 'a' is not of type 'integer'"]
+    assert result.other_version == []  # a topic this version does not know
+
+
+def test_a_topic_of_another_version_is_noted_not_failed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    old = json_schema(EchoRecord)
+    old["required"] = [k for k in old["required"] if k not in ("history", "receive_s")]
+    old["properties"]["u"] = old["properties"].pop("u_nm")
+    old["required"] = [("u" if k == "u_nm" else k) for k in old["required"]]
+    old["properties"]["age"] = {"type": "integer"}
+    path = tmp_path / "old.mcap"
+    messages = [echo(1), echo(2)]
+    for m in messages:
+        m["u"] = m.pop("u_nm")
+    raw_log(path, "/v1/echo", "gcs.Echo", old, messages)
+    result = check_log(path, record_type_of)
+    assert result.ok, result.problems
+    assert result.other_version == [
+        "topic /v1/echo: written by another version: fields only in the file: u; fields only "
+        "in this version: u_nm; of another type: age; required only in this version: history, "
+        "receive_s"
+    ]
+    assert check_log(path).other_version == []  # nothing known: nothing compared
+    assert main(["log", "check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "note: topic /v1/echo: written by another version" in out and "OK" in out
+    assert main(["log", "check", "--quiet", str(path)]) == 0
+    assert "note:" not in capsys.readouterr().out
+
+
+def test_another_schema_name_on_a_known_topic_is_noted(tmp_path: Path) -> None:
+    path = tmp_path / "renamed.mcap"
+    raw_log(path, "/v1/echo", "gcs.EchoV0", json_schema(EchoRecord), [echo(1)])
+    result = check_log(path, record_type_of)
+    assert result.ok
+    assert result.other_version == [
+        "topic /v1/echo: written by another version (schema 'gcs.EchoV0', this version's is "
+        "'gcs.Echo')"
+    ]
+
+
+def test_schema_difference_names_the_fields() -> None:
+    a = {"title": "A", "properties": {"x": {"type": "integer"}}, "required": ["x"]}
+    b = {"title": "B", "properties": {"x": {"type": "integer"}}, "required": ["x"]}
+    assert schema_difference(a, a) == ""
+    assert schema_difference(a, b) == "title 'A', this version's 'B'"
+    c = {"properties": {"x": {"type": "number"}, "y": {}}, "required": []}
+    assert schema_difference(a, c) == (
+        "fields only in this version: y; of another type: x; required only in the file: x"
+    )
 
 
 def test_the_writers_count_must_match_the_file(tmp_path: Path) -> None:
