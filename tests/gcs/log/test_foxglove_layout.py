@@ -89,3 +89,26 @@ def test_every_path_names_a_logged_topic_and_field(path: str) -> None:
 def test_a_path_that_is_not_logged_is_found(path: str) -> None:
     with pytest.raises(AssertionError):
         test_every_path_names_a_logged_topic_and_field(path)
+
+
+def topic_table_rows() -> list[tuple[list[str], list[str]]]:
+    """(topics, fields) of each row of the topic table in docs/foxglove.md."""
+    rows = []
+    for line in (PROJECT_ROOT / "docs" / "foxglove.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 3 and cells[0].startswith("`/"):
+            topics = re.findall(r"`([^`]+)`", cells[0])
+            rows.append(
+                ([t.replace("/V/", "/v1/") for t in topics], re.findall(r"`(\w+)`", cells[2]))
+            )
+    return rows
+
+
+def test_the_topic_table_of_the_docs_names_fields_of_the_records() -> None:
+    rows = topic_table_rows()
+    assert len(rows) == 15
+    for topics, fields in rows:
+        for topic in topics:
+            cls = record_type(topic)
+            assert cls is not None, topic
+            assert set(fields) <= set(fields_of(cls)), (topic, set(fields) - set(fields_of(cls)))
