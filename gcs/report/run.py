@@ -1,7 +1,7 @@
 """A run as its logs tell it: the ground station's MCAP log and, beside it as ``gcs demo``
 writes them, the vehicle's log of its true state.
 
-Reads the JSON messages of the ground station's topics (see :mod:`gcs.log.mcaplog`; an
+Reads the JSON messages of the ground station's topics (see :mod:`gcs.station.records`; an
 unfinished log is read to its last whole chunk) into one :class:`VehicleRun` per vehicle.
 Times are the vehicle's clock (sample x dt) in seconds, but for the supervisor's states
 (the ground station's log time since the log's start).
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.errors import UsageError
-from gcs.log.mcaplog import LogContents, read_log
+from gcs.log.reader import LogContents, read_log
 
 
 @dataclass

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from gcs.cli.main import main
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
+from sim_vehicle.records import VehicleInfoRecord
 from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
 
 
@@ -49,7 +50,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixt
     # a vehicle's own log is valid MCAP but not a ground-station run
     other = tmp_path / "run.vehicle.mcap"
     with McapLog(other) as log:
-        log.write("/vehicle/info", 1, {"scenario": "device"})
+        info = VehicleInfoRecord("device", "0", 0, 0.01, "full", "udpin:127.0.0.1:1", False)
+        log.write("/vehicle/info", 1, info)
     assert main(["report", str(other), "-o", str(tmp_path / "o")]) == 2
     assert "no ground-station topics" in one_line_error(capsys)
     assert not (tmp_path / "o").exists()

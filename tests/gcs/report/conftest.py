@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from gcs.control.remote import RemoteController
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
 from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
 
 DEVICE = PROJECT_ROOT / "scenarios" / "device.toml"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
 from gcs.report.make import make_report
 from gcs.station.core import StationConfig
 from tests.helpers import PROJECT_ROOT, FakeController, lqr_schedule, run_virtual

@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from gcs.errors import UsageError
-from gcs.log.mcaplog import McapLog
+from gcs.log.writer import McapLog
 from gcs.report.run import load_run
 from gcs.report.stats import time_in_states, true_errors
+from sim_vehicle.records import TruthStateRecord, VehicleInfoRecord
 
 
 def test_numbers_match_the_log(run_log: Path) -> None:
@@ -40,8 +41,8 @@ def test_the_vehicle_log_beside_gives_the_truth(run_log: Path, tmp_path: Path) -
     shutil.copy(run_log, path)
     with McapLog(tmp_path / "run.vehicle.mcap") as log:
         for k in range(400):
-            angles = {"angle1_rad": 0.0, "rate1_rad_s": 0.0, "angle2_rad": 0.001 * k}
-            log.write("/truth/state", k, {"sample": k, **angles, "rate2_rad_s": 0.0})
+            state = TruthStateRecord(k, 10 * k, 0.01 * k, 0.0, 0.0, 0.001 * k, 0.0, ())
+            log.write("/truth/state", k, state)
     run = load_run(str(path))
     v = run.vehicles["v1"]
     assert run.truth_path == str(tmp_path / "run.vehicle.mcap")
@@ -65,6 +66,7 @@ def test_what_is_not_a_run_log_is_one_line(tmp_path: Path) -> None:
         load_run(str(junk))
     vehicle_only = tmp_path / "run.vehicle.mcap"
     with McapLog(vehicle_only) as log:
-        log.write("/vehicle/info", 1, {"scenario": "device"})
+        info = VehicleInfoRecord("device", "0", 0, 0.01, "full", "udpin:127.0.0.1:1", False)
+        log.write("/vehicle/info", 1, info)
     with pytest.raises(UsageError, match=r"no ground-station topics \(/v1/...\)"):
         load_run(str(vehicle_only))
