@@ -38,7 +38,7 @@ import numpy as np
 
 from gcs.log.reader import read_log
 from gcs.model.scenario import load_scenario
-from gcs.shell.runtime import parse_master, run_station
+from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,9 +103,9 @@ async def _run(args: argparse.Namespace, log_path: str) -> Any:
             scenario,
             controllers,
             masters,
-            log_path=log_path,
-            duration_s=args.duration,
-            kind="ftc" if args.gains else "zero",
+            RuntimeOptions(
+                log_path=log_path, duration_s=args.duration, kind="ftc" if args.gains else "zero"
+            ),
             announce=announce,
         )
     )

@@ -20,6 +20,7 @@ import numpy as np
 
 from gcs.model.actuator import AgeSelector, ApplyMode
 from gcs.model.linkmodel import LinkConfig, LinkModel
+from gcs.station.timing import TickTiming
 
 #: The project's root (scenarios/, tests/data/ and the packages are below it).
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -357,7 +358,7 @@ def run_virtual(
             due = station.tick_due_ns(next_tick)
             if due is not None and due <= heap[0][0]:
                 station.tick(next_tick, due)
-                station.record_timing(next_tick, due, due, due + 100_000)
+                station.record_timing(TickTiming(next_tick, due, due, due + 100_000))
                 flush(due)
                 next_tick += 1
                 continue
@@ -427,7 +428,7 @@ def fake_gcs_main(argv: Sequence[str]) -> int:
     import asyncio
 
     from gcs.model.scenario import load_scenario
-    from gcs.shell.runtime import parse_master, run_station
+    from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
 
     p = argparse.ArgumentParser()
     p.add_argument("--scenario", required=True)
@@ -442,9 +443,7 @@ def fake_gcs_main(argv: Sequence[str]) -> int:
             scenario,
             [FakeController() for _ in masters],
             masters,
-            log_path=args.log,
-            duration_s=args.duration,
-            kind="fake",
+            RuntimeOptions(log_path=args.log, duration_s=args.duration, kind="fake"),
             announce=lambda s: print(s, flush=True),
         )
     )
@@ -741,7 +740,7 @@ def run_station_vehicle(
                 sample = next_tick if current is None or current <= next_tick else current
                 due = station.tick_due_ns(sample) or due
                 station.tick(sample, due)
-                station.record_timing(sample, due, due, due + 100_000)
+                station.record_timing(TickTiming(sample, due, due, due + 100_000))
                 flush(due)
                 next_tick = sample + 1
                 continue

@@ -20,7 +20,7 @@ from gcs.control.factory import CONTROLLER_KINDS, make_controllers
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
-from gcs.shell.runtime import parse_master, run_station
+from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 
@@ -73,14 +73,16 @@ def run(args: argparse.Namespace) -> int:
             scenario,
             made.controllers,
             masters,
-            log_path=args.log,
-            duration_s=args.duration,
-            display=not args.headless and sys.stdout.isatty(),
-            kind=args.controller,
-            certified_arrival=made.certified_arrival,
+            RuntimeOptions(
+                log_path=args.log,
+                duration_s=args.duration,
+                display=not args.headless and sys.stdout.isatty(),
+                kind=args.controller,
+                certified_arrival=made.certified_arrival,
+                metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
+                signing_key=key,
+            ),
             announce=announce,
-            metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
-            signing_key=key,
         )
     )
     print(summary.line(), flush=True)

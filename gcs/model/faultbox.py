@@ -75,3 +75,13 @@ def requested_box(
     return NetGainBox(
         fault_scale, sector_scale, theta_min, d.theta_max, omega_min, d.omega_max, g, f
     )
+
+
+def camera_bound_rad(scenario: Scenario) -> float | None:
+    """The camera-angle amplitude the design's sensor sector holds for (the scenario's
+    ``design.output_bound_rad`` when the sector holds everywhere; None: no bound)."""
+    box = requested_box(scenario)
+    amplitude = scenario.faults.sensor_nonlinearity.sector_amplitude(*box.f_sector)
+    if amplitude is None or not math.isfinite(amplitude):
+        return scenario.design.output_bound_rad
+    return amplitude

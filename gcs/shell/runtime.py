@@ -1,37 +1,35 @@
-"""The ground station's asyncio shell: UDP endpoints, tick timers, log writer, display.
+"""The ground station's asyncio shell: UDP endpoints, the stations' timers, log, display.
 
-One :class:`gcs.station.core.Station` per vehicle (one ``--master`` each), all on one event loop.
-The shell reads the clock (``time.monotonic_ns``), hands every datagram's messages to the
-station with their receive time, sends what the station queues, and runs each station's
-tick on a timer aligned to that vehicle's sample instants (``Station.tick_due_ns``): timers
-are set at absolute times with ``loop.call_at``, so they do not drift; a tick that fires a
-sample or more late skips to the current sample and counts the skipped ones. Log records go
-to :class:`gcs.log.writer.McapLog` (a writer thread); the display, if any, renders immutable
-snapshots in its own thread. SIGINT/SIGTERM and ``duration_s`` stop the loop cleanly and the
-log is finished (exit status 0; the handlers are in place before the first line is printed).
-A station without a trusted clock (LINK_LOST, or a vehicle clock measured anew) has no
-ticks: its timer stops and starts again on the new clock (``Station.synced``).
+One :class:`gcs.station.core.Station` per vehicle (one ``--master`` each), all on one event
+loop. The shell reads the clock (``time.monotonic_ns``), hands every datagram's messages to
+its station with their receive time, sends what the station queues, and keeps one timer
+per vehicle at the time the station asks for (:meth:`Station.next_timer_ns`; timers are set
+at absolute times with ``loop.call_at``, so they do not drift); the station itself decides
+what is due, and how a late tick is run (:meth:`Station.handle_timer`). Log records go to
+:class:`gcs.log.writer.McapLog` (a writer thread); the display, if any, renders immutable
+snapshots in its own thread. SIGINT/SIGTERM and ``duration_s`` stop the loop cleanly and
+the log is finished (exit status 0; the handlers are in place before the first line is
+printed).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import importlib
 import signal
-import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, cast
 
 from gcs.control.interface import Controller
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
-from gcs.shell.udp import ConnectionSpec, UdpEndpoint, parse_connection
+from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint, parse_connection
 from gcs.station.core import Station, StationConfig
 from gcs.station.records import CodecRecord
-from gcs.station.snapshot import CodecSnapshot, StationSnapshot
+from gcs.station.snapshot import CodecSnapshot, StationSnapshot, VehicleSnapshot
+from gcs.station.timing import TickTiming
+from gcs.ui.tui import LiveView
 from gcs.wire import protocol
 from gcs.wire.signing import GCS_FIRST_LINK_ID, SigningConfig, key_id
 
@@ -42,32 +40,78 @@ CODEC_LOG_INTERVAL_S = 1.0
 DISPLAY_HZ = 10.0
 
 
-def _in_ns(
-    on_datagram: Callable[[bytes, tuple[str, int], int], None],
-) -> Callable[[bytes, tuple[str, int], float], None]:
-    """The endpoint reports arrival in seconds on the loop's (monotonic) clock; the station
-    counts monotonic nanoseconds."""
-
-    def forward(data: bytes, addr: tuple[str, int], arrival_s: float) -> None:
-        on_datagram(data, addr, round(arrival_s * NS))
-
-    return forward
-
-
 def parse_master(text: str) -> ConnectionSpec:
     """Parse a ``--master`` connection string (``udpin:``, ``udp:`` or ``udpout:HOST:PORT``)."""
     return parse_connection(text, "--master")
 
 
+@dataclass(frozen=True)
+class RuntimeOptions:
+    log_path: str | None = None
+    duration_s: float | None = None  #: None: until stopped
+    display: bool = False  #: the full-screen view (needs a terminal)
+    kind: str = "ftc"  #: controller kind shown and logged
+    #: (S/C, C/A) arrival the gains were certified for; None: the scenario's.
+    certified_arrival: tuple[float, float] | None = None
+    metadata: Mapping[str, str] = field(default_factory=dict)  #: more MCAP run metadata
+    #: With a key every link is signed (each vehicle its own link id): only authentic frames
+    #: reach the stations, and a listening master answers only an authentic sender.
+    signing_key: bytes | None = None
+    handle_signals: bool = True  #: SIGINT/SIGTERM stop the run cleanly
+
+
+@dataclass(frozen=True)
+class VehicleSummary:
+    name: str
+    state: str
+    ticks: int
+    skipped: int
+    sc_loss: float | None
+    ca_loss: float | None
+    proc_ms_median: float | None
+    proc_ms_p99: float | None
+    codec: CodecSnapshot
+
+    def line(self) -> str:
+        c = self.codec
+        signing = (
+            f" rejected={c.unsigned + c.bad_signature + c.replayed} (unsigned={c.unsigned} "
+            f"bad_signature={c.bad_signature} replayed={c.replayed})"
+            if c.signing
+            else ""
+        )
+        return (
+            f"{self.name}: state={self.state} ticks={self.ticks} skipped={self.skipped} "
+            f"sc_loss={_fmt(self.sc_loss)} ca_loss={_fmt(self.ca_loss)} "
+            f"proc_ms_median={_fmt(self.proc_ms_median)} proc_ms_p99={_fmt(self.proc_ms_p99)}"
+            f"{signing};"
+        )
+
+
 @dataclass
-class _Vehicle:
-    station: Station
-    endpoint: UdpEndpoint
-    codec: protocol.MavlinkCodec
-    timer: asyncio.TimerHandle | None = None
-    timer_due_ns: int | None = None
-    ticks: int = 0
-    receive_ns: int = 0  #: spent on this vehicle's datagrams since the last tick
+class RunSummary:
+    """What a run did, for the closing line and for tests."""
+
+    duration_s: float
+    vehicles: list[VehicleSummary] = field(default_factory=list)
+    log_path: str | None = None
+    log_written: int = 0
+    log_dropped: int = 0
+    log_error: str | None = None
+
+    def line(self) -> str:
+        parts = [f"gcs run: {self.duration_s:.1f} s", *(v.line() for v in self.vehicles)]
+        if self.log_path:
+            parts.append(
+                f"log={self.log_path} written={self.log_written} dropped={self.log_dropped}"
+            )
+        if self.log_error:
+            parts.append(f"log_error={self.log_error}")
+        return " ".join(parts)
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
@@ -87,7 +131,7 @@ def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
 
 
 def codec_record(
-    codec: protocol.MavlinkCodec, station_rejected: dict[str, int] | None = None
+    codec: protocol.MavlinkCodec, station_rejected: Mapping[str, int] | None = None
 ) -> CodecRecord:
     """The ``/V/codec`` log record, with what the station's input checks refused after the
     codec (``Station.rejected``)."""
@@ -109,391 +153,284 @@ def codec_record(
     )
 
 
-@dataclass
-class RunSummary:
-    """What a run did, for the closing line and for tests."""
+class VehicleLink:
+    """One vehicle: its station core, UDP endpoint and codec, and the station's timer."""
 
-    duration_s: float
-    vehicles: list[dict[str, Any]] = field(default_factory=list)
-    log_path: str | None = None
-    log_written: int = 0
-    log_dropped: int = 0
-    log_error: str | None = None
+    def __init__(
+        self,
+        station: Station,
+        spec: ConnectionSpec,
+        codec: protocol.MavlinkCodec,
+        log: McapLog | None,
+        clock_shift_ns: int,
+    ) -> None:
+        self.station = station
+        self.codec = codec
+        self._signed = codec.signing is not None
+        self.endpoint = UdpEndpoint(spec, self._on_datagram, learn_peer=not self._signed)
+        self._log = log
+        self._clock_shift_ns = clock_shift_ns  #: monotonic to Unix time, for the log
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_due_ns: int | None = None
+        self._stopped = False
+        self.ticks = 0
+        self._receive_ns = 0  #: spent on this vehicle's datagrams since the last tick
 
-    def line(self) -> str:
-        parts = [f"gcs run: {self.duration_s:.1f} s"]
-        for v in self.vehicles:
-            parts.append(
-                f"{v['name']}: state={v['state']} ticks={v['ticks']} skipped={v['skipped']} "
-                f"sc_loss={_fmt(v['sc_loss'])} ca_loss={_fmt(v['ca_loss'])} "
-                f"proc_ms_median={_fmt(v['proc_ms_median'], 3)} "
-                f"proc_ms_p99={_fmt(v['proc_ms_p99'], 3)}"
-                + (
-                    ""
-                    if "rejected" not in v
-                    else f" rejected={v['rejected']} (unsigned={v['unsigned']} "
-                    f"bad_signature={v['bad_signature']} replayed={v['replayed']})"
-                )
-                + ";"
-            )
-        if self.log_path:
-            parts.append(
-                f"log={self.log_path} written={self.log_written} dropped={self.log_dropped}"
-            )
-        if self.log_error:
-            parts.append(f"log_error={self.log_error}")
-        return " ".join(parts)
+    async def open(self) -> None:
+        await self.endpoint.open()
+        self._arm()
 
+    def close(self) -> None:
+        self._stopped = True
+        if self._timer is not None:
+            self._timer.cancel()
+        self._flush()
+        self.endpoint.close()
 
-def _fmt(value: float | None, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
+    def _on_datagram(self, data: bytes, addr: Address, arrival_s: float) -> None:
+        begin = time.monotonic_ns()
+        recv_ns = round(arrival_s * NS)  # the endpoint's arrival, on the loop's clock
+        messages = self.codec.decode(data, time.time_ns())
+        if messages and self._signed:
+            self.endpoint.adopt_peer(addr)
+        where = f"{addr[0]}:{addr[1]}"
+        for msg in messages:
+            self.station.on_message(msg, recv_ns, where)
+        self._flush()
+        self._receive_ns += time.monotonic_ns() - begin
+        self._arm()
 
-
-Display = Callable[[StationSnapshot], None]
-
-
-class _DisplayThread:
-    """Renders the newest snapshot at a fixed rate, off the event loop's thread.
-
-    With :mod:`gcs.ui.tui` this is its ``LiveView`` (full screen, ``q`` calls ``on_quit``);
-    otherwise a minimal table refreshed by a thread of its own.
-    """
-
-    def __init__(self, on_quit: Callable[[], None] | None = None) -> None:
-        self._latest: StationSnapshot | None = None
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="gcs-display", daemon=True)
-        self._view: Any = None
-        self._on_quit = on_quit
-        self._error: BaseException | None = None
-
-    @property
-    def error(self) -> BaseException | None:
-        return self._error if self._view is None else self._view.error
-
-    def start(self) -> None:
-        try:
-            tui = importlib.import_module("gcs.ui.tui")
-        except ImportError:
-            self._thread.start()
+    def _arm(self) -> None:
+        if self._stopped:
             return
-        self._view = tui.LiveView(self._newest, on_quit=self._on_quit, rate_hz=DISPLAY_HZ)
-        self._view.start()
+        due = self.station.next_timer_ns()
+        if self._timer is not None:
+            if self._timer_due_ns == due:
+                return
+            self._timer.cancel()
+        self._timer = asyncio.get_running_loop().call_at(due / NS, self._on_timer)
+        self._timer_due_ns = due
 
-    def offer(self, snapshot: StationSnapshot) -> None:
-        with self._lock:
-            self._latest = snapshot
+    def _on_timer(self) -> None:
+        self._timer = None
+        begin = time.monotonic_ns()
+        tick = self.station.handle_timer(begin)
+        self._flush()
+        if tick is not None:
+            self.station.record_timing(
+                TickTiming(
+                    tick.sample,
+                    tick.due_ns,
+                    begin,
+                    time.monotonic_ns(),
+                    tick.skipped,
+                    self._receive_ns,
+                )
+            )
+            self._receive_ns = 0
+            self.ticks += 1
+        self._arm()
 
-    def _newest(self) -> StationSnapshot | None:
-        with self._lock:
-            return self._latest
+    def _flush(self) -> None:
+        out, records = self.station.drain()
+        if out:
+            now_unix_ns = time.time_ns()
+            for msg in out:
+                self.endpoint.send(self.codec.encode(msg, now_unix_ns))
+        if self._log is not None:
+            for topic, t_ns, record in records:
+                self._log.write(topic, t_ns + self._clock_shift_ns, record)
 
-    def _run(self) -> None:
-        try:
-            from rich.live import Live
+    def log_codec(self) -> None:
+        if self._log is not None:
+            self._log.write(
+                f"{self.station.prefix}/codec",
+                time.time_ns(),
+                codec_record(self.codec, self.station.rejected),
+            )
 
-            render = _renderer()
-            with Live(auto_refresh=False, screen=False, transient=False) as live:
-                while not self._stop.wait(1.0 / DISPLAY_HZ):
-                    snap = self._newest()
-                    if snap is not None:
-                        live.update(render(snap), refresh=True)
-        except BaseException as exc:  # the display must never take the loop down
-            self._error = exc
+    def snapshot(self, now_ns: int) -> VehicleSnapshot:
+        return replace(self.station.snapshot(now_ns), codec=codec_snapshot(self.codec))
+
+    def summary(self) -> VehicleSummary:
+        snap = self.station.snapshot(time.monotonic_ns())
+        return VehicleSummary(
+            name=snap.name,
+            state=snap.supervisor.state,
+            ticks=self.ticks,
+            skipped=snap.timing.skipped_ticks,
+            sc_loss=snap.sc.loss_rate,
+            ca_loss=self.station.ca.loss_rate(),
+            proc_ms_median=snap.timing.processing_ms_median,
+            proc_ms_p99=snap.timing.processing_ms_p99,
+            codec=codec_snapshot(self.codec),
+        )
+
+
+class StationRuntime:
+    """Serves every vehicle of a run until stopped (see the module docstring)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        controllers: Sequence[Controller],
+        masters: Sequence[ConnectionSpec],
+        options: RuntimeOptions | None = None,
+        announce: Callable[[str], None] = print,
+    ) -> None:
+        if len(controllers) != len(masters):
+            raise ValueError("one controller per master")
+        self.scenario = scenario
+        self.controllers = controllers
+        self.masters = masters
+        self.options = options or RuntimeOptions()
+        self.announce = announce
+        self.vehicles: list[VehicleLink] = []
+        self.log: McapLog | None = None
+        self._stop = asyncio.Event()
+        self._view: LiveView | None = None
+        self._latest: StationSnapshot | None = None
 
     def stop(self) -> None:
-        if self._view is not None:
-            self._view.stop()
-            return
         self._stop.set()
-        self._thread.join(2.0)
 
+    async def run(self, stop: asyncio.Event | None = None) -> RunSummary:
+        """Serve until ``stop`` (or :meth:`stop`, a signal, the duration, q on the screen)."""
+        if stop is not None:
+            self._stop = stop
+        loop = asyncio.get_running_loop()
+        opts = self.options
+        if opts.handle_signals:  # before anything is announced: a signal stops cleanly
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self._stop.set)
+        start_ns = time.monotonic_ns()
+        try:
+            await self._open(start_ns)
+            deadline = None
+            if opts.duration_s is not None:
+                deadline = loop.call_later(opts.duration_s, self._stop.set)
+            tasks = [asyncio.create_task(self._log_codecs())]
+            if opts.display:
+                tasks.append(asyncio.create_task(self._show()))
+            try:
+                await self._stop.wait()
+            finally:
+                if deadline is not None:
+                    deadline.cancel()
+                for task in tasks:
+                    task.cancel()
+                for task in tasks:
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
+        finally:
+            self._close()
+            if opts.handle_signals:  # after the log is finished: a second signal is moot
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+        return self._summary((time.monotonic_ns() - start_ns) / NS)
 
-def _renderer() -> Callable[[StationSnapshot], Any]:
-    """``gcs.ui.tui.render`` when it exists, else a minimal table."""
-    try:
-        tui = importlib.import_module("gcs.ui.tui")
-    except ImportError:
-        return minimal_render
-    return cast(Callable[[StationSnapshot], Any], tui.render)
+    async def _open(self, start_ns: int) -> None:
+        opts = self.options
+        if opts.log_path:
+            self.log = McapLog(
+                opts.log_path,
+                metadata={
+                    "scenario": self.scenario.name,
+                    "fingerprint": self.scenario.fingerprint,
+                    "controller": opts.kind,
+                    "masters": " ".join(str(m) for m in self.masters),
+                    **opts.metadata,
+                },
+            )
+        clock_shift_ns = time.time_ns() - time.monotonic_ns()
+        key = opts.signing_key
+        for i, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
+            name = f"v{i + 1}"
+            station = Station(
+                self.scenario,
+                controller,
+                StationConfig(
+                    name=name,
+                    kind=opts.kind,
+                    vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID),
+                ),
+                now_ns=start_ns,
+                certified_arrival=opts.certified_arrival,
+            )
+            signing = None if key is None else SigningConfig(key, GCS_FIRST_LINK_ID + i)
+            codec = protocol.MavlinkCodec(
+                protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=signing
+            )
+            vehicle = VehicleLink(station, master, codec, self.log, clock_shift_ns)
+            await vehicle.open()
+            self.vehicles.append(vehicle)
+            signed = "" if key is None else f" signing=on key={key_id(key)}"
+            self.announce(
+                f"gcs run: {name} master={vehicle.endpoint.describe()} "
+                f"scenario={self.scenario.name} controller={opts.kind}{signed}"
+            )
 
+    def _close(self) -> None:
+        if self._view is not None:
+            self._latest = self._snapshot()
+            self._view.stop()
+        for vehicle in self.vehicles:
+            vehicle.close()
+            vehicle.log_codec()
+        if self.log is not None:
+            self.log.close()
 
-def minimal_render(snapshot: StationSnapshot) -> Any:
-    """A small Rich table of the snapshot (used until the full TUI is available)."""
-    from rich.table import Table
+    async def _log_codecs(self) -> None:
+        while not self._stop.is_set():
+            for vehicle in self.vehicles:
+                vehicle.log_codec()
+            await asyncio.sleep(CODEC_LOG_INTERVAL_S)
 
-    table = Table(
-        title=f"gcs run - {snapshot.scenario} at {snapshot.rate_hz:.0f} Hz"
-        + (f" - log {snapshot.log_path}" if snapshot.log_path else "")
-    )
-    for col in (
-        "vehicle",
-        "state",
-        "S/C delay",
-        "S/C loss",
-        "C/A age",
-        "C/A loss",
-        "reference",
-        "output",
-        "error",
-        "proc ms",
-        "in set",
-    ):
-        table.add_column(col)
-    for v in snapshot.vehicles:
+    async def _show(self) -> None:
+        loop = asyncio.get_running_loop()
 
-        def pct(x: float | None) -> str:
-            return "-" if x is None else f"{100 * x:.1f}%"
+        def quit_from_screen() -> None:  # q on the screen stops the run like Ctrl-C
+            loop.call_soon_threadsafe(self._stop.set)
 
-        inside = [s.inside_certified_set for s in (v.sc, v.ca)]
-        table.add_row(
-            v.name,
-            v.supervisor.state,
-            "-" if v.sc.delay_now_samples is None else str(v.sc.delay_now_samples),
-            pct(v.sc.loss_rate),
-            "-" if v.gimbal.applied_age is None else str(v.gimbal.applied_age),
-            pct(v.ca.loss_rate),
-            _fmt(v.gimbal.reference_rad),
-            _fmt(v.gimbal.output_rad),
-            _fmt(v.gimbal.tracking_error_rad),
-            _fmt(v.timing.processing_ms_median),
-            "/".join("?" if i is None else ("yes" if i else "NO") for i in inside),
+        self._latest = self._snapshot()
+        self._view = LiveView(lambda: self._latest, on_quit=quit_from_screen, rate_hz=DISPLAY_HZ)
+        self._view.start()
+        while not self._stop.is_set():
+            # built on the loop's thread, handed over whole: the view thread only reads it
+            self._latest = self._snapshot()
+            await asyncio.sleep(1.0 / DISPLAY_HZ)
+
+    def _snapshot(self) -> StationSnapshot:
+        now = time.monotonic_ns()
+        log = self.log
+        return StationSnapshot(
+            now_s=now / NS,
+            scenario=self.scenario.name,
+            rate_hz=self.scenario.rate_hz,
+            vehicles=tuple(v.snapshot(now) for v in self.vehicles),
+            log_path=None if log is None else log.path,
+            log_dropped=0 if log is None else log.dropped,
         )
-    return table
+
+    def _summary(self, duration_s: float) -> RunSummary:
+        summary = RunSummary(duration_s=duration_s, log_path=self.options.log_path)
+        summary.vehicles = [v.summary() for v in self.vehicles]
+        if self.log is not None:
+            summary.log_written = self.log.written
+            summary.log_dropped = self.log.dropped
+            summary.log_error = None if self.log.error is None else str(self.log.error)
+        return summary
 
 
 async def run_station(
     scenario: Scenario,
     controllers: Sequence[Controller],
     masters: Sequence[ConnectionSpec],
+    options: RuntimeOptions | None = None,
     *,
-    log_path: str | None = None,
-    duration_s: float | None = None,
-    display: bool = False,
-    kind: str = "ftc",
-    certified_arrival: tuple[float, float] | None = None,
     announce: Callable[[str], None] = print,
     stop: asyncio.Event | None = None,
-    handle_signals: bool = True,
-    metadata: dict[str, str] | None = None,
-    signing_key: bytes | None = None,
 ) -> RunSummary:
-    """Serve every vehicle until stopped; returns the run's summary.
-
-    With ``signing_key`` every link is signed (each vehicle its own link id): only authentic
-    frames reach the stations, and a listening master answers only an authentic sender.
-    """
-    loop = asyncio.get_running_loop()
-    stop = stop or asyncio.Event()
-    if handle_signals:  # before anything is announced: from then on a signal stops cleanly
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-    clock_shift_ns = time.time_ns() - time.monotonic_ns()
-    log = (
-        McapLog(
-            log_path,
-            metadata={
-                "scenario": scenario.name,
-                "fingerprint": scenario.fingerprint,
-                "controller": kind,
-                "masters": " ".join(str(m) for m in masters),
-                **(metadata or {}),
-            },
-        )
-        if log_path
-        else None
-    )
-    vehicles: list[_Vehicle] = []
-    start_ns = time.monotonic_ns()
-
-    def flush(v: _Vehicle) -> None:
-        out, records = v.station.drain()
-        if out:
-            now_unix_ns = time.time_ns()
-            for msg in out:
-                v.endpoint.send(v.codec.encode(msg, now_unix_ns))
-        if log is not None:
-            for topic, t_ns, record in records:
-                log.write(topic, t_ns + clock_shift_ns, record)
-
-    def receiver(v_ref: list[_Vehicle]) -> Callable[[bytes, tuple[str, int], int], None]:
-        def on_datagram(data: bytes, addr: tuple[str, int], recv_ns: int) -> None:
-            v = v_ref[0]
-            begin = time.monotonic_ns()
-            where = f"{addr[0]}:{addr[1]}"
-            messages = v.codec.decode(data, time.time_ns())
-            if messages and signing_key is not None:
-                v.endpoint.adopt_peer(addr)
-            for msg in messages:
-                v.station.on_message(msg, recv_ns, where)
-            flush(v)
-            v.receive_ns += time.monotonic_ns() - begin
-            if not stop.is_set():
-                arm(v)
-
-        return on_datagram
-
-    def arm(v: _Vehicle) -> None:
-        """Keep one timer per vehicle at the time its station asks for (at absolute times:
-        no drift)."""
-        due = v.station.next_timer_ns()
-        if v.timer is not None:
-            if v.timer_due_ns == due:
-                return
-            v.timer.cancel()
-        v.timer = loop.call_at(due / NS, on_timer, v)
-        v.timer_due_ns = due
-
-    def on_timer(v: _Vehicle) -> None:
-        v.timer = None
-        begin = time.monotonic_ns()
-        tick = v.station.handle_timer(begin)
-        flush(v)
-        if tick is not None:
-            end = time.monotonic_ns()
-            v.station.record_timing(
-                tick.sample, tick.due_ns, begin, end, tick.skipped, v.receive_ns
-            )
-            v.receive_ns = 0
-            v.ticks += 1
-        if not stop.is_set():
-            arm(v)
-
-    for i, master in enumerate(masters):
-        name = f"v{i + 1}"
-        ref: list[_Vehicle] = []
-        endpoint = UdpEndpoint(master, _in_ns(receiver(ref)), learn_peer=signing_key is None)
-        await endpoint.open()
-        station = Station(
-            scenario,
-            controllers[i],
-            StationConfig(
-                name=name,
-                kind=kind,
-                vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID),
-            ),
-            now_ns=start_ns,
-            certified_arrival=certified_arrival,
-        )
-        signing = None if signing_key is None else SigningConfig(signing_key, GCS_FIRST_LINK_ID + i)
-        v = _Vehicle(
-            station,
-            endpoint,
-            protocol.MavlinkCodec(
-                protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=signing
-            ),
-        )
-        ref.append(v)
-        vehicles.append(v)
-        signed = "" if signing_key is None else f" signing=on key={key_id(signing_key)}"
-        announce(
-            f"gcs run: {name} master={endpoint.describe()} scenario={scenario.name} "
-            f"controller={kind}{signed}"
-        )
-
-    def log_codecs() -> None:
-        if log is not None:
-            t_ns = time.time_ns()
-            for v in vehicles:
-                log.write(
-                    f"/{v.station.config.name}/codec",
-                    t_ns,
-                    codec_record(v.codec, v.station.rejected),
-                )
-
-    async def codec_logger() -> None:
-        while not stop.is_set():
-            log_codecs()
-            await asyncio.sleep(CODEC_LOG_INTERVAL_S)
-
-    def quit_from_screen() -> None:
-        # q on the screen stops the run like Ctrl-C (called from the key thread)
-        loop.call_soon_threadsafe(stop.set)
-
-    screen = _DisplayThread(on_quit=quit_from_screen) if display else None
-
-    async def displayer() -> None:
-        assert screen is not None
-        screen.start()
-        while not stop.is_set():
-            screen.offer(snapshot_of(scenario, vehicles, log))
-            await asyncio.sleep(1.0 / DISPLAY_HZ)
-
-    deadline = None if duration_s is None else loop.call_later(duration_s, stop.set)
-    for v in vehicles:
-        arm(v)
-    tasks = [asyncio.create_task(codec_logger())]
-    if screen is not None:
-        tasks.append(asyncio.create_task(displayer()))
-    try:
-        await stop.wait()
-    finally:
-        if deadline is not None:
-            deadline.cancel()
-        for v in vehicles:
-            if v.timer is not None:
-                v.timer.cancel()
-        for t in tasks:
-            t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
-        if screen is not None:
-            screen.offer(snapshot_of(scenario, vehicles, log))
-            screen.stop()
-        for v in vehicles:
-            flush(v)
-            v.endpoint.close()
-        log_codecs()
-        if log is not None:
-            log.close()
-        if handle_signals:  # after the log is finished: a second signal changes nothing
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
-    summary = RunSummary(duration_s=(time.monotonic_ns() - start_ns) / NS, log_path=log_path)
-    for v in vehicles:
-        snap = v.station.snapshot(time.monotonic_ns())
-        summary.vehicles.append(
-            {
-                "name": snap.name,
-                "state": snap.supervisor.state,
-                "ticks": v.ticks,
-                "skipped": snap.timing.skipped_ticks,
-                "sc_loss": snap.sc.loss_rate,
-                "ca_loss": v.station.ca.loss_rate(),
-                "proc_ms_median": snap.timing.processing_ms_median,
-                "proc_ms_p99": snap.timing.processing_ms_p99,
-                **(
-                    {}
-                    if signing_key is None
-                    else {
-                        "rejected": v.codec.counters.rejected,
-                        "unsigned": v.codec.counters.unsigned,
-                        "bad_signature": v.codec.counters.bad_signature,
-                        "replayed": v.codec.counters.replayed,
-                    }
-                ),
-            }
-        )
-    if log is not None:
-        summary.log_written = log.written
-        summary.log_dropped = log.dropped
-        summary.log_error = None if log.error is None else str(log.error)
-    return summary
-
-
-def snapshot_of(
-    scenario: Scenario, vehicles: Sequence[_Vehicle], log: McapLog | None
-) -> StationSnapshot:
-    now = time.monotonic_ns()
-    return StationSnapshot(
-        now_s=now / NS,
-        scenario=scenario.name,
-        rate_hz=scenario.rate_hz,
-        vehicles=tuple(
-            replace(v.station.snapshot(now), codec=codec_snapshot(v.codec)) for v in vehicles
-        ),
-        log_path=None if log is None else log.path,
-        log_dropped=0 if log is None else log.dropped,
-    )
+    """Serve every vehicle until stopped; returns the run's summary."""
+    runtime = StationRuntime(scenario, controllers, masters, options, announce)
+    return await runtime.run(stop)

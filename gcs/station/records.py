@@ -69,14 +69,24 @@ topic                        record (schema)            one message per
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import ClassVar, Literal
 
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.control.interface import CommandSet, ControllerState
 from gcs.log.record import LogRecord
 from gcs.log.stats import LOG_STATS_TOPIC, LogStatsRecord
+from gcs.station.echoes import GainChange
 from gcs.station.snapshot import LinkFigures, LinkSnapshot
+from gcs.station.timesync import SyncSample
+from gcs.station.timing import TickTiming
+from gcs.wire.protocol import Echo, StatusReport
+
+NS = 1_000_000_000
 
 #: How the S/C statistics took a sensor packet: a :class:`gcs.station.linkstats.PacketKind`
 #: value, or ``presync`` (older than the packets they could count once the clock was
@@ -99,6 +109,29 @@ class SensorRecord(LogRecord):
     failure_flags: int  #: GIMBAL_DEVICE_ERROR_FLAGS
     receive_s: float  #: when it arrived (ground-station monotonic clock)
 
+    @classmethod
+    def of(
+        cls,
+        report: StatusReport,
+        tick_sample: int,
+        delay_samples: int,
+        kind: SensorKind,
+        measured: NDArray[np.float64] | None,
+        receive_ns: int,
+        dt_s: float,
+    ) -> SensorRecord:
+        return cls(
+            stamp=report.sample,
+            time_boot_ms=report.time_boot_ms,
+            tick_sample=tick_sample,
+            delay_samples=delay_samples,
+            delay_ms=delay_samples * dt_s * 1e3,
+            kind=kind,
+            measured=None if measured is None else tuple(measured.tolist()),
+            failure_flags=report.failure_flags,
+            receive_s=receive_ns / NS,
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class CommandRecord(LogRecord):
@@ -111,6 +144,20 @@ class CommandRecord(LogRecord):
     controls: tuple[float | None, ...]  #: the normalised values on the wire
     gain_modes: tuple[int, ...]  #: gain per age row
     reference_rad: float
+
+    @classmethod
+    def of(
+        cls, command: CommandSet, controls: Sequence[float], tick_sample: int, reference_rad: float
+    ) -> CommandRecord:
+        rows = np.asarray(command.u_by_age, dtype=float).tolist()
+        return cls(
+            stamp=int(command.stamp),
+            tick_sample=tick_sample,
+            u_by_age_nm=tuple(tuple(row) for row in rows),
+            controls=tuple(float(c) for c in controls),
+            gain_modes=tuple(int(g) for g in command.gain_modes),
+            reference_rad=reference_rad,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,6 +173,19 @@ class EchoRecord(LogRecord):
     tick_sample: int
     history: tuple[int | None, ...]  #: ages at the samples before (HELD: held, None: unknown)
     receive_s: float
+
+    @classmethod
+    def of(cls, echo: Echo, tick_sample: int, receive_ns: int) -> EchoRecord:
+        return cls(
+            sample=echo.sample,
+            age=echo.age,
+            stamp=echo.stamp,
+            mode=echo.mode.value,
+            u_nm=tuple(echo.u.tolist()),
+            tick_sample=tick_sample,
+            history=echo.history,
+            receive_s=receive_ns / NS,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +239,17 @@ class EstimatorRecord(LogRecord):
     fused_stamp: int | None
     finite: bool  #: False once the estimate has diverged
 
+    @classmethod
+    def of(cls, state: ControllerState, tick_sample: int) -> EstimatorRecord:
+        estimate = np.asarray(state.estimate, dtype=float)
+        return cls(
+            tick_sample=tick_sample,
+            estimate=tuple(estimate.tolist()),
+            sc_age=state.sc_age,
+            fused_stamp=state.fused_stamp,
+            finite=bool(np.all(np.isfinite(estimate))),
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class GainsRecord(LogRecord):
@@ -202,6 +273,18 @@ class GainInUseRecord(LogRecord):
     mode: str
     gain: int | None  #: None: holding, safe, or not known
     previous: int | None
+
+    @classmethod
+    def of(cls, change: GainChange) -> GainInUseRecord:
+        echo = change.echo
+        return cls(
+            sample=echo.sample,
+            stamp=echo.stamp,
+            age=echo.age,
+            mode=echo.mode.value,
+            gain=change.gain,
+            previous=change.previous,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,6 +325,20 @@ class LoopTimingRecord(LogRecord):
     echoes: int
     skipped: int
 
+    @classmethod
+    def of(cls, timing: TickTiming, sensor_packets: int, echoes: int) -> LoopTimingRecord:
+        return cls(
+            tick_sample=timing.sample,
+            due_s=timing.due_ns / NS,
+            lateness_ms=timing.lateness_ms,
+            processing_ms=timing.processing_ms,
+            tick_ms=(timing.end_ns - timing.start_ns) / 1e6,
+            receive_ms=timing.receive_ns / 1e6,
+            sensor_packets=sensor_packets,
+            echoes=echoes,
+            skipped=timing.skipped,
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class TimeSyncRecord(LogRecord):
@@ -253,6 +350,16 @@ class TimeSyncRecord(LogRecord):
     accepted: bool
     reason: str
     offset_estimate_ms: float | None
+
+    @classmethod
+    def of(cls, exchange: SyncSample, offset_estimate_ns: float | None) -> TimeSyncRecord:
+        return cls(
+            rtt_ms=exchange.rtt_ns / 1e6,
+            offset_ms=exchange.offset_ns / 1e6,
+            accepted=exchange.accepted,
+            reason=exchange.reason,
+            offset_estimate_ms=None if offset_estimate_ns is None else offset_estimate_ns / 1e6,
+        )
 
 
 @dataclass(frozen=True, slots=True)

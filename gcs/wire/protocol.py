@@ -196,6 +196,18 @@ class StatusReport:
         return np.array(values, dtype=float)
 
 
+_FLAG_NAMES: tuple[tuple[int, str], ...] = tuple(
+    (int(value), entry.name.removeprefix("GIMBAL_DEVICE_ERROR_FLAGS_"))
+    for value, entry in sorted(mavlink2.enums["GIMBAL_DEVICE_ERROR_FLAGS"].items())
+    if not entry.name.endswith("ENUM_END")
+)
+
+
+def flag_names(flags: int) -> tuple[str, ...]:
+    """Names of the GIMBAL_DEVICE_ERROR_FLAGS bits set in ``flags``."""
+    return tuple(name for bit, name in _FLAG_NAMES if bit and flags & bit)
+
+
 def failure_flags_for(theta: Sequence[float], omega: Sequence[float], safe: bool) -> int:
     """GIMBAL_DEVICE_ERROR_FLAGS the device reports for its faults and command state."""
     flags = 0

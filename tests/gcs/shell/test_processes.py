@@ -96,6 +96,9 @@ def test_much_on_stderr_does_not_block_the_program() -> None:
         python("import sys\nsys.stderr.write('x' * 1_000_000 + '\\nlast\\n')\nprint('done')"),
     )
     child.wait_for("^done$", timeout_s=30)
+    # it ends by itself once stderr is read (a signal now could interrupt its exit and add
+    # its own lines to the tail)
+    child.proc.wait(30)
     child.stop()
     assert child.tail() == "last"
 

@@ -13,10 +13,11 @@ from gcs.log.record import encode, json_schema
 from gcs.log.writer import McapLog
 from gcs.model.linkmodel import Blackout, LinkChange
 from gcs.model.scenario import Scenario, load_scenario
-from gcs.station.core import Station, flag_names
+from gcs.station.core import Station
 from gcs.station.records import STATION_TOPICS, record_type_of
 from gcs.station.supervisor import State
 from gcs.wire import protocol
+from gcs.wire.protocol import flag_names
 from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
 
 SCENARIOS = PROJECT_ROOT / "scenarios"
@@ -245,8 +246,8 @@ def test_loop_outside_its_certified_amplitude_is_degraded_whatever_the_links() -
     """A gimbal that has fallen (the estimate far beyond the amplitude the sensor sector
     holds for) is DEGRADED with the reason, even with links inside the set."""
 
+    from gcs.model.faultbox import camera_bound_rad
     from gcs.model.scenario import load_scenario
-    from gcs.station.core import camera_bound_rad
     from gcs.station.supervisor import State
     from tests.helpers import FakeController, run_virtual
 
