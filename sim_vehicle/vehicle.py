@@ -24,6 +24,12 @@ Clock faults for tests: ``clock_jumps`` shift the vehicle's clock (``time_boot_m
 echo's ``time_usec``, TIMESYNC, command ages) by whole samples at given true times, as a
 device whose clock is reset or stepped would; the physics keeps its own time. Commands
 held from before a jump are forgotten (their stamps belong to the old clock).
+
+A vehicle already running when a simulation starts begins at ``start_sample`` (its clock
+and its physics' time both read that sample at the first :meth:`VehicleCore.tick`);
+``receipts=False`` makes a device that does not report its command receipts (``CMD_RX``),
+as a gimbal speaking only the standard messages would: the ground station then infers the
+C/A loss from the echoes alone.
 """
 
 from __future__ import annotations
@@ -119,6 +125,8 @@ class VehicleCore:
     counters: VehicleCounters = field(default_factory=VehicleCounters)
     failsafe: str = "zero"
     clock_jumps: tuple[ClockJump, ...] = ()
+    start_sample: int = 0
+    receipts: bool = True
 
     def __post_init__(self) -> None:
         if self.failsafe not in FAILSAFES:
@@ -128,6 +136,7 @@ class VehicleCore:
         self.full_scale = tuple(sc.vehicle.input_full_scale)
         limit = np.asarray(self.full_scale, dtype=float)
         self.physics = GimbalPhysics(sc.plant, sc.faults, input_limit=limit, x0=self.x0)
+        self.physics.sample = self.start_sample
         self.timeout_samples = max(1, round(sc.vehicle.command_timeout_s / self.dt_s))
         self.selector = AgeSelector(sc.plant.n_inputs, protocol.N_AGES, self.timeout_samples)
         self.onboard = OnboardLoop(sc.plant, limit)
@@ -216,7 +225,8 @@ class VehicleCore:
             settled = {t for t in self._unsettled if t <= clock - protocol.N_AGES}
             self._unsettled -= settled
             self.commands_received += len(settled)
-            messages.append(protocol.build_receipts(clock, self.dt_s, self.commands_received))
+            if self.receipts:
+                messages.append(protocol.build_receipts(clock, self.dt_s, self.commands_received))
             # a stamp further back than the selector's reach is not coming again as new
             floor = clock - 100 * protocol.RECEIPTS_EVERY
             self._rx_stamps = {t for t in self._rx_stamps if t >= floor}
