@@ -11,7 +11,8 @@ loop timing the station logged every sample (``/V/timing``) and prints a table:
 - ``lateness``: how late the tick timer fired after its due time (event-loop jitter).
 
 With ``--gains`` the designed controller runs (``gcs.control.remote.RemoteController``);
-without, a zero-torque stand-in with the same interface, to measure the runtime alone.
+without, the tests' zero-torque stand-in (``tests.standin.StandInController``), to measure
+the runtime alone.
 
 Usage: ``python benchmarks/gcs_loop.py [--scenario F] [--gains G.json] [--duration S]
 [--vehicles N]``
@@ -31,42 +32,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
-
-from gcs.log.mcaplog import read_log
-from gcs.model.scenario import load_scenario
-from gcs.shell.runtime import parse_master, run_station
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the stand-in controller lives with the tests
 
-
-class ZeroController:
-    """Stand-in with the controller interface: zero torque for every age."""
-
-    def __init__(self, n_ages: int = 4, n_inputs: int = 2, n_states: int = 4) -> None:
-        self.n_ages, self.n_inputs = n_ages, n_inputs
-        self.state = SimpleNamespace(
-            estimate=np.zeros(n_states), sc_age=None, fused_stamp=None, innovation_rad=None
-        )
-
-    def reset(self) -> None:
-        pass
-
-    def on_measurement(self, stamp_sample: int, y: Any) -> None:
-        self.state.fused_stamp = stamp_sample
-
-    def on_echo(self, sample: int, age: int | None, u: Any) -> None:
-        pass
-
-    def step(self, sample: int, reference_rad: float) -> Any:
-        return SimpleNamespace(
-            stamp=sample + 1,
-            u_by_age=np.zeros((self.n_ages, self.n_inputs)),
-            gain_modes=tuple(range(self.n_ages)),
-        )
+from gcs.control.interface import Controller  # noqa: E402
+from gcs.log.mcaplog import read_log  # noqa: E402
+from gcs.model.scenario import load_scenario  # noqa: E402
+from gcs.shell.runtime import parse_master, run_station  # noqa: E402
+from tests.standin import StandInController  # noqa: E402
 
 
 def _script(name: str) -> str:
@@ -86,9 +61,9 @@ async def _run(args: argparse.Namespace, log_path: str) -> Any:
         from gcs.control.remote import RemoteController
 
         schedule = GainSchedule.load(args.gains, fingerprint=scenario.fingerprint)
-        controllers: list[Any] = [RemoteController(schedule) for _ in range(args.vehicles)]
+        controllers: list[Controller] = [RemoteController(schedule) for _ in range(args.vehicles)]
     else:
-        controllers = [ZeroController() for _ in range(args.vehicles)]
+        controllers = [StandInController() for _ in range(args.vehicles)]
     loop = asyncio.get_running_loop()
     ports: asyncio.Queue[int] = asyncio.Queue()
 

@@ -466,7 +466,7 @@ def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
     from gcs.control.remote import RemoteController
     from gcs.model.linkmodel import Blackout
     from gcs.model.scenario import Reference, Step, load_scenario
-    from tests.helpers import run_station_vehicle
+    from tests.harness import Setup, VirtualLoop
 
     base = dataclasses.replace(
         load_scenario(DEVICE), reference=Reference(steps=(Step(1.0, 0.1),), smoothing_s=0.3)
@@ -478,8 +478,10 @@ def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
         ca=dataclasses.replace(base.ca, blackouts=bo),
     )
     schedule = GainSchedule.load(gains, fingerprint=base.fingerprint)
+    # the vehicle boots 50 ms after the ground station starts
+    setup = Setup(seed=9, offset_ns=-50_000_000, failsafe="hold")
     runs = {
-        name: run_station_vehicle(sc, RemoteController(schedule), 15.0, seed=9, failsafe="hold")
+        name: VirtualLoop(sc, RemoteController(schedule), setup).run(15.0)
         for name, sc in (("gap", gap), ("none", base))
     }
     err = {

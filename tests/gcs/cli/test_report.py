@@ -11,7 +11,8 @@ import pytest
 from gcs.cli.main import main
 from gcs.cli.report import load_run, make_report, time_in_states
 from gcs.log.mcaplog import McapLog
-from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT, lqr_schedule
 
 ROOT = PROJECT_ROOT
 FIGURES = ("network.png", "delay_modes.png", "tracking.png", "states.png", "supervisor.png")
@@ -30,7 +31,7 @@ def _log(path: Path, seconds: float, seed: int) -> Path:
         },
     )
     try:
-        run_virtual(scenario, RemoteController(schedule), seconds, seed=seed, log=log)
+        VirtualLoop(scenario, RemoteController(schedule), Setup(seed=seed), log=log).run(seconds)
     finally:
         log.close()
     return path
@@ -155,20 +156,14 @@ def test_foxglove_layout_paths_exist_in_the_schemas() -> None:
 
 def test_two_vehicles_get_their_own_figures(tmp_path: Path) -> None:
     from gcs.station.core import StationConfig
-    from tests.helpers import FakeController
+    from tests.standin import StandInController
 
     scenario, _ = lqr_schedule(str(ROOT / "scenarios" / "device.toml"))
     path = tmp_path / "two.mcap"
     with McapLog(path, metadata={"scenario": scenario.name, "controller": "fake"}) as log:
         for name, seed in (("v1", 1), ("v2", 2)):
-            run_virtual(
-                scenario,
-                FakeController(),
-                1.5,
-                seed=seed,
-                log=log,
-                station_config=StationConfig(name=name),
-            )
+            setup = Setup(seed=seed, station=StationConfig(name=name))
+            VirtualLoop(scenario, StandInController(), setup, log=log).run(1.5)
     summary, figures = make_report(str(path), str(tmp_path / "rep"), dpi=40)
     assert "network.png" in figures and "v2-network.png" in figures
     text = summary.read_text()

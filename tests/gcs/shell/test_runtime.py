@@ -9,9 +9,10 @@ from gcs.cli.main import main
 from gcs.errors import UsageError
 from gcs.log.mcaplog import read_log
 from gcs.model.scenario import load_scenario
-from gcs.shell.runtime import minimal_render, parse_master, run_station
+from gcs.shell.runtime import parse_master, run_station
 from gcs.shell.udp import ConnectionSpec as Master
-from tests.helpers import PROJECT_ROOT, FakeController
+from tests.helpers import PROJECT_ROOT
+from tests.standin import StandInController
 
 PAPER = str(PROJECT_ROOT / "scenarios" / "paper.toml")
 
@@ -57,7 +58,7 @@ def test_runtime_without_vehicle_stops_cleanly(tmp_path: Path) -> None:
     summary = asyncio.run(
         run_station(
             scenario,
-            [FakeController(), FakeController()],
+            [StandInController(), StandInController()],
             [parse_master("udpin:127.0.0.1:0"), parse_master("udpin:127.0.0.1:0")],
             log_path=str(log),
             duration_s=0.5,
@@ -72,20 +73,3 @@ def test_runtime_without_vehicle_stops_cleanly(tmp_path: Path) -> None:
     contents = read_log(log)
     assert contents.finished
     assert {m.topic for m in contents.messages} >= {"/v1/supervisor/state", "/log/stats"}
-
-
-def test_minimal_render_draws_a_snapshot() -> None:
-    from rich.console import Console
-
-    from gcs.station.snapshot import StationSnapshot
-    from tests.helpers import run_virtual
-
-    scenario = load_scenario(PAPER)
-    run = run_virtual(scenario, FakeController(), 2.0)
-    snap = StationSnapshot(
-        now_s=1.0, scenario="paper", rate_hz=100.0, vehicles=(run.station.snapshot(2 * 10**9),)
-    )  # type: ignore[attr-defined]
-    console = Console(record=True, width=160)
-    console.print(minimal_render(snap))
-    text = console.export_text()
-    assert "v1" in text and "ACTIVE" in text

@@ -1,11 +1,11 @@
 """The station's timeouts, resynchronisation and failsafe interplay with the real vehicle
-core, on a virtual clock (``tests.helpers.run_station_vehicle``): blackouts, a stopped
-ground station, a restarted vehicle and jumps of the vehicle's clock. Times are exact."""
+core, on a virtual clock (:class:`tests.harness.VirtualLoop`): blackouts, a stopped ground
+station, a restarted vehicle and jumps of the vehicle's clock. Times are exact."""
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import re
 
 import numpy as np
 import pytest
@@ -13,13 +13,9 @@ import pytest
 from gcs.model.linkmodel import Blackout
 from gcs.model.scenario import Reference, Scenario, Step, load_scenario
 from sim_vehicle.vehicle import ClockJump
-from tests.helpers import (
-    PROJECT_ROOT,
-    FakeController,
-    StationVehicleRun,
-    lqr_schedule,
-    run_station_vehicle,
-)
+from tests.harness import Setup, VirtualLoop, VirtualRun
+from tests.helpers import PROJECT_ROOT, lqr_schedule
+from tests.standin import StandInController
 
 ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
@@ -28,6 +24,8 @@ NS = 1_000_000_000
 STEADY = Reference(steps=(Step(1.0, 0.1),), smoothing_s=0.3)
 #: Tracking after a return may be this much worse than before the gap (and 2 mrad).
 TRACKING_SLACK = 1.25
+#: The vehicle boots 50 ms after the ground station starts (its clock from 0 then).
+BOOT = Setup(offset_ns=-50_000_000)
 
 
 @pytest.fixture(scope="module")
@@ -44,54 +42,33 @@ def with_blackout(scenario: Scenario, start_s: float, duration_s: float) -> Scen
     )
 
 
-def last_arrival_before(run: StationVehicleRun, t_s: float) -> float:
+def last_arrival_before(run: VirtualRun, t_s: float) -> float:
     """Receive time of the last sensor packet or echo before ``t_s`` (station clock)."""
     times = [d["receive_s"] for suffix in ("sensor", "echo") for _, d in run.topic(suffix)]
     return float(max(t for t in times if t < t_s))
 
 
-def first_arrival_after(run: StationVehicleRun, t_s: float) -> float:
+def first_arrival_after(run: VirtualRun, t_s: float) -> float:
     times = [d["receive_s"] for suffix in ("sensor", "echo") for _, d in run.topic(suffix)]
     return float(min(t for t in times if t > t_s))
 
 
-def state_at(run: StationVehicleRun, target: str, after_s: float = 0.0) -> float:
+def state_at(run: VirtualRun, target: str, after_s: float = 0.0) -> float:
     return next(t for t, _, dst, _ in run.transitions() if dst == target and t >= after_s)
-
-
-class WithoutReset:
-    """A controller whose reset does nothing (to show what the reset is for)."""
-
-    def __init__(self, inner: Any) -> None:
-        self._inner = inner
-
-    def reset(self) -> None:
-        pass
-
-    def on_measurement(self, stamp_sample: int, y: Any) -> None:
-        self._inner.on_measurement(stamp_sample, y)
-
-    def on_echo(self, sample: int, age: int | None, u: Any) -> None:
-        self._inner.on_echo(sample, age, u)
-
-    def step(self, sample: int, reference_rad: float) -> Any:
-        return self._inner.step(sample, reference_rad)
-
-    @property
-    def state(self) -> Any:
-        return self._inner.state
 
 
 def test_link_lost_within_its_timeout_and_nothing_commanded_until_the_clock_checks(
     device: Scenario,
 ) -> None:
-    """2 s blackout of both links: LINK_LOST 0.3 s (+ at most one poll or tick) after the
-    last packet; no command between LINK_LOST and the return to ACTIVE; the vehicle is safe
-    exactly ``command_timeout_s`` (20 samples) after the last command it used."""
-    run = run_station_vehicle(with_blackout(device, 3.0, 2.0), FakeController(), 7.0, seed=4)
+    """2 s blackout of both links: LINK_LOST 0.3 s (+ at most one tick: the clock is trusted
+    until then, so every tick, one a sample, checks the timeout) after the last packet; no
+    command between LINK_LOST and the return to ACTIVE; the vehicle is safe exactly
+    ``command_timeout_s`` (20 samples) after the last command it used."""
+    scenario = with_blackout(device, 3.0, 2.0)
+    run = VirtualLoop(scenario, StandInController(), dataclasses.replace(BOOT, seed=4)).run(7.0)
     lost = state_at(run, "LINK_LOST")
     latency = lost - last_arrival_before(run, lost)
-    assert 0.3 < latency <= 0.3 + 0.02 + 1e-9, latency
+    assert 0.3 < latency <= 0.3 + device.dt_s + 1e-9, latency
     back = state_at(run, "ACTIVE", after_s=lost)
     sent = [t_ns / NS for t_ns, _ in run.topic("command")]
     assert not [t for t in sent if lost < t < back]
@@ -104,7 +81,9 @@ def test_link_lost_within_its_timeout_and_nothing_commanded_until_the_clock_chec
 
 
 def test_vehicle_goes_safe_when_the_ground_station_stops(device: Scenario) -> None:
-    run = run_station_vehicle(device, FakeController(), 4.0, gcs_stop_s=2.5, seed=2)
+    loop = VirtualLoop(device, StandInController(), dataclasses.replace(BOOT, seed=2))
+    loop.stop_station(2.5)
+    run = loop.run(4.0)
     truth = [tr for _, tr in run.truth]
     fresh = [tr.sample for tr in truth if tr.mode == "fresh"]
     safe_after = [tr.sample for tr in truth if tr.mode == "safe" and tr.sample > fresh[-1]]
@@ -114,7 +93,7 @@ def test_vehicle_goes_safe_when_the_ground_station_stops(device: Scenario) -> No
 
 
 def tracking(
-    run: StationVehicleRun, scenario: Scenario, start_s: float, end_s: float
+    run: VirtualRun, scenario: Scenario, start_s: float, end_s: float
 ) -> tuple[float, tuple[float, float]]:
     """True camera tracking RMS over [start_s, end_s) (station clock) and the largest torque
     the ground station commanded there (applied fresh or held; not the failsafe's own)."""
@@ -142,11 +121,12 @@ def test_after_a_blackout_the_loop_is_back_within_a_second_without_a_transient(
     bound = device.design.input_bound
     assert bound is not None
     results = {}
+    setup = dataclasses.replace(BOOT, failsafe="hold", seed=5)
     for name, ctl in (
         ("reset", RemoteController(schedule)),
-        ("stale", WithoutReset(RemoteController(schedule))),
+        ("stale", StandInController(law=RemoteController(schedule), forward_reset=False)),
     ):
-        run = run_station_vehicle(scenario, ctl, 9.5, failsafe="hold", seed=5)
+        run = VirtualLoop(scenario, ctl, setup).run(9.5)
         lost = state_at(run, "LINK_LOST")
         back = state_at(run, "ACTIVE", after_s=lost)
         resumed = first_arrival_after(run, lost)
@@ -162,9 +142,10 @@ def test_after_a_blackout_the_loop_is_back_within_a_second_without_a_transient(
 
 
 def test_vehicle_restart_is_seen_and_the_clock_measured_again(device: Scenario) -> None:
-    run = run_station_vehicle(
-        device, FakeController(), 8.0, restart_at_s=3.0, restart_gap_s=1.0, seed=6
-    )
+    loop = VirtualLoop(device, StandInController(), dataclasses.replace(BOOT, seed=6))
+    loop.kill_vehicle(3.0)
+    loop.boot_vehicle(4.0)
+    run = loop.run(8.0)
     targets = [(dst, why) for _, _, dst, why in run.transitions()]
     lost = state_at(run, "LINK_LOST")
     assert 3.3 <= lost <= 3.3 + 0.03
@@ -185,9 +166,16 @@ def test_vehicle_restart_is_seen_and_the_clock_measured_again(device: Scenario) 
 @pytest.mark.parametrize("jump_ms", [500, -300, 2000])
 def test_clock_jump_is_seen_and_the_loop_closes_again(device: Scenario, jump_ms: int) -> None:
     jump = ClockJump(3.0, round(jump_ms / 10))
-    run = run_station_vehicle(device, FakeController(), 6.0, clock_jumps=(jump,), seed=7)
+    setup = dataclasses.replace(BOOT, clock_jumps=(jump,), seed=7)
+    run = VirtualLoop(device, StandInController(), setup).run(6.0)
     [(at, why)] = run.notices("clock")
-    assert f"jumped by {jump_ms:+d} ms" in why, why
+    # the size is told from the fastest delay among the run of packets that showed the
+    # jump: exact when the run holds one at the link's fastest mode, else short by that
+    # packet's delay (at most tau_max samples)
+    told = re.search(r"jumped by ([+-]\d+) ms", why)
+    assert told is not None, why
+    tau_ms = device.sc.settings.tau_max * device.dt_s * 1e3
+    assert jump_ms - tau_ms <= int(told.group(1)) <= jump_ms, why
     jumped_s = (run.boots_ns[0] / NS) + 3.0
     assert at - jumped_s < 0.3
     targets = [(t, dst) for t, _, dst, _ in run.transitions() if t > jumped_s]
@@ -199,7 +187,7 @@ def test_clock_jump_is_seen_and_the_loop_closes_again(device: Scenario, jump_ms:
 
 def test_no_clock_change_in_an_ordinary_run(device: Scenario) -> None:
     """Delays 0-3 samples and 30 % loss on both links for 8 s: the clock is never doubted."""
-    run = run_station_vehicle(device, FakeController(), 8.0, seed=8)
+    run = VirtualLoop(device, StandInController(), dataclasses.replace(BOOT, seed=8)).run(8.0)
     assert run.notices("clock") == []
     assert [dst for _, _, dst, _ in run.transitions()] == ["SYNCING", "ACTIVE"]
     assert run.station.watch.changes == 0

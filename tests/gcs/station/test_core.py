@@ -4,8 +4,8 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
-import numpy as np
 import pytest
 
 from gcs.log.mcaplog import SCHEMAS, McapLog, read_log, schema_for_topic
@@ -14,7 +14,9 @@ from gcs.model.scenario import Scenario, load_scenario
 from gcs.station.core import Station, flag_names
 from gcs.station.supervisor import State
 from gcs.wire import protocol
-from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
+from tests.harness import Setup, VirtualLoop, VirtualRun
+from tests.helpers import PROJECT_ROOT
+from tests.standin import StandInController
 
 SCENARIOS = PROJECT_ROOT / "scenarios"
 
@@ -25,54 +27,56 @@ def paper() -> Scenario:
 
 
 @pytest.fixture(scope="module")
-def paper_run(paper: Scenario):  # type: ignore[no-untyped-def]
-    return run_virtual(paper, FakeController(), 6.0, seed=3)
+def paper_run(paper: Scenario) -> VirtualRun:
+    # a device without command receipts: the C/A statistics come from the echoes alone
+    return VirtualLoop(paper, StandInController(), Setup(seed=3, receipts=False)).run(6.0)
 
 
-def test_syncs_and_closes_the_loop(paper_run) -> None:  # type: ignore[no-untyped-def]
-    st: Station = paper_run.station
+def test_syncs_and_closes_the_loop(paper_run: VirtualRun) -> None:
+    st = paper_run.station
     assert st.synced
     # TIMESYNC is off by half the delay difference of its best exchange (whole samples);
     # the sensor packets' earliest arrivals place the sample instants (minus processing)
     assert st.sync.offset_ns == pytest.approx(123_456_789, abs=5_000_001)
     assert st.clock_offset_ns == pytest.approx(123_456_789 - 200_000, abs=1_000)
     assert st.supervisor.state is State.ACTIVE
-    kinds = [
-        r[2]["target"]
-        for r in paper_run.records
-        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
-    ]
+    kinds = [target for _, _, target, _ in paper_run.transitions()]
     assert kinds[:2] == ["SYNCING", "ACTIVE"]
 
 
-def test_sc_delay_per_packet_equals_truth(paper_run) -> None:  # type: ignore[no-untyped-def]
-    sensor = [r[2] for r in paper_run.records if r[0] == "/v1/sensor"]
+def test_sc_delay_per_packet_equals_truth(paper_run: VirtualRun) -> None:
+    sensor = [d for _, d in paper_run.topic("sensor")]
     assert len(sensor) > 300
     for rec in sensor:
-        assert rec["delay_samples"] == paper_run.sc_truth[rec["stamp"]]
+        assert rec["delay_samples"] == paper_run.sc_fate[rec["stamp"]]
         assert rec["delay_ms"] == pytest.approx(rec["delay_samples"] * 10.0)
 
 
-def test_ca_first_use_delay_equals_truth(paper_run) -> None:  # type: ignore[no-untyped-def]
-    uses = [
-        pair
-        for r in paper_run.records
-        if r[0] == "/v1/delay_modes"
-        for pair in r[2]["ca_first_use"]
-    ]
+def test_ca_first_use_delay_equals_truth(paper_run: VirtualRun) -> None:
+    uses = [pair for _, d in paper_run.topic("delay_modes") for pair in d["ca_first_use"]]
     assert len(uses) > 40
-    assert all(paper_run.ca_truth[s] == d for s, d in uses)
+    assert all(paper_run.ca_fate[s] == d for s, d in uses)
 
 
-def test_loss_estimates_near_configured(paper_run) -> None:  # type: ignore[no-untyped-def]
-    st: Station = paper_run.station
+def realised_loss(fate: dict[int, int | None]) -> float:
+    return sum(mode is None for mode in fate.values()) / len(fate)
+
+
+def test_loss_estimates_match_the_realised_loss(paper_run: VirtualRun) -> None:
+    """S/C loss is counted from the stamps: the realised loss but for the stamps at the
+    ends of the run that cannot be told yet. C/A loss, from the echoes alone, is the
+    overtaking filter's estimate: an overtaken command and a lost one look alike, and over
+    the run's 500 commands its estimate spreads by up to 0.07 about the realised loss
+    (seeds 0-7)."""
+    st = paper_run.station
     sc_rate, ca_rate = st.sc.loss_rate(), st.ca.loss_rate()
-    assert sc_rate is not None and abs(sc_rate - 0.3) < 0.06
-    assert ca_rate is not None and abs(ca_rate - 0.3) < 0.08
+    assert sc_rate is not None and abs(sc_rate - realised_loss(paper_run.sc_fate)) < 0.01
+    assert ca_rate is not None and abs(ca_rate - realised_loss(paper_run.ca_fate)) < 0.08
 
 
-def test_controller_fed_once_per_stamp_and_sample(paper_run) -> None:  # type: ignore[no-untyped-def]
-    ctl: FakeController = paper_run.station.controller
+def test_controller_fed_once_per_stamp_and_sample(paper_run: VirtualRun) -> None:
+    ctl = paper_run.station.controller
+    assert isinstance(ctl, StandInController)
     stamps = [s for s, _ in ctl.measurements]
     assert len(stamps) == len(set(stamps))
     # each sample's applied command once with its torques; its age alone (from a later
@@ -89,17 +93,17 @@ def test_controller_fed_once_per_stamp_and_sample(paper_run) -> None:  # type: i
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
 
 
-def test_commands_stamped_next_sample(paper_run) -> None:  # type: ignore[no-untyped-def]
+def test_commands_stamped_next_sample(paper_run: VirtualRun) -> None:
     cmds = [
         m for m in paper_run.sent if m.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET
     ]
-    ticks = [r[2]["tick_sample"] for r in paper_run.records if r[0] == "/v1/command"]
+    ticks = [d["tick_sample"] for _, d in paper_run.topic("command")]
     stamps = [protocol.usec_to_sample(m.time_usec, 0.01) for m in cmds]
     assert stamps == [t + 1 for t in ticks]
     assert all(m.target_system == 1 and m.target_component == 154 for m in cmds)
 
 
-def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-untyped-def]
+def test_every_record_matches_its_schema(paper_run: VirtualRun) -> None:
     import jsonschema
 
     validators = {name: jsonschema.Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
@@ -128,8 +132,8 @@ def test_every_record_matches_its_schema(paper_run) -> None:  # type: ignore[no-
     } <= seen
 
 
-def test_snapshot_is_complete(paper_run) -> None:  # type: ignore[no-untyped-def]
-    st: Station = paper_run.station
+def test_snapshot_is_complete(paper_run: VirtualRun) -> None:
+    st = paper_run.station
     snap = st.snapshot(10 * 10**9)
     assert snap.name == "v1" and snap.system_id == 1
     assert snap.supervisor.state == "ACTIVE"
@@ -146,14 +150,14 @@ def test_snapshot_is_complete(paper_run) -> None:  # type: ignore[no-untyped-def
 
 def test_gain_changes_logged() -> None:
     paper = load_scenario(SCENARIOS / "paper.toml")
-    ctl = FakeController(gain_for=lambda s: (0, 1, 2, 3) if (s // 50) % 2 else (1, 1, 2, 3))
-    run = run_virtual(paper, ctl, 3.0)
-    gains = [r[2] for r in run.records if r[0] == "/v1/gains"]
+    ctl = StandInController(gain_for=lambda s: (0, 1, 2, 3) if (s // 50) % 2 else (1, 1, 2, 3))
+    run = VirtualLoop(paper, ctl).run(3.0)
+    gains = [d for _, d in run.topic("gains")]
     assert len(gains) >= 3
     assert all(g["gain_modes"] != g["previous"] for g in gains[1:])
 
 
-def with_sc(scenario: Scenario, **changes: object) -> Scenario:
+def with_sc(scenario: Scenario, **changes: Any) -> Scenario:
     return dataclasses.replace(scenario, sc=dataclasses.replace(scenario.sc, **changes))
 
 
@@ -165,38 +169,29 @@ def test_degradation_goes_degraded_and_back(paper: Scenario) -> None:
         LinkChange(4.0, dataclasses.replace(base, arrival=0.4)),
         LinkChange(9.0, good),
     )
-    run = run_virtual(with_sc(paper, timeline=timeline), FakeController(), 16.0, seed=1)
-    states = [
-        r[2]["target"]
-        for r in run.records
-        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
-    ]
+    run = VirtualLoop(with_sc(paper, timeline=timeline), StandInController(), Setup(seed=1)).run(
+        16.0
+    )
+    states = [target for _, _, target, _ in run.transitions()]
     assert states[:2] == ["SYNCING", "ACTIVE"]
     assert "DEGRADED" in states
     i = states.index("DEGRADED")
     assert "ACTIVE" in states[i:]
     assert run.station.supervisor.state is State.ACTIVE
-    reasons = [
-        r[2]["reason"]
-        for r in run.records
-        if r[0] == "/v1/supervisor/events" and r[2]["target"] == "DEGRADED"
-    ]
+    reasons = [why for _, _, target, why in run.transitions() if target == "DEGRADED"]
     assert any("SC: loss" in reason for reason in reasons)
 
 
 def test_blackout_goes_link_lost_and_back(paper: Scenario) -> None:
-    run = run_virtual(with_sc(paper, blackouts=(Blackout(3.0, 1.0),)), FakeController(), 6.0)
-    states = [
-        r[2]["target"]
-        for r in run.records
-        if r[0] == "/v1/supervisor/events" and r[2]["kind"] == "transition"
-    ]
+    scenario = with_sc(paper, blackouts=(Blackout(3.0, 1.0),))
+    run = VirtualLoop(scenario, StandInController()).run(6.0)
+    states = [target for _, _, target, _ in run.transitions()]
     assert "LINK_LOST" in states
     assert states[-1] in ("ACTIVE", "DEGRADED")
 
 
 def test_no_telemetry_stays_waiting(paper: Scenario) -> None:
-    st = Station(paper, FakeController())
+    st = Station(paper, StandInController())
     st.poll(0)
     out, _ = st.drain()
     ids = {m.get_msgId() for m in out}
@@ -207,7 +202,7 @@ def test_no_telemetry_stays_waiting(paper: Scenario) -> None:
 
 
 def test_answers_vehicle_timesync_and_ignores_others(paper: Scenario) -> None:
-    st = Station(paper, FakeController())
+    st = Station(paper, StandInController())
     st.on_message(protocol.build_timesync_request(42), 1000)
     out, _ = st.drain()
     assert len(out) == 1 and out[0].tc1 == 1000 and out[0].ts1 == 42
@@ -227,39 +222,34 @@ def test_flag_names() -> None:
 def test_log_file_from_virtual_run(tmp_path: Path, paper: Scenario) -> None:
     path = tmp_path / "v.mcap"
     log = McapLog(path)
-    run_virtual(paper, FakeController(), 2.0, log=log)
+    run = VirtualLoop(paper, StandInController(), log=log).run(2.0)
     log.close()
     contents = read_log(path)
     assert contents.finished
-    assert sum(m.topic == "/v1/command" for m in contents.messages) > 100
+    # every record the station made is in the file, one command and estimate per tick
+    assert sum(m.topic.startswith("/v1/") for m in contents.messages) == len(run.records)
+    assert sum(m.topic == "/v1/command" for m in contents.messages) == len(run.ticks) > 50
     est = [json.loads(m.data) for m in contents.messages if m.topic == "/v1/estimator"]
+    assert len(est) == len(run.ticks)
     assert all(isinstance(v, float) and math.isfinite(v) for e in est for v in e["estimate"])
-    assert np.all(np.isfinite([1.0]))
 
 
 def test_loop_outside_its_certified_amplitude_is_degraded_whatever_the_links() -> None:
     """A gimbal that has fallen (the estimate far beyond the amplitude the sensor sector
     holds for) is DEGRADED with the reason, even with links inside the set."""
-
-    from gcs.model.scenario import load_scenario
     from gcs.station.core import camera_bound_rad
-    from gcs.station.supervisor import State
-    from tests.helpers import FakeController, run_virtual
 
-    root = PROJECT_ROOT
-    scenario = load_scenario(root / "scenarios" / "device.toml")
+    scenario = load_scenario(SCENARIOS / "device.toml")
     bound = camera_bound_rad(scenario)
     assert bound is not None and abs(bound - 1.5708) < 1e-3
 
-    fallen = FakeController()
-    fallen.state.estimate[2] = 2.0
-    run = run_virtual(scenario, fallen, 4.0)
-    station = run.station
-    assert station.supervisor.state is State.DEGRADED  # type: ignore[attr-defined]
-    reasons = [e.reason for e in station.events]  # type: ignore[attr-defined]
+    fallen = StandInController(estimate=(0.0, 0.0, 2.0, 0.0))
+    station = VirtualLoop(scenario, fallen).run(4.0).station
+    assert station.supervisor.state is State.DEGRADED
+    reasons = [e.reason for e in station.events]
     assert any("LOOP: camera angle 2 rad beyond the certified 1.57 rad" in r for r in reasons), (
         reasons
     )
 
-    upright = run_virtual(scenario, FakeController(), 4.0).station
-    assert upright.supervisor.state is State.ACTIVE  # type: ignore[attr-defined]
+    upright = VirtualLoop(scenario, StandInController()).run(4.0).station
+    assert upright.supervisor.state is State.ACTIVE

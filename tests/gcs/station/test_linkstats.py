@@ -1,13 +1,17 @@
 from __future__ import annotations
 
+import heapq
 import itertools
 import random
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.model.linkmodel import LinkConfig, LinkSettings
+from gcs.model.actuator import AgeSelector, ApplyMode
+from gcs.model.linkmodel import LinkConfig, LinkModel, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
 from gcs.station.linkstats import (
     CommandUseTracker,
@@ -17,12 +21,79 @@ from gcs.station.linkstats import (
     PacketKind,
     wilson_interval,
 )
-from tests.helpers import simulate_command_link, simulate_sensor_link
 
 PAPER_SC = PartialTransitionMatrix(
     ((0.3, 0.4, None, 0.3), (None, 0.5, 0.3, None), (0.5, 0.1, None, 0.2), (0.4, None, 0.5, None))
 )
 DT = 0.01
+
+
+# ------------------------------------------------------------------ links alone
+# The statistics see stamps and delays only: packets over a link model, sample by sample
+# (no station, no clock), with the ground truth of each stamp.
+
+
+@dataclass(frozen=True)
+class EchoRecord:
+    """What the vehicle applied at ``sample`` (as the echo reports it)."""
+
+    sample: int
+    age: int | None
+    fresh: bool
+    stamp: int | None
+
+
+def simulate_command_link(
+    config: LinkConfig, n_samples: int, seed: int, n_ages: int = 4, timeout_samples: int = 20
+) -> tuple[list[EchoRecord], dict[int, int | None]]:
+    """Commands over a C/A link model into an :class:`AgeSelector`, one per sample.
+
+    The command stamped ``s + 1`` is sent at the tick for sample ``s`` (3 ms after it); with
+    delay mode ``d`` it is usable from sample ``s + 1 + d`` on. Returns the echoes (one per
+    sample) and the ground truth: stamp -> delay mode (None when dropped).
+    """
+    model = LinkModel(config, seed)
+    selector = AgeSelector(2, n_ages, timeout_samples)
+    dt = config.dt_s
+    in_flight: list[tuple[int, int]] = []  # (usable sample, stamp)
+    truth: dict[int, int | None] = {}
+    echoes: list[EchoRecord] = []
+    for t in range(n_samples):
+        # the tick for sample t - 1 sent stamp t (before the vehicle applies at t)
+        if t >= 1:
+            stamp = t
+            decision = model.decide((t - 1) * dt + 0.003)
+            truth[stamp] = None if decision.dropped else decision.mode
+            if not decision.dropped:
+                heapq.heappush(in_flight, (stamp + decision.mode, stamp))
+        while in_flight and in_flight[0][0] <= t:
+            _, stamp = heapq.heappop(in_flight)
+            selector.receive(stamp, np.zeros((n_ages, 2)) + stamp)
+        applied = selector.apply(t)
+        echoes.append(EchoRecord(t, applied.age, applied.mode is ApplyMode.FRESH, applied.stamp))
+    return echoes, truth
+
+
+def simulate_sensor_link(
+    config: LinkConfig, n_samples: int, seed: int
+) -> tuple[list[tuple[int, int]], dict[int, int | None]]:
+    """Sensor packets over an S/C link model: ``(stamp, delay)`` in arrival order (with
+    duplicates) and the ground truth stamp -> delay mode (None when dropped)."""
+    model = LinkModel(config, seed)
+    arrivals: list[tuple[int, int, int]] = []  # (arrival sample, seq, stamp)
+    truth: dict[int, int | None] = {}
+    seq = 0
+    for k in range(n_samples):
+        decision = model.decide(k * config.dt_s)
+        truth[k] = None if decision.dropped else decision.mode
+        if decision.dropped:
+            continue
+        copies = 2 if decision.duplicate else 1
+        for _ in range(copies):
+            arrivals.append((k + decision.mode, seq, k))
+            seq += 1
+    arrivals.sort()
+    return [(stamp, at - stamp) for at, _, stamp in arrivals], truth
 
 
 def design(arrival: float = 0.7, modes: PartialTransitionMatrix = PAPER_SC) -> LinkDesign:

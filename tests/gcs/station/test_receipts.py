@@ -5,7 +5,9 @@ from hypothesis import strategies as st
 
 from gcs.model.scenario import load_scenario
 from gcs.station.receipts import CommandReceipts
-from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT
+from tests.standin import StandInController
 
 ROOT = PROJECT_ROOT
 
@@ -83,9 +85,9 @@ def test_station_ca_loss_from_receipts_matches_the_link() -> None:
     """On a virtual clock with the paper's C/A matrix (one command in five is overtaken),
     the C/A loss the station shows is the link's realised loss to within 0.01."""
     scenario = load_scenario(ROOT / "scenarios" / "device.toml")
-    run = run_virtual(scenario, FakeController(), 30.0, seed=3, receipts=True)
-    snap = run.station.ca.snapshot()  # type: ignore[attr-defined]
-    truth = [m for s, m in sorted(run.ca_truth.items())]
+    run = VirtualLoop(scenario, StandInController(), Setup(seed=3)).run(30.0)
+    snap = run.station.ca.snapshot()
+    truth = [m for s, m in sorted(run.ca_fate.items())]
     realised = sum(1 for m in truth if m is None) / len(truth)
     assert snap.loss_rate is not None
     assert abs(snap.loss_rate - realised) < 0.01, (snap.loss_rate, realised)

@@ -15,7 +15,9 @@ from rich.console import Console
 from gcs.model.scenario import load_scenario
 from gcs.station.snapshot import EventSnapshot, StationSnapshot, VehicleSnapshot
 from gcs.ui.tui import LiveView, fmt, pct, prob, render, sparkline
-from tests.helpers import PROJECT_ROOT, FakeController, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT
+from tests.standin import StandInController
 
 ROOT = PROJECT_ROOT
 SIZES = [(80, 24), (160, 48)]
@@ -26,9 +28,8 @@ PANELS = ("S/C link", "C/A link", "controller", "gimbal", "faults", "supervisor"
 def recorded() -> list[StationSnapshot]:
     """Snapshots of a station run on the virtual clock (paper scenario), one per 0.1 s."""
     scenario = load_scenario(ROOT / "scenarios" / "device.toml")
-    run = run_virtual(scenario, FakeController(), 4.0, seed=2)
-    station = run.station
-    last = station.snapshot(4 * 1_000_000_000)  # type: ignore[attr-defined]
+    station = VirtualLoop(scenario, StandInController(), Setup(seed=2)).run(4.0).station
+    last = station.snapshot(4 * 1_000_000_000)
     # a short history: the same vehicle with the camera angle moving
     history = []
     for i in range(30):
@@ -167,7 +168,7 @@ def test_before_any_packet(width: int, height: int) -> None:
     scenario = load_scenario(ROOT / "scenarios" / "paper.toml")
     from gcs.station.core import Station
 
-    station = Station(scenario, FakeController(n_states=4))  # type: ignore[arg-type]
+    station = Station(scenario, StandInController(n_states=4))
     snap = StationSnapshot(
         now_s=0.5, scenario="paper", rate_hz=100.0, vehicles=(station.snapshot(500_000_000),)
     )

@@ -365,30 +365,26 @@ def test_signed_loop_over_a_reordering_link_loses_no_frame() -> None:
     rule would refuse every overtaken one; the window accepts them all (once)."""
     from gcs.model.scenario import load_scenario
     from tests.fuzz.fuzz_inbound import KEY as FUZZ_KEY
-    from tests.fuzz.fuzz_inbound import VirtualLoop, remote_controller
+    from tests.fuzz.fuzz_inbound import remote_controller
+    from tests.harness import Setup, VirtualLoop
 
     sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    loop = VirtualLoop(sc, remote_controller(sc), seed=3, key=FUZZ_KEY)
+    loop = VirtualLoop(sc, remote_controller(sc), Setup(seed=3, key=FUZZ_KEY))
+    run = loop.run(10.0)
     stamps: list[int] = []
-    taken = loop._station_datagram
-
-    def spy(at: int, data: bytes, genuine: bool) -> None:
+    for _, data in run.delivered:
         block = signing.signature_block(data)
         assert block is not None
         stamps.append(block.timestamp)
-        taken(at, data, genuine)
-
-    loop._station_datagram = spy  # type: ignore[method-assign]
-    out = loop.run(10.0)
     newest, overtaken = -1, 0
     for ts in stamps:
         overtaken += ts <= newest
         newest = max(newest, ts)
-    c = loop.gcs_codec.counters
+    c = loop.station_codec.counters
     print(f"{len(stamps)} frames, {overtaken} overtaken, replayed {c.replayed}")
     assert overtaken > 0.15 * len(stamps)  # what a strict rule would have refused
     assert c.messages == len(stamps) and c.rejected == 0
-    assert out.ticks > 800
+    assert len(run.ticks) > 800
     # the paper's nominal loop falls with the paper's faults (docs/paper-notes.md), which the
     # supervisor may show as DEGRADED for the loop; the links themselves stay inside
     station = loop.station
@@ -407,13 +403,14 @@ def test_screen_and_log_show_rejections() -> None:
     from gcs.shell.runtime import codec_record, codec_snapshot
     from gcs.station.snapshot import StationSnapshot
     from gcs.ui.tui import render
-    from tests.helpers import FakeController, run_virtual
+    from tests.harness import Setup, VirtualLoop
+    from tests.standin import StandInController
 
     rx = vehicle_codec()
     rx.counters.unsigned, rx.counters.bad_signature, rx.counters.replayed = 10, 1, 1
     scenario = load_scenario(ROOT / "scenarios" / "device.toml")
-    run = run_virtual(scenario, FakeController(), 1.0, seed=1)
-    v = replace(run.station.snapshot(10**9), codec=codec_snapshot(rx))  # type: ignore[attr-defined]
+    run = VirtualLoop(scenario, StandInController(), Setup(seed=1)).run(1.0)
+    v = replace(run.station.snapshot(10**9), codec=codec_snapshot(rx))
     snap = StationSnapshot(
         now_s=1.0, scenario=scenario.name, rate_hz=scenario.rate_hz, vehicles=(v,)
     )
