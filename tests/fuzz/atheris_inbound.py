@@ -6,8 +6,10 @@ atheris``; the seeded fuzzer ``fuzz_inbound.py`` needs nothing).
 Each input picks a path (vehicle, link emulator, ground station) and either uses its bytes as
 a datagram, or builds a frame with a valid CRC from them (a message id of the dialect, the
 sender's ids, the payload from the input) so that the bytes reach the handler. The vehicle
-and the station live across inputs (the station is synchronised on a virtual clock first),
-so their state is fuzzed too. Any exception is a crash: the cores must not raise.
+and the station live across inputs, so their state is fuzzed too: the station runs in the
+virtual loop of ``tests/harness.py`` with the simulated vehicle, each of its inputs put
+between the vehicle's own packets and followed by one sample of the loop. Any exception is
+a crash: the cores must not raise.
 """
 
 from __future__ import annotations
@@ -21,29 +23,23 @@ import atheris
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 with atheris.instrument_imports():
-    from pymavlink.dialects.v20 import common as mavlink2
-
     from gcs.model.scenario import load_scenario
     from gcs.wire import protocol
     from sim_vehicle.emulator import EmulatorCore
     from sim_vehicle.vehicle import VehicleCore
     from tests.fuzz import fuzz_inbound as fz
+    from tests.harness import Setup, VirtualLoop
 
-MSG_IDS = sorted(mavlink2.mavlink_map)
 SCENARIO = load_scenario(fz.DEVICE)
+#: Virtual time the station's loop runs before the first input (it is synchronised then).
+WARM_UP_S = 1.5
 
 
 def frame(fdp: Any, system: int, component: int) -> bytes:
     """A MAVLink 2 frame with a valid CRC holding bytes of the input."""
-    msg_id = MSG_IDS[fdp.ConsumeIntInRange(0, len(MSG_IDS) - 1)]
+    msg_id = fz.MSG_IDS[fdp.ConsumeIntInRange(0, len(fz.MSG_IDS) - 1)]
     payload = fdp.ConsumeBytes(fdp.ConsumeIntInRange(1, 255))
-    header = bytes(
-        [0xFD, len(payload), 0, 0, fdp.ConsumeIntInRange(0, 255), system, component]
-    ) + msg_id.to_bytes(3, "little")
-    body = header + payload
-    crc = mavlink2.x25crc(body[1:])
-    crc.accumulate(bytes([mavlink2.mavlink_map[msg_id].crc_extra]))
-    return body + crc.crc.to_bytes(2, "little")
+    return fz.random_frame(msg_id, payload, (system, component), seq=fdp.ConsumeIntInRange(0, 255))
 
 
 class Paths:
@@ -54,15 +50,12 @@ class Paths:
         )
         self.emulator = EmulatorCore(SCENARIO.sc, SCENARIO.ca, 1)
         self.emulator_s = 0.0
-        loop = fz.VirtualLoop(SCENARIO, fz.remote_controller(SCENARIO), seed=1)
-        loop.run(1.5)
-        self.station = loop.station
-        self.station_codec = protocol.MavlinkCodec(
-            protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID
+        self.loop = VirtualLoop(
+            SCENARIO, fz.remote_controller(SCENARIO), Setup(seed=1, keep_all=False)
         )
-        last = self.station.last_tick_sample
-        assert last is not None
-        self.sample = last + 1
+        self.until_s = WARM_UP_S
+        self.loop.run(self.until_s)
+        assert self.loop.station.synced
 
     def one(self, data: bytes) -> None:
         fdp = atheris.FuzzedDataProvider(data)
@@ -82,15 +75,16 @@ class Paths:
             self.emulator.pop_due(self.emulator_s)
         else:
             datagram = frame(fdp, 1, 154) if valid else fdp.ConsumeBytes(600)
-            st = self.station
-            now = st.tick_due_ns(self.sample)
-            assert now is not None
-            for m in self.station_codec.decode(datagram):
-                st.on_message(m, now - 1_000_000)
-            st.poll(now)
-            st.tick(self.sample, now)
-            st.drain()
-            self.sample += 1
+            loop = self.loop
+            loop.inject(loop.now_ns + 1, datagram)
+            self.until_s += SCENARIO.dt_s
+            loop.run(self.until_s)
+            # a campaign runs for hours of virtual time: no history kept
+            for history in (loop.result.truth, loop.result.ticks, loop.result.commands_received):
+                history.clear()
+            for fate in (loop.result.sc_fate, loop.result.ca_fate):
+                fate.clear()
+            loop.result.injected.clear()
 
 
 def main() -> None:

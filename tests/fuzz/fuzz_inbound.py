@@ -8,7 +8,9 @@ station, with signing on (the fuzzer holds the key, so its absurd frames still g
 
 Datagrams are drawn, seeded, from four kinds:
 
-- ``random``: random bytes, sometimes starting with a MAVLink magic byte;
+- ``random``: random bytes, sometimes starting with a MAVLink magic byte; half of them
+  framed: a random message id of the dialect over random payload bytes, from the path's
+  sender, under a valid CRC (and signature), so that random bytes reach the handler;
 - ``mutated``: genuine frames of the path's traffic with bit flips, truncation, junk
   appended, the length byte or flags changed, two frames glued, or a replay; half of them
   get their CRC (and signature) made valid again, so the change reaches the handler;
@@ -18,14 +20,20 @@ Datagrams are drawn, seeded, from four kinds:
   float32 max, stamps far in the future and the past, wrong target ids, wrong groups,
   negative ages.
 
+Every datagram is accounted for: it reached the handler (``parsed``: at least one message
+of it did) or the codec counted why not (``tests.harness.CODEC_REJECTIONS``; ``empty`` for a
+datagram without bytes); the handlers' own refusals are counted after that.
+
 Run ``python tests/fuzz/fuzz_inbound.py --frames 100000 --seed 1``: a table per path of
-frames, parsed, rejected by kind, and exceptions (the target is 0; any is a bug), then the
-ground station loop check: commands every tick and a finite estimate under the fuzz.
+frames, what became of them by kind, rejections by reason, and exceptions (the target is
+0; any is a bug), then the ground station loop check: commands every tick and a finite
+estimate under the fuzz.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import random
 import sys
@@ -33,7 +41,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,18 +52,28 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.control.remote import RemoteController
 from gcs.model.scenario import Scenario, load_scenario
 from gcs.wire import protocol, signing
 from gcs.wire.signing import SigningConfig
+from tests.harness import (
+    CODEC_REJECTIONS,
+    WALL0_NS,
+    Setup,
+    VirtualLoop,
+    VirtualRun,
+    datagram_outcome,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEVICE = ROOT / "scenarios" / "device.toml"
 KEY = bytes(range(7, 39))
-#: Wall clock of the virtual runs (Unix ns), for signing timestamps.
-WALL0_NS = 1_750_000_000 * 1_000_000_000
-NS = 1_000_000_000
-#: A tick this many samples after the previous one is a jump of the station's clock.
-JUMP_SAMPLES = 1000
+#: Share of the ``random`` datagrams framed under a valid CRC (see the module docstring).
+RANDOM_FRAMED = 0.5
+#: The link id the ground station's fuzzer signs with: a stream of its own, judged apart
+#: from the genuine vehicle's (whose newer timestamps would make its frames look replayed).
+FUZZ_LINK_ID = 200
+MSG_IDS = tuple(sorted(mavlink2.mavlink_map))
 
 FLOAT32_MAX = 3.4028234663852886e38
 ABSURD_FLOATS = (
@@ -128,7 +146,7 @@ def random_value(rnd: random.Random, kind: str, length: int) -> Any:
 def random_message(rnd: random.Random, msg_id: int | None = None) -> Any:
     """Any message of the dialect with random field values (valid for packing)."""
     if msg_id is None:
-        msg_id = rnd.choice(sorted(mavlink2.mavlink_map))
+        msg_id = rnd.choice(MSG_IDS)
     cls = mavlink2.mavlink_map[msg_id]
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     args = [
@@ -158,15 +176,30 @@ def fix_frame(frame: bytes, key: bytes | None, state: signing.SigningState | Non
     body[1] = payload_len
     crc = mavlink2.x25crc(body[1:])
     crc.accumulate(bytes([cls.crc_extra]))
-    out = bytes(body) + crc.crc.to_bytes(2, "little")
+    out = bytes(body) + int(crc.crc).to_bytes(2, "little")
     if not signed:
         return out
     if key is None or state is None:
         return out + bytes(frame[-tail:])
-    link = frame[-13]
     ts = state.next_timestamp(WALL0_NS)
-    block = bytes([link]) + ts.to_bytes(6, "little")
+    block = bytes([state.config.link_id]) + ts.to_bytes(6, "little")
     return out + block + signing.signature(key, out + block)
+
+
+def random_frame(
+    msg_id: int,
+    payload: bytes,
+    sender: tuple[int, int],
+    key: bytes | None = None,
+    state: signing.SigningState | None = None,
+    seq: int = 0,
+) -> bytes:
+    """``payload`` as the message ``msg_id`` from ``sender`` (system, component) in a frame
+    with a valid CRC, signed when ``key`` is given: random bytes that reach the handler."""
+    flags = 0 if key is None else signing.IFLAG_SIGNED
+    header = bytes([signing.MAGIC_V2, len(payload), flags, 0, seq, *sender])
+    tail = b"" if key is None else bytes(signing.SIGNATURE_BLOCK_BYTES)
+    return fix_frame(header + msg_id.to_bytes(3, "little") + payload + b"\0\0" + tail, key, state)
 
 
 @dataclass
@@ -186,9 +219,8 @@ class FrameSource:
     weights: tuple[float, ...] = (0.2, 0.35, 0.2, 0.25)
 
     def __post_init__(self) -> None:
-        self._fixer = (
-            None if self.key is None else signing.SigningState(SigningConfig(self.key, 200))
-        )
+        # the sender's own signing state: one stream, one timestamp that never goes back
+        self._fixer = None if self.key is None else self.senders[0].signing_state
 
     def remember(self, datagram: bytes) -> None:
         self.genuine.append(datagram)
@@ -204,6 +236,13 @@ class FrameSource:
         kind = rnd.choices(KINDS, self.weights)[0]
         if kind == "mutated" and not self.genuine:
             kind = "any_id"
+        if kind == "random" and rnd.random() < RANDOM_FRAMED:
+            payload = rnd.randbytes(rnd.randint(1, 255))
+            sender = (self.senders[0].system_id, self.senders[0].component_id)
+            seq = rnd.randrange(256)
+            return kind, random_frame(
+                rnd.choice(MSG_IDS), payload, sender, self.key, self._fixer, seq
+            )
         if kind == "random":
             n = rnd.choice((0, 1, 2, 5, 11, 12, 20, 40, 100, 280, rnd.randint(0, 600)))
             data = bytearray(rnd.randbytes(n))
@@ -236,7 +275,7 @@ class FrameSource:
         elif op == 5:  # two frames in one datagram
             data += rnd.choice(self.genuine)
         elif op == 6 and len(data) > 9:  # another message id, same payload
-            data[7:10] = rnd.choice(sorted(mavlink2.mavlink_map)).to_bytes(3, "little")
+            data[7:10] = rnd.choice(MSG_IDS).to_bytes(3, "little")
         elif op == 7 and len(data) > 12:  # payload bytes set to absurd patterns
             i = rnd.randrange(10, len(data) - 2)
             pattern = rnd.choice(
@@ -379,7 +418,9 @@ class PathResult:
     name: str
     frames: int = 0
     by_kind: Counter[str] = field(default_factory=Counter)
-    parsed: int = 0  #: messages handed to the handler
+    #: (kind, outcome) of every fuzz datagram: ``parsed`` (a message of it reached the
+    #: handler), the codec's reason, or ``empty`` (``tests.harness.datagram_outcome``)
+    outcomes: Counter[tuple[str, str]] = field(default_factory=Counter)
     rejected: Counter[str] = field(default_factory=Counter)  #: codec and handler reasons
     exceptions: Counter[str] = field(default_factory=Counter)  #: "where: type at file:line"
     examples: dict[str, str] = field(default_factory=dict)
@@ -401,17 +442,23 @@ class PathResult:
     def exception_count(self) -> int:
         return sum(self.exceptions.values())
 
+    @property
+    def parsed(self) -> int:
+        """Fuzz datagrams of which a message reached the handler."""
+        return sum(n for (_, outcome), n in self.outcomes.items() if outcome == "parsed")
+
+    def reached(self, kind: str) -> float:
+        """Share of the fuzz datagrams of ``kind`` that reached the handler."""
+        return self.outcomes[(kind, "parsed")] / max(1, self.by_kind[kind])
+
+    def unaccounted(self) -> int:
+        """Fuzz datagrams of which nothing says what became of them (the target is 0)."""
+        told = sum(n for (_, outcome), n in self.outcomes.items() if outcome != "uncounted")
+        return self.frames - told
+
 
 def codec_rejections(c: protocol.CodecCounters) -> dict[str, int]:
-    return {
-        "garbage": c.garbage,
-        "bad_crc": c.bad_crc,
-        "unknown": c.unknown,
-        "other_system": c.other_system,
-        "unsigned": c.unsigned,
-        "bad_signature": c.bad_signature,
-        "replayed": c.replayed,
-    }
+    return {name: getattr(c, name) for name in CODEC_REJECTIONS}
 
 
 # --------------------------------------------------------------------------- vehicle path
@@ -467,7 +514,7 @@ def fuzz_vehicle(
         kind, data = source.next()
         res.frames += 1
         res.by_kind[kind] += 1
-        handle_vehicle(core, codec, data, res, core.next_sample)
+        res.outcomes[(kind, handle_vehicle(core, codec, data, res, core.next_sample))] += 1
     quiet.__exit__(None, None, None)
     res.elapsed_s = time.perf_counter() - started
     res.rejected.update(codec_rejections(codec.counters))
@@ -488,20 +535,22 @@ def fuzz_vehicle(
 
 def handle_vehicle(
     core: Any, codec: protocol.MavlinkCodec, data: bytes, res: PathResult, k: int
-) -> None:
+) -> str:
+    """One datagram into the vehicle; returns what the codec made of it."""
     now_s = k * core.dt_s
+    before = replace(codec.counters)
     try:
         messages = codec.decode(data, WALL0_NS + k * 10_000_000)
     except Exception as exc:
         res.caught("decode", exc, data)
-        return
+        return "exception"
     for msg in messages:
-        res.parsed += 1
         try:
             for reply in core.on_message(msg, now_s):
                 codec.encode(reply, WALL0_NS + k * 10_000_000)
         except Exception as exc:
             res.caught(f"on_message {msg.get_type()}", exc, data)
+    return datagram_outcome(before, codec.counters, data)
 
 
 # --------------------------------------------------------------------------- emulator path
@@ -537,9 +586,12 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
         res.frames += 1
         res.by_kind[kind] += 1
         direction = rnd.choice(("sc", "ca"))
+        before = replace(core._codec.counters)
         try:
             fate = core.offer(direction, data, now[0], has_peer=rnd.random() < 0.95)
-            res.parsed += len(fate.info.msg_ids)
+            # the emulator only reads the frames: parsed, they are not "messages" it takes
+            outcome = datagram_outcome(before, core._codec.counters, data)
+            res.outcomes[(kind, "parsed" if fate.info.msg_ids else outcome)] += 1
             if not fate.dropped:
                 offered[(direction, fate.index)] = data
             for d in core.pop_due(now[0]):
@@ -560,215 +612,12 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
 # --------------------------------------------------------------------------- station path
 
 
-@dataclass
-class LoopOutput:
-    commands: list[tuple[int, int, tuple[float, ...]]] = field(default_factory=list)
-    nonfinite_estimates: int = 0
-    ticks: int = 0
-    skipped: int = 0
-    uncommanded: int = 0  #: ticks without a trusted clock (the station sends nothing)
-    jumps: int = 0  #: ticks whose sample jumped ahead by more than JUMP_SAMPLES
-    tick_errors: int = 0
-    max_tick_ms: float = 0.0
-    fresh: int = 0
-    applied: int = 0
-
-
-class VirtualLoop:
-    """A :class:`gcs.station.core.Station` with the real simulated vehicle over the scenario's
-    link models on a virtual clock (local = vehicle clock - ``offset_ns``). Extra datagrams
-    can be put before the station at any time (:meth:`inject`)."""
-
-    def __init__(
-        self,
-        scenario: Scenario,
-        controller: Any,
-        seed: int,
-        key: bytes | None = None,
-        offset_ns: int = 123_456_789,
-        processing_ns: int = 200_000,
-    ) -> None:
-        from gcs.model.linkmodel import LinkModel
-        from gcs.station.core import Station, StationConfig
-        from sim_vehicle.vehicle import VehicleCore
-
-        self.scenario = scenario
-        self.dt_ns = round(scenario.dt_s * NS)
-        self.offset_ns = offset_ns
-        self.processing_ns = processing_ns
-        self.station = Station(
-            scenario,
-            controller,
-            StationConfig(vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)),
-            now_ns=0,
-        )
-        self.vehicle = VehicleCore(scenario)
-        g = None if key is None else SigningConfig(key, signing.GCS_FIRST_LINK_ID)
-        v = None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID)
-        self.gcs_codec = protocol.MavlinkCodec(
-            protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=g
-        )
-        self.veh_codec = protocol.MavlinkCodec(
-            protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=v
-        )
-        self.sc_link = LinkModel(scenario.sc, seed)
-        self.ca_link = LinkModel(scenario.ca, seed + 1)
-        self.heap: list[tuple[int, int, str, bytes]] = []
-        self._seq = 0
-        self.out = LoopOutput()
-        #: genuine datagrams delivered to the station: (local time, datagram)
-        self.delivered: list[tuple[int, bytes]] = []
-        self.on_exception: Callable[[str, BaseException, bytes], None] | None = None
-        self.vehicle_clock_ns = 0
-
-    def wall(self, local_ns: int) -> int:
-        return WALL0_NS + local_ns
-
-    def push(self, at: int, kind: str, data: bytes) -> None:
-        import heapq
-
-        self._seq += 1
-        heapq.heappush(self.heap, (at, self._seq, kind, data))
-
-    def inject(self, at: int, data: bytes) -> None:
-        self.push(at, "inject", data)
-
-    def _to_gcs(self, local_ns: int, msg: Any) -> None:
-        d = self.sc_link.decide((local_ns + self.offset_ns) / NS)
-        if d.dropped:
-            return
-        data = self.veh_codec.encode(msg, self.wall(local_ns))
-        at = local_ns + d.mode * self.dt_ns + self.processing_ns
-        self.push(at, "gcs", data)
-        if d.duplicate:
-            self.push(at + 1, "gcs", data)
-
-    def _flush(self, now: int) -> None:
-        out, _records = self.station.drain()
-        for m in out:
-            d = self.ca_link.decide((now + self.offset_ns) / NS)
-            if not d.dropped:
-                self.push(
-                    now + d.mode * self.dt_ns + self.processing_ns,
-                    "vehicle",
-                    self.gcs_codec.encode(m, self.wall(now)),
-                )
-
-    def _station_datagram(self, at: int, data: bytes, genuine: bool) -> None:
-        try:
-            for m in self.gcs_codec.decode(data, self.wall(at)):
-                self.station.on_message(m, at, "127.0.0.1:1")
-        except Exception as exc:
-            if self.on_exception is None or genuine:
-                raise
-            self.on_exception("station on_message", exc, data)
-        self._flush(at)
-
-    def run(
-        self, duration_s: float, each_sample: Callable[[VirtualLoop, int, int], None] | None = None
-    ) -> LoopOutput:
-        """Run ``duration_s``; ``each_sample(loop, sample, local_ns)`` after each vehicle
-        sample (to inject datagrams)."""
-        import heapq
-
-        dt = self.dt_ns
-        n = round(duration_s / self.scenario.dt_s)
-        k0 = -(-self.offset_ns // dt)
-        first = k0 * dt - self.offset_ns
-        self.vehicle.physics.sample = k0
-        for k in range(k0, k0 + n):
-            self.push(k * dt - self.offset_ns, "sample", k.to_bytes(8, "little"))
-        for p in range(n * dt // 20_000_000 + 1):
-            self.push(first + p * 20_000_000, "poll", b"")
-        end = first + n * dt
-        next_tick: int | None = None
-        st = self.station
-        now = 0
-        while self.heap:
-            if next_tick is not None:
-                due = st.tick_due_ns(next_tick)
-                if due is not None and due <= self.heap[0][0]:
-                    # as the runtime does: a tick that is late by a sample or more (the
-                    # clock estimate moved) runs the current sample and skips the others
-                    fire = max(due, now)
-                    current = st.sample_at(fire)
-                    if current is not None and current > next_tick:
-                        self.out.skipped += current - next_tick
-                        if current - next_tick > JUMP_SAMPLES:
-                            # the runtime would hand the controller this jump (and it
-                            # would step through every sample of it): counted, not run
-                            self.out.jumps += 1
-                            next_tick = current + 1
-                            continue
-                        next_tick = current
-                    self._tick(next_tick, fire)
-                    next_tick += 1
-                    continue
-            at, _, kind, data = heapq.heappop(self.heap)
-            now = at
-            if at > end:
-                break
-            if kind == "sample":
-                k = int.from_bytes(data, "little")
-                out = self.vehicle.tick(k)
-                if k * dt >= (k0 + 100) * dt:
-                    self.out.applied += 1
-                    self.out.fresh += out.truth.mode == "fresh"
-                for m in out.messages:
-                    self._to_gcs(at, m)
-                if each_sample is not None:
-                    each_sample(self, k, at)
-            elif kind == "vehicle":
-                for m in self.veh_codec.decode(data, self.wall(at)):
-                    for reply in self.vehicle.on_message(m, (at + self.offset_ns) / NS):
-                        self._to_gcs(at, reply)
-            elif kind in ("gcs", "inject"):
-                if kind == "gcs":
-                    self.delivered.append((at, data))
-                    if len(self.delivered) > 5000:
-                        del self.delivered[:2500]
-                self._station_datagram(at, data, genuine=kind == "gcs")
-            elif kind == "poll":
-                st.poll(at)
-                self._flush(at)
-                if next_tick is None and st.synced:
-                    s = st.sample_at(at)
-                    next_tick = None if s is None else s + 1
-        return self.out
-
-    def _tick(self, sample: int, due: int) -> None:
-        begin = time.perf_counter()
-        try:
-            cmd = self.station.tick(sample, due)
-        except Exception as exc:
-            if self.on_exception is None:
-                raise
-            self.out.tick_errors += 1
-            self.on_exception("station tick", exc, b"")
-            self._flush(due)
-            return
-        self.out.max_tick_ms = max(self.out.max_tick_ms, (time.perf_counter() - begin) * 1e3)
-        self.out.ticks += 1
-        if cmd is None:  # no trusted clock: nothing commanded
-            self.out.uncommanded += 1
-            self._flush(due)
-            return
-        u = np.asarray(cmd.u_by_age, dtype=float)
-        self.out.commands.append((sample, int(cmd.stamp), tuple(u.ravel().tolist())))
-        state = getattr(self.station.controller, "state", None)
-        estimate = np.asarray(getattr(state, "estimate", ()), dtype=float)
-        if not np.all(np.isfinite(estimate)):
-            self.out.nonfinite_estimates += 1
-        self._flush(due)
-
-
 _SCHEDULES: dict[str, Any] = {}
 
 
-def remote_controller(scenario: Scenario) -> Any:
+def remote_controller(scenario: Scenario) -> RemoteController:
     """The remote controller with the nominal (LQR) schedule: no LMIs, fast to make (and
     made once per scenario)."""
-    from gcs.control.remote import RemoteController
     from gcs.design.designer import nominal_schedule
 
     schedule = _SCHEDULES.get(scenario.fingerprint)
@@ -776,6 +625,13 @@ def remote_controller(scenario: Scenario) -> Any:
         schedule = nominal_schedule(scenario, lag=scenario.sc.settings.tau_max)
         _SCHEDULES[scenario.fingerprint] = schedule
     return RemoteController(schedule)
+
+
+def fresh_share(run: VirtualRun, settle_samples: int = 100) -> float:
+    """Share of the vehicle's samples that used a fresh command, once the loop has had
+    ``settle_samples`` to close."""
+    modes = [truth.mode for _, truth in run.truth[settle_samples:]]
+    return sum(mode == "fresh" for mode in modes) / max(1, len(modes))
 
 
 def fuzz_station(
@@ -786,9 +642,10 @@ def fuzz_station(
     res = PathResult("ground station" + (" (signed)" if key else ""))
     rnd = random.Random(seed)
     duration_s = max(3.0, frames / per_sample * scenario.dt_s + 1.0)
-    clean = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s)
-    loop = VirtualLoop(scenario, remote_controller(scenario), seed, key)
-    cfg = None if key is None else SigningConfig(key, signing.VEHICLE_LINK_ID)
+    setup = Setup(seed=seed, key=key, keep_all=False)
+    clean = VirtualLoop(scenario, remote_controller(scenario), setup).run(duration_s)
+    loop = VirtualLoop(scenario, remote_controller(scenario), setup, on_exception=res.caught)
+    cfg = None if key is None else SigningConfig(key, FUZZ_LINK_ID)
     vehicle = protocol.MavlinkCodec(
         protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID, signing=cfg
     )
@@ -797,48 +654,42 @@ def fuzz_station(
     source = FrameSource(
         rnd, [vehicle, other], lambda r: absurd_ours(r, lambda: now_sample[0]), key
     )
-    current: list[bytes] = [b""]
-
-    def caught(where: str, exc: BaseException, data: bytes) -> None:
-        res.caught(where, exc, data)
-
-    loop.on_exception = caught
+    nonfinite = [0]
 
     def each_sample(lp: VirtualLoop, k: int, at: int) -> None:
         now_sample[0] = k
-        for _, data in lp.delivered[-3:]:
+        if not np.all(np.isfinite(lp.station.controller.state.estimate)):
+            nonfinite[0] += 1
+        for _, data in itertools.islice(reversed(lp.result.delivered), 3):
             source.remember(data)
         for _ in range(per_sample):
             if res.frames >= frames:
                 return
             kind, data = source.next()
-            current[0] = data
             res.frames += 1
             res.by_kind[kind] += 1
-            lp.inject(at + rnd.randrange(lp.dt_ns), data)
+            lp.inject(at + rnd.randrange(lp.dt_ns), data, label=kind)
 
     started = time.perf_counter()
-    out = loop.run(duration_s, each_sample)
+    run = loop.run(duration_s, each_sample)
     res.elapsed_s = time.perf_counter() - started
+    res.outcomes.update(run.injected)
     st = loop.station
-    res.parsed = loop.gcs_codec.counters.messages
-    res.rejected.update(codec_rejections(loop.gcs_codec.counters))
-    res.rejected.update({f"station_{k}": v for k, v in getattr(st, "rejected", {}).items()})
+    res.rejected.update(codec_rejections(loop.station_codec.counters))
+    res.rejected.update({f"station_{k}": v for k, v in st.rejected.items()})
     res.rejected["station_ignored"] += st.ignored
-    ticks_expected = clean.ticks
+    stamped = all(t.command is not None and t.command.stamp == t.sample + 1 for t in run.ticks)
     res.checks.update(
         {
-            "ticks": out.ticks,
-            "ticks_clean": ticks_expected,
-            "commands_every_tick": out.ticks > 0
-            and len(out.commands) == out.ticks
-            and all(stamp == s + 1 for s, stamp, _ in out.commands)
-            and out.tick_errors == 0,
-            "nonfinite_estimates": out.nonfinite_estimates,
-            "fresh": out.fresh / max(1, out.applied),
-            "fresh_clean": clean.fresh / max(1, clean.applied),
-            "max_tick_ms": out.max_tick_ms,
-            "max_tick_ms_clean": clean.max_tick_ms,
+            "ticks": len(run.ticks),
+            "ticks_clean": len(clean.ticks),
+            "commands_every_tick": bool(run.ticks) and stamped and run.timer_errors == 0,
+            "skipped": sum(t.skipped for t in run.ticks),
+            "nonfinite_estimates": nonfinite[0],
+            "fresh": fresh_share(run),
+            "fresh_clean": fresh_share(clean),
+            "slowest_timer_ms": run.slowest_timer_ms,
+            "slowest_timer_ms_clean": clean.slowest_timer_ms,
         }
     )
     return res
@@ -846,49 +697,53 @@ def fuzz_station(
 
 def flood_compare(
     scenario: Scenario, duration_s: float, seed: int, factor: int = 10, key: bytes | None = None
-) -> tuple[LoopOutput, LoopOutput, int]:
+) -> tuple[VirtualRun, VirtualRun, int]:
     """The loop without and with a flood of ``factor`` times the genuine sensor rate of
     duplicates and stale copies of genuine sensor packets and echoes (as an unsigned
     replayer would send them; with ``key`` the codec refuses them first). Returns both
-    outputs and the number of datagrams injected."""
-    baseline = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s)
+    runs and the number of datagrams injected."""
+    setup = Setup(seed=seed, key=key)
+    baseline = VirtualLoop(scenario, remote_controller(scenario), setup).run(duration_s)
     rnd = random.Random(seed)
     injected = [0]
-
     flooded_ids = (
         protocol.MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
         protocol.MSG_ID_ACTUATOR_CONTROL_TARGET,
     )
 
     def flood(lp: VirtualLoop, k: int, at: int) -> None:
-        past = [
-            (t, d)
-            for t, d in lp.delivered[-2000:]
-            if len(d) > 9 and int.from_bytes(d[7:10], "little") in flooded_ids
-        ]
+        recent = list(itertools.islice(reversed(lp.result.delivered), 2000))
+        past = [d for _, d in reversed(recent) if int.from_bytes(d[7:10], "little") in flooded_ids]
         if not past:
             return
         for _ in range(factor * 2):  # a sample brings about two genuine datagrams
             if rnd.random() < 0.5:
-                _, data = past[-1 - rnd.randrange(min(len(past), 8))]  # duplicates
+                data = past[-1 - rnd.randrange(min(len(past), 8))]  # duplicates
             else:
-                _, data = past[rnd.randrange(len(past))]  # stale: any earlier one
-            lp.inject(at + rnd.randrange(lp.dt_ns), data)
+                data = past[rnd.randrange(len(past))]  # stale: any earlier one
+            lp.inject(at + rnd.randrange(lp.dt_ns), data, label="flood")
             injected[0] += 1
 
-    flooded = VirtualLoop(scenario, remote_controller(scenario), seed, key).run(duration_s, flood)
+    flooded = VirtualLoop(scenario, remote_controller(scenario), setup).run(duration_s, flood)
     return baseline, flooded, injected[0]
 
 
 # --------------------------------------------------------------------------- table
+
+OUTCOMES = ("parsed", *CODEC_REJECTIONS, "empty", "exception", "uncounted")
 
 
 def table(results: Sequence[PathResult]) -> str:
     lines = []
     for r in results:
         lines.append(f"== {r.name}: {r.frames} frames in {r.elapsed_s:.1f} s")
-        lines.append("   kinds: " + ", ".join(f"{k} {r.by_kind[k]}" for k in KINDS))
-        lines.append(f"   parsed (handed to the handler): {r.parsed}")
+        lines.append(f"   reached the handler: {r.parsed}; unaccounted: {r.unaccounted()}")
+        for k in KINDS:
+            became = ", ".join(f"{o} {r.outcomes[(k, o)]}" for o in OUTCOMES if r.outcomes[(k, o)])
+            lines.append(
+                f"     {k:8} {r.by_kind[k]:6d} frames, {100 * r.reached(k):5.1f} % reached: "
+                f"{became or '-'}"
+            )
         rejected = ", ".join(f"{k} {v}" for k, v in sorted(r.rejected.items()) if v)
         lines.append(f"   rejected: {rejected or 'none'}")
         lines.append(f"   exceptions: {r.exception_count}")
@@ -930,15 +785,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = runs[name]()
         print(table([result]), flush=True)
         results.append(result)
-    failed = sum(r.exception_count for r in results)
+    failed = sum(r.exception_count + r.unaccounted() for r in results)
     if args.flood > 0:
         base, flooded, injected = flood_compare(scenario, args.flood, args.seed)
-        same = base.commands == flooded.commands
+        same = base.commands() == flooded.commands()
         print(
             f"== flood: {injected} duplicate/stale sensor packets and echoes "
-            f"({injected / max(1, base.ticks):.0f} per tick) over {base.ticks} ticks: "
-            f"commands {'identical' if same else 'DIFFERENT'} sample by sample "
-            f"({len(base.commands)} vs {len(flooded.commands)})"
+            f"({injected / max(1, len(base.ticks)):.0f} per tick) over {len(base.ticks)} "
+            f"ticks: commands {'identical' if same else 'DIFFERENT'} sample by sample "
+            f"({len(base.ticks)} vs {len(flooded.ticks)})"
         )
         failed += 0 if same else 1
     loop_ok = all(
@@ -946,8 +801,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for r in results
     )
     print(
-        f"exceptions total: {sum(r.exception_count for r in results)}; loop checks "
-        f"{'OK' if loop_ok else 'FAILED'}"
+        f"exceptions total: {sum(r.exception_count for r in results)}; unaccounted datagrams "
+        f"{sum(r.unaccounted() for r in results)}; loop checks {'OK' if loop_ok else 'FAILED'}"
     )
     return 0 if failed == 0 and loop_ok else 1
 

@@ -1,12 +1,14 @@
 """A short, seeded run of the inbound fuzzer (``tests/fuzz/fuzz_inbound.py``) for CI, and
-regression tests for what it found: no inbound datagram makes a core raise, and the ground
-station's loop keeps producing its commands."""
+regression tests for what it found: no inbound datagram makes a core raise, every datagram
+is accounted for (it reached the handler, or the codec counted why not), a stated share of
+them reaches the handlers, and the ground station's loop keeps producing its commands."""
 
 from __future__ import annotations
 
 import copy
 import math
 import random
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,17 +17,26 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.model.actuator import ApplyMode
 from gcs.model.scenario import Scenario, load_scenario
 from gcs.station.core import Station, StationConfig
 from gcs.wire import protocol
 from sim_vehicle.emulator import EmulatorCore
 from sim_vehicle.vehicle import VehicleCore
 from tests.fuzz import fuzz_inbound as fz
+from tests.harness import Setup, VirtualLoop, datagram_outcome
 
 FAST = settings(
     max_examples=150, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 IDS = (protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
+GCS_IDS = (protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
+#: Shares of the fuzz datagrams that must reach the handler. Half the random ones are framed
+#: under a valid CRC, and about one in three of those is a message addressed to a system
+#: the random bytes name (refused by the codec, counted ``other_system``): about 1/3 reach.
+#: Every kind of frame from the path's senders reaches it more often than not but for the
+#: mutated ones (half are left with their damage) and, signed, the replays among them.
+REACHED = {"random": 0.25, "mutated": 0.3, "any_id": 0.5, "ours": 0.5}
 
 
 @pytest.fixture(scope="module")
@@ -40,15 +51,17 @@ def device() -> Scenario:
 def test_vehicle_path_never_raises(device: Scenario, key: bytes | None) -> None:
     r = fz.fuzz_vehicle(device, 2000, seed=11, key=key)
     assert r.exception_count == 0, r.examples
-    assert r.parsed > 500 and r.checks["commands_applied_within_full_scale"]
-    assert sum(r.by_kind.values()) == 2000 and all(r.by_kind[k] for k in fz.KINDS)
+    assert r.checks["commands_applied_within_full_scale"]
+    assert sum(r.by_kind.values()) == r.frames == 2000 and all(r.by_kind[k] for k in fz.KINDS)
+    assert_accounted_and_reached(r)
 
 
 def test_emulator_path_never_raises_and_forwards_bytes_unchanged(device: Scenario) -> None:
     r = fz.fuzz_emulator(device, 2000, seed=12)
     assert r.exception_count == 0, r.examples
     assert r.checks["forwarded_unchanged"]
-    assert r.rejected["garbage"] > 0 and r.parsed > 500
+    assert r.rejected["garbage"] > 0
+    assert_accounted_and_reached(r)
 
 
 @pytest.mark.parametrize("key", [None, fz.KEY], ids=["unsigned", "signed"])
@@ -57,53 +70,106 @@ def test_station_path_never_raises_and_keeps_its_loop(device: Scenario, key: byt
     assert r.exception_count == 0, r.examples
     c = r.checks
     assert c["commands_every_tick"] and c["nonfinite_estimates"] == 0, c
-    # the fuzz reached the handlers: absurd frames were refused there with a reason
-    assert r.parsed > 200 and sum(v for k, v in r.rejected.items() if k.startswith("station_")) > 0
-    assert c["ticks"] > 0.8 * c["ticks_clean"]
+    assert_accounted_and_reached(r)
+    # absurd frames that reached the station were refused there with a reason
+    assert sum(v for k, v in r.rejected.items() if k.startswith("station_")) > 0
+    assert c["ticks"] > 0.8 * c["ticks_clean"] and c["skipped"] == 0, c
+
+
+def assert_accounted_and_reached(r: fz.PathResult) -> None:
+    """Every fuzz datagram reached the handler or was counted with a reason (``empty``
+    only for the ones without bytes), and each kind reached the handler as often as
+    :data:`REACHED` says."""
+    assert r.unaccounted() == 0, r.outcomes
+    outcomes = {outcome for _, outcome in r.outcomes}
+    assert "uncounted" not in outcomes and "exception" not in outcomes, r.outcomes
+    assert sum(r.outcomes.values()) == r.frames
+    for kind, share in REACHED.items():
+        assert r.reached(kind) >= share, (kind, r.reached(kind), r.outcomes)
 
 
 def test_flood_of_duplicates_and_stale_packets_changes_no_command(device: Scenario) -> None:
     baseline, flooded, injected = fz.flood_compare(device, 4.0, seed=14)
-    assert injected > 10 * baseline.ticks  # ten times the sensor packets and echoes
-    assert baseline.ticks > 200 and flooded.skipped == 0
-    assert flooded.commands == baseline.commands  # sample by sample, exactly
+    assert injected > 10 * len(baseline.ticks)  # ten times the sensor packets and echoes
+    # (copies of genuine frames: every one that came before the end reached the station)
+    assert set(flooded.injected) == {("flood", "parsed")}
+    assert len(baseline.ticks) > 200 and sum(t.skipped for t in flooded.ticks) == 0
+    assert flooded.commands() == baseline.commands()  # sample by sample, exactly
 
 
 # --------------------------------------------------------------------------- any bytes
 
+#: Raw bytes, or (``framed``) a message id of the dialect over random payload bytes under a
+#: valid CRC: without the frame, random bytes almost never make a message.
+any_datagram = st.one_of(
+    st.binary(max_size=300),
+    st.tuples(st.sampled_from(fz.MSG_IDS), st.binary(min_size=1, max_size=255)),
+)
+AnyDatagram = bytes | tuple[int, bytes]
+
+
+def as_datagram(item: AnyDatagram, sender: tuple[int, int]) -> tuple[bytes, int | None]:
+    """The datagram's bytes, and the message id it was framed as (None: raw bytes)."""
+    if isinstance(item, bytes):
+        return item, None
+    msg_id, payload = item
+    return fz.random_frame(msg_id, payload, sender), msg_id
+
+
+def assert_counted(
+    before: protocol.CodecCounters, codec: protocol.MavlinkCodec, data: bytes, msg_id: int | None
+) -> None:
+    """The codec gave the datagram to the handler or counted why not; a framed one it
+    always parsed: handed on, unless it is addressed (by its random bytes) elsewhere."""
+    outcome = datagram_outcome(before, codec.counters, data)
+    assert outcome != "uncounted", data.hex()
+    if msg_id is not None:
+        addressed = "target_system" in mavlink2.mavlink_map[msg_id].fieldnames
+        assert outcome in (("parsed", "other_system") if addressed else ("parsed",)), outcome
+
 
 @FAST
-@given(st.lists(st.binary(max_size=300), min_size=1, max_size=8))
-def test_any_bytes_into_the_vehicle(datagrams: list[bytes]) -> None:
+@given(st.lists(any_datagram, min_size=1, max_size=8))
+def test_any_bytes_into_the_vehicle(items: list[AnyDatagram]) -> None:
     core = VehicleCore(_device())
     codec = protocol.MavlinkCodec(*IDS)
-    for i, d in enumerate(datagrams):
-        for m in codec.decode(d):
+    for i, item in enumerate(items):
+        data, msg_id = as_datagram(item, GCS_IDS)
+        before = replace(codec.counters)
+        for m in codec.decode(data):
             core.on_message(m, 0.01 * i)
+        assert_counted(before, codec, data, msg_id)
         core.tick(core.next_sample)
 
 
 @FAST
-@given(st.lists(st.tuples(st.booleans(), st.binary(max_size=300)), min_size=1, max_size=8))
-def test_any_bytes_into_the_emulator(datagrams: list[tuple[bool, bytes]]) -> None:
+@given(st.lists(st.tuples(st.booleans(), any_datagram), min_size=1, max_size=8))
+def test_any_bytes_into_the_emulator(items: list[tuple[bool, AnyDatagram]]) -> None:
     sc = _device()
     core = EmulatorCore(sc.sc, sc.ca, seed=1)
-    for i, (side, d) in enumerate(datagrams):
-        fate = core.offer("sc" if side else "ca", d, 0.003 * i)
-        assert fate.size == len(d)
+    sent = []
+    for i, (side, item) in enumerate(items):
+        data, msg_id = as_datagram(item, IDS if side else GCS_IDS)
+        sent.append(data)
+        fate = core.offer("sc" if side else "ca", data, 0.003 * i)
+        assert fate.size == len(data)
+        if msg_id is not None:  # the emulator reads what it forwards (for its log)
+            assert fate.info.msg_ids == (msg_id,), (fate.info, msg_id)
         for delivery in core.pop_due(0.003 * i):
-            assert delivery.datagram in [x for _, x in datagrams]
+            assert delivery.datagram in sent
 
 
 @FAST
-@given(st.lists(st.binary(max_size=300), min_size=1, max_size=8))
-def test_any_bytes_into_the_station(datagrams: list[bytes]) -> None:
-    station = Station(_device(), fz.remote_controller(_device()), StationConfig(vehicle_ids=IDS))
-    codec = protocol.MavlinkCodec(protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
-    for i, d in enumerate(datagrams):
-        for m in codec.decode(d):
-            station.on_message(m, 10_000_000 * i)
-        station.poll(10_000_000 * i)
+@given(st.lists(any_datagram, min_size=1, max_size=8), st.booleans())
+def test_any_bytes_into_the_station(items: list[AnyDatagram], synced: bool) -> None:
+    station, codec, now = _station(synced)
+    for i, item in enumerate(items):
+        data, msg_id = as_datagram(item, IDS)
+        before = replace(codec.counters)
+        for m in codec.decode(data):
+            station.on_message(m, now + 1000 * i)
+        assert_counted(before, codec, data, msg_id)
+    station.handle_timer(now + 1_000_000)
 
 
 # --------------------------------------------------------------------------- absurd values
@@ -176,17 +242,17 @@ def test_one_far_future_sensor_packet_before_sync_does_not_stop_sync(device: Sce
     """Found by the fuzzer: one sensor packet stamped near the end of time_boot_ms, taken
     before the clock was known, made the sample phase see a vehicle restart at every later
     packet, so the station never synchronised."""
-    loop = fz.VirtualLoop(device, fz.remote_controller(device), seed=3)
+    loop = VirtualLoop(device, fz.remote_controller(device), Setup(seed=3))
     bogus = _vehicle_codec().encode(
         protocol.build_status((2**32 - 10) // 10, device.dt_s, np.zeros(4), "full", 0)
     )
 
-    def inject(lp: fz.VirtualLoop, k: int, at: int) -> None:
+    def inject(lp: VirtualLoop, k: int, at: int) -> None:
         if k % 7 == 0 and k < 400:  # before TIMESYNC answers, before sync, and after
             lp.inject(at + 1000, bogus)
 
-    out = loop.run(3.0, inject)
-    assert loop.station.synced and out.ticks > 150
+    run = loop.run(3.0, inject)
+    assert loop.station.synced and len(run.ticks) > 150
     assert loop.station.rejected.get("future_stamp", 0) > 0
     assert loop.station.clock_offset_ns == pytest.approx(123_456_789 - 200_000, abs=1e6)
 
@@ -221,13 +287,13 @@ def test_impossible_echo_ages_are_refused(device: Scenario) -> None:
     sample = station.sample_at(now) or 0
     for age, history in ((-3, ()), (9, ()), (1, (1, 2, 10**9)), (0, (4,))):
         echo = protocol.build_echo(
-            sample, age, "fresh", np.zeros(2), (20.0, 2.0), device.dt_s, history
+            sample, age, ApplyMode.FRESH, np.zeros(2), (20.0, 2.0), device.dt_s, history
         )
         for m in codec.decode(_vehicle_codec().encode(echo)):
             station.on_message(m, now)
     assert station.rejected.get("bad_age") == 4
     held = protocol.build_echo(
-        sample, -2, "hold", np.zeros(2), (20.0, 2.0), device.dt_s, (protocol.HELD, None, 3)
+        sample, -2, ApplyMode.HOLD, np.zeros(2), (20.0, 2.0), device.dt_s, (protocol.HELD, None, 3)
     )
     for m in codec.decode(_vehicle_codec().encode(held)):
         station.on_message(m, now)  # a held command may show a negative age: taken
@@ -292,7 +358,7 @@ def _station(synced: bool) -> tuple[Station, protocol.MavlinkCodec, int]:
             0,
         )
     if "loop" not in _CACHE:
-        loop = fz.VirtualLoop(sc, fz.remote_controller(sc), seed=5)
+        loop = VirtualLoop(sc, fz.remote_controller(sc), Setup(seed=5))
         loop.run(1.5)
         assert loop.station.synced and loop.station.last_tick_sample is not None
         _CACHE["loop"] = loop.station
