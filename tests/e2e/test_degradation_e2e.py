@@ -15,9 +15,11 @@ For each case the test checks
   interval, and the ground station's statistics count them;
 - what the supervisor did (states and reasons, from the ground station's log) against what
   the certified set says it should do;
-- the loop, from the vehicle's truth log: bounded, and the camera's tracking error back to
-  what the same controller achieves on the designed link in the virtual-clock model of the
-  loop (``gcs.verify.simloop``), where the design certifies the link. Where it does not (losses
+- the loop, from the vehicle's truth log: bounded (both angles within the amplitude the
+  gains are certified for, ``output_bound_rad`` of their certified set: the sensor's
+  sectors hold only there), and the camera's tracking error back to what the same
+  controller achieves on the designed link in the virtual-clock model of the loop
+  (``gcs.verify.simloop``), where the design certifies the link. Where it does not (losses
   past the design, blackouts), the outcome is measured and printed, not asserted.
 
 Times are vehicle seconds (the emulator's link time starts with the vehicle's first
@@ -49,8 +51,6 @@ DT_S = 0.01
 #: The loop tracks "normally" when its RMS error is within this of the model's (the same
 #: allowance as the runtime e2e test of the designed loop on the designed link).
 RMS_FACTOR, RMS_SLACK_RAD = 1.3, 0.01
-#: Largest true angle of a loop that is still under control (either axis).
-BOUNDED_RAD = 0.5
 
 
 def compose(case: str, where: Path) -> str:
@@ -85,6 +85,19 @@ def device_gains() -> str:
     if gains is None:
         pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
     return str(gains)
+
+
+@pytest.fixture(scope="module")
+def bound_rad(device_gains: str) -> float:
+    """Largest true angle (either axis) of a loop that is still where its gains are
+    certified: the output amplitude their certified set states."""
+    from gcs.control.gains import GainSchedule
+    from gcs.model.scenario import load_scenario
+
+    schedule = GainSchedule.load(device_gains, fingerprint=load_scenario(DEVICE).fingerprint)
+    bound = schedule.certified.output_bound_rad
+    assert bound is not None, "the device design certifies no output amplitude"
+    return bound
 
 
 @dataclass(frozen=True)
@@ -324,7 +337,7 @@ def test_case_links_keep_the_device_fingerprint(tmp_path: Path) -> None:
 
 
 def test_delay_to_the_bound_stays_active_and_past_it_degrades(
-    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+    tmp_path: Path, device_gains: str, nominal: Nominal, bound_rad: float, report: list[str]
 ) -> None:
     """Delays grow to the bound (3 samples, the worst completion) from 2.5 s: a vertex of
     the certified set, so ACTIVE, bounded and tracking as designed. From 5 s to 6.5 s 30 %
@@ -350,7 +363,7 @@ def test_delay_to_the_bound_stays_active_and_past_it_degrades(
         f"DEGRADED at {degraded.at_s:.2f} s, ACTIVE again at {recovered.at_s:.2f} s; "
         f"{beyond} S/C packets counted past tau_max (emulator: {truth})"
     )
-    assert out.biggest_angle(5.0) < BOUNDED_RAD, out.biggest_angle(5.0)
+    assert out.biggest_angle(5.0) < bound_rad, out.biggest_angle(5.0)
     assert_tracks(out, nominal, 2.0, 5.0)
     report.append(
         f"past the bound and after: max angle {out.biggest_angle():.3g} rad, "
@@ -361,7 +374,7 @@ def test_delay_to_the_bound_stays_active_and_past_it_degrades(
 
 
 def test_arrival_falling_to_0_3_degrades_and_recovers(
-    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+    tmp_path: Path, device_gains: str, nominal: Nominal, bound_rad: float, report: list[str]
 ) -> None:
     """Arrival on both links 0.7 (designed), 0.5 from 2.5 s, 0.3 from 4 s, 0.7 again from
     5.5 s: DEGRADED for loss while the window holds the losses, ACTIVE again after. Past
@@ -381,7 +394,7 @@ def test_arrival_falling_to_0_3_degrades_and_recovers(
         f"DEGRADED at {degraded.at_s:.2f} s ({degraded.reason}), ACTIVE again at "
         f"{recovered.at_s:.2f} s"
     )
-    assert out.biggest_angle(2.5) < BOUNDED_RAD
+    assert out.biggest_angle(2.5) < bound_rad
     # from 0.5 s after the loop must have closed: a loop closed late on a busy machine
     # starts further from the step at 1 s than the model, which is closed from the start
     assert_tracks(out, nominal, 2.0, 2.5)
@@ -461,7 +474,7 @@ def test_blackout_is_seen_and_left(
 
 
 def test_reordering_and_duplication_only_stay_active(
-    tmp_path: Path, device_gains: str, nominal: Nominal, report: list[str]
+    tmp_path: Path, device_gains: str, nominal: Nominal, bound_rad: float, report: list[str]
 ) -> None:
     """From 2 s no losses and 20 % duplicates; the random delay modes reorder packets.
     Nothing is lost, nothing leaves the certified set: ACTIVE throughout, tracking as on
@@ -477,7 +490,7 @@ def test_reordering_and_duplication_only_stay_active(
     assert sc["window_loss_rate"] == 0.0, sc
     assert_closes_loop(out, 2.0)
     assert not out.leaves_active(0.0, 99.0), out.states()
-    assert out.biggest_angle() < BOUNDED_RAD
+    assert out.biggest_angle() < bound_rad
     assert_tracks(out, nominal, 3.0, out.last_tick_s - 0.5)
     report.append(
         f"S/C duplicates {sc['duplicates']}, reordered {sc['reordered']}; C/A "

@@ -1,8 +1,10 @@
 """``gcs demo`` with its live screen in a real terminal (tmux): panels, live numbers, q quits.
 
-The test starts its own tmux server (a private socket), runs ``gcs demo --log`` in an 80x24
-pane, reads the pane until the loop is ACTIVE, checks that the panels are there and that
-the numbers move, sends ``q`` and expects a clean stop with a finished, valid log.
+The test starts its own tmux server (a private socket), runs ``gcs demo --scenario
+scenarios/device.toml --log`` in an 80x24 pane, reads the pane until the loop is ACTIVE,
+checks that the panels are there and that the numbers move, sends ``q`` and expects a clean
+stop with a finished, valid log. The device scenario's gains are designed first if they are
+not cached yet (as ``gcs demo`` does: a minute or two on a new machine).
 """
 
 from __future__ import annotations
@@ -18,8 +20,11 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
+#: generous: the fixture may design the gains (a minute or two) first
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
+ROOT = Path(__file__).resolve().parents[2]
+DEVICE = ROOT / "scenarios" / "device.toml"
 TMUX = shutil.which("tmux")
 PANELS = ("S/C link", "C/A link", "gimbal", "controller", "faults", "supervisor")
 
@@ -53,17 +58,28 @@ class Tmux:
         raise AssertionError(f"pane did not show what was expected:\n{text}")
 
 
+@pytest.fixture(scope="module")
+def device_gains() -> Path:
+    """The device scenario's gains, cached as ``gcs demo`` caches them (designed here the
+    first time on a new machine), so that the demo starts without designing."""
+    from gcs.cli.demo import gains_for
+    from gcs.model.scenario import load_scenario
+
+    gains, reason = gains_for(load_scenario(DEVICE))
+    if gains is None:
+        pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
+    return gains
+
+
 @pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")
-def test_demo_screen_in_tmux(tmp_path: Path) -> None:
-    from gcs.cli.demo import default_cached
+def test_demo_screen_in_tmux(tmp_path: Path, device_gains: Path) -> None:
     from gcs.cli.log import check_log
 
-    if default_cached() is None:
-        pytest.skip("no cached demo gains (run gcs demo once; the design takes about a minute)")
     log = tmp_path / "demo.mcap"
     # the demo would stop by itself after 40 s; q must stop it long before
     command = (
-        f"{_gcs()} demo --duration 40 --log {shlex.quote(str(log))}; echo DEMO-EXIT=$?; sleep 60"
+        f"{_gcs()} demo --scenario {shlex.quote(str(DEVICE))} --duration 40 "
+        f"--log {shlex.quote(str(log))}; echo DEMO-EXIT=$?; sleep 60"
     )
     tmux = Tmux(tmp_path / "tmux.sock")
     env = {**os.environ, "TERM": "xterm-256color"}

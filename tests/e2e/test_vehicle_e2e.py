@@ -181,7 +181,8 @@ def test_raw_client_sees_a_well_behaved_gimbal(
     hb = heartbeats[0]
     assert hb.type == mavlink2.MAV_TYPE_GIMBAL
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 154)
-    assert hb.get_header().mlen >= 0 and hb._header.incompat_flags == 0
+    # MAVLink 2 framing, unsigned (no incompatibility flags)
+    assert hb.get_msgbuf()[0] == mavlink2.PROTOCOL_MARKER_V2 and hb._header.incompat_flags == 0
     # status at the scenario rate, monotonic time_boot_ms on the 10 ms grid
     rate_hz = len(stamps) / elapsed
     print(

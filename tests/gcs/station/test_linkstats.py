@@ -146,7 +146,6 @@ def test_loss_counted_from_stamps_is_order_and_duplicate_invariant(
     rnd.shuffle(stream)
     stats = LinkStats(design())
     kinds = [stats.on_packet(s, d) for s, d in stream]
-    assert stats.lost >= 0
     top = max(stamps) - 4  # stamps within tau_max + 1 of the newest may still come
     settled = {s for s in stamps if s <= top}
     assert stats.lost == base.lost == max(0, top - min(stamps) + 1) - len(settled)
@@ -286,6 +285,7 @@ def test_snapshot_fields() -> None:
     assert len(snap.delay_histogram) == 5 and len(snap.transition_matrix) == 4
     for row, counts in zip(snap.transition_matrix, snap.transition_counts, strict=True):
         assert sum(row) == pytest.approx(1.0 if sum(counts) else 0.0)
+    assert snap.delay_now_samples is not None
     assert snap.delay_now_ms == pytest.approx(snap.delay_now_samples * 10.0)
 
 
@@ -482,13 +482,14 @@ def test_sequential_transition_test_has_no_false_alarm_in_ten_minutes(arrival: f
 
 def test_sequential_transition_test_finds_a_lasting_shift() -> None:
     """One known entry moved by 0.15 (row 1: 0.3 -> 0.15) is found within 40 s; a wholly
-    different matrix within 2 s."""
+    different matrix within 2 s. (Each link runs twice as long as the bound, so a test
+    that finds the shift late, or never, fails.)"""
     shifted = PartialTransitionMatrix(
         ((0.15, 0.55, 0.0, 0.3), (0.1, 0.5, 0.3, 0.1), (0.5, 0.1, 0.2, 0.2), (0.4, 0.05, 0.5, 0.05))
     )
     other = PartialTransitionMatrix(((0.9, 0.1, 0.0, 0.0),) * 4)
     for seed in range(3):
-        found = first_transition_alarm(link(0.7, shifted), 4000, seed)
+        found = first_transition_alarm(link(0.7, shifted), 8000, seed)
         assert found is not None and found < 4000, (seed, found)
         found = first_transition_alarm(link(0.7, other), 400, seed)
         assert found is not None and found < 200, (seed, found)
