@@ -13,7 +13,9 @@
 - the scenario's two link models (:class:`gcs.model.linkmodel.LinkModel`): ``scenario.sc``
   from the vehicle to the station, ``scenario.ca`` back, blackouts and timelines included.
   A packet arrives its delay mode in whole samples plus ``processing_ns`` after it was
-  sent; a link duplicate 1 ns after the first copy.
+  sent; a link duplicate 1 ns after the first copy. (Only the packets a link delivers are
+  encoded: a dropped one is never looked at, and encoding costs as much as the station's
+  own work on it.)
 
 Clocks: the station's (local) clock starts at 0; the first vehicle's clock reads
 ``Setup.offset_ns`` more (negative: it boots that long after the station starts) and is
@@ -29,10 +31,11 @@ fuzzer injects from it), and an exception hook lets the fuzzer carry on past a f
 from __future__ import annotations
 
 import heapq
+import operator
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.control.interface import Controller
@@ -63,6 +66,7 @@ CODEC_REJECTIONS = (
     "bad_signature",
     "replayed",
 )
+_COUNTS = operator.attrgetter("messages", *CODEC_REJECTIONS)
 #: A station timer run this many times at one instant, with no event between, is one that
 #: does not advance (a defect of the station: the run would never end).
 STUCK_TIMER_RUNS = 8
@@ -150,14 +154,20 @@ class VirtualRun:
         ]
 
 
-def datagram_outcome(
-    before: protocol.CodecCounters, after: protocol.CodecCounters, datagram: bytes
-) -> str:
-    """What the codec made of one datagram, from its counters before and after it."""
-    if after.messages > before.messages:
+def codec_counts(counters: protocol.CodecCounters) -> tuple[int, ...]:
+    """The counters :func:`datagram_outcome` compares: messages handed on, then each of
+    :data:`CODEC_REJECTIONS`."""
+    counts: tuple[int, ...] = _COUNTS(counters)
+    return counts
+
+
+def datagram_outcome(before: tuple[int, ...], after: tuple[int, ...], datagram: bytes) -> str:
+    """What the codec made of one datagram, from its :func:`codec_counts` before and
+    after it."""
+    if after[0] > before[0]:
         return "parsed"
-    for name in CODEC_REJECTIONS:
-        if getattr(after, name) > getattr(before, name):
+    for name, was, now in zip(CODEC_REJECTIONS, before[1:], after[1:], strict=True):
+        if now > was:
             return name
     return "empty" if not datagram else "uncounted"
 
@@ -317,7 +327,7 @@ class VirtualLoop:
         if not self._station_on:
             return
         codec = self.station_codec
-        before = None if label is None else replace(codec.counters)
+        before = None if label is None else codec_counts(codec.counters)
         try:
             for msg in codec.decode(datagram, WALL0_NS + at_ns):
                 self.station.on_message(msg, at_ns, VEHICLE_ADDRESS)
@@ -329,7 +339,7 @@ class VirtualLoop:
             self.result.delivered.append((at_ns, datagram))
         else:
             assert before is not None
-            outcome = datagram_outcome(before, codec.counters, datagram)
+            outcome = datagram_outcome(before, codec_counts(codec.counters), datagram)
             self.result.injected[(label, outcome)] += 1
         self._flush(at_ns)
 
@@ -337,15 +347,16 @@ class VirtualLoop:
         """Send what the station queued over the C/A link; keep and log its records."""
         out, records = self.station.drain()
         for msg in out:
-            data = self.station_codec.encode(msg, WALL0_NS + now_ns)
-            fate = self.ca_link.decide(self._link_s(now_ns))
+            mode, reason, duplicate = self.ca_link.draw(self._link_s(now_ns))
+            dropped = reason != 0  # REASONS[0] is "delivered"
             if msg.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
                 stamp = protocol.usec_to_sample(msg.time_usec, self.scenario.dt_s)
-                self.result.ca_fate[stamp] = None if fate.dropped else fate.mode
+                self.result.ca_fate[stamp] = None if dropped else mode
             if self.setup.keep_all:
                 self.result.sent.append(msg)
-            if not fate.dropped:
-                self._deliver(now_ns, fate.mode, fate.duplicate, "vehicle", data)
+            if not dropped:
+                data = self.station_codec.encode(msg, WALL0_NS + now_ns)
+                self._deliver(now_ns, mode, duplicate, "vehicle", data)
         if self.setup.keep_all:
             self.result.records.extend(records)
         if self.log is not None:
@@ -405,12 +416,13 @@ class VirtualLoop:
     def _to_station(self, now_ns: int, msg: Any, stamp: int | None = None) -> None:
         """Send a vehicle message over the S/C link (``stamp``: a sensor packet's, whose
         fate is kept)."""
-        data = self.vehicle_codec.encode(msg, WALL0_NS + now_ns)
-        fate = self.sc_link.decide(self._link_s(now_ns))
+        mode, reason, duplicate = self.sc_link.draw(self._link_s(now_ns))
+        dropped = reason != 0  # REASONS[0] is "delivered"
         if stamp is not None:
-            self.result.sc_fate[stamp] = None if fate.dropped else fate.mode
-        if not fate.dropped:
-            self._deliver(now_ns, fate.mode, fate.duplicate, "station", data)
+            self.result.sc_fate[stamp] = None if dropped else mode
+        if not dropped:
+            data = self.vehicle_codec.encode(msg, WALL0_NS + now_ns)
+            self._deliver(now_ns, mode, duplicate, "station", data)
 
     # ------------------------------------------------------------------ links
 

@@ -41,7 +41,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,7 @@ from tests.harness import (
     Setup,
     VirtualLoop,
     VirtualRun,
+    codec_counts,
     datagram_outcome,
 )
 
@@ -538,7 +539,7 @@ def handle_vehicle(
 ) -> str:
     """One datagram into the vehicle; returns what the codec made of it."""
     now_s = k * core.dt_s
-    before = replace(codec.counters)
+    before = codec_counts(codec.counters)
     try:
         messages = codec.decode(data, WALL0_NS + k * 10_000_000)
     except Exception as exc:
@@ -550,7 +551,7 @@ def handle_vehicle(
                 codec.encode(reply, WALL0_NS + k * 10_000_000)
         except Exception as exc:
             res.caught(f"on_message {msg.get_type()}", exc, data)
-    return datagram_outcome(before, codec.counters, data)
+    return datagram_outcome(before, codec_counts(codec.counters), data)
 
 
 # --------------------------------------------------------------------------- emulator path
@@ -586,11 +587,11 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
         res.frames += 1
         res.by_kind[kind] += 1
         direction = rnd.choice(("sc", "ca"))
-        before = replace(core._codec.counters)
+        before = codec_counts(core._codec.counters)
         try:
             fate = core.offer(direction, data, now[0], has_peer=rnd.random() < 0.95)
             # the emulator only reads the frames: parsed, they are not "messages" it takes
-            outcome = datagram_outcome(before, core._codec.counters, data)
+            outcome = datagram_outcome(before, codec_counts(core._codec.counters), data)
             res.outcomes[(kind, "parsed" if fate.info.msg_ids else outcome)] += 1
             if not fate.dropped:
                 offered[(direction, fate.index)] = data
@@ -711,9 +712,16 @@ def flood_compare(
         protocol.MSG_ID_ACTUATOR_CONTROL_TARGET,
     )
 
+    past: list[bytes] = []  # the newest genuine sensor packets and echoes
+    taken = [0]  # of the datagrams delivered
+
     def flood(lp: VirtualLoop, k: int, at: int) -> None:
-        recent = list(itertools.islice(reversed(lp.result.delivered), 2000))
-        past = [d for _, d in reversed(recent) if int.from_bytes(d[7:10], "little") in flooded_ids]
+        delivered = lp.result.delivered
+        for _, d in itertools.islice(delivered, taken[0], None):
+            if int.from_bytes(d[7:10], "little") in flooded_ids:
+                past.append(d)
+        taken[0] = len(delivered)
+        del past[:-2000]
         if not past:
             return
         for _ in range(factor * 2):  # a sample brings about two genuine datagrams

@@ -8,7 +8,6 @@ from __future__ import annotations
 import copy
 import math
 import random
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -24,7 +23,7 @@ from gcs.wire import protocol
 from sim_vehicle.emulator import EmulatorCore
 from sim_vehicle.vehicle import VehicleCore
 from tests.fuzz import fuzz_inbound as fz
-from tests.harness import Setup, VirtualLoop, datagram_outcome
+from tests.harness import Setup, VirtualLoop, codec_counts, datagram_outcome
 
 FAST = settings(
     max_examples=150, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
@@ -117,11 +116,11 @@ def as_datagram(item: AnyDatagram, sender: tuple[int, int]) -> tuple[bytes, int 
 
 
 def assert_counted(
-    before: protocol.CodecCounters, codec: protocol.MavlinkCodec, data: bytes, msg_id: int | None
+    before: tuple[int, ...], codec: protocol.MavlinkCodec, data: bytes, msg_id: int | None
 ) -> None:
     """The codec gave the datagram to the handler or counted why not; a framed one it
     always parsed: handed on, unless it is addressed (by its random bytes) elsewhere."""
-    outcome = datagram_outcome(before, codec.counters, data)
+    outcome = datagram_outcome(before, codec_counts(codec.counters), data)
     assert outcome != "uncounted", data.hex()
     if msg_id is not None:
         addressed = "target_system" in mavlink2.mavlink_map[msg_id].fieldnames
@@ -135,7 +134,7 @@ def test_any_bytes_into_the_vehicle(items: list[AnyDatagram]) -> None:
     codec = protocol.MavlinkCodec(*IDS)
     for i, item in enumerate(items):
         data, msg_id = as_datagram(item, GCS_IDS)
-        before = replace(codec.counters)
+        before = codec_counts(codec.counters)
         for m in codec.decode(data):
             core.on_message(m, 0.01 * i)
         assert_counted(before, codec, data, msg_id)
@@ -165,7 +164,7 @@ def test_any_bytes_into_the_station(items: list[AnyDatagram], synced: bool) -> N
     station, codec, now = _station(synced)
     for i, item in enumerate(items):
         data, msg_id = as_datagram(item, IDS)
-        before = replace(codec.counters)
+        before = codec_counts(codec.counters)
         for m in codec.decode(data):
             station.on_message(m, now + 1000 * i)
         assert_counted(before, codec, data, msg_id)
