@@ -161,7 +161,8 @@ def random_message(rnd: random.Random, msg_id: int | None = None) -> Any:
 
 
 def fix_frame(frame: bytes, key: bytes | None, state: signing.SigningState | None) -> bytes:
-    """Make a (mutated) frame valid again: length byte, CRC, and (with a key) signature."""
+    """Make a (mutated) frame valid again: length byte, CRC, and (with a key) signature,
+    under the link id and the next timestamp of ``state``."""
     if len(frame) < 12 or frame[0] != signing.MAGIC_V2:
         return frame
     signed = bool(frame[2] & signing.IFLAG_SIGNED)

@@ -33,8 +33,9 @@ GCS_IDS = (protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID)
 #: Shares of the fuzz datagrams that must reach the handler. Half the random ones are framed
 #: under a valid CRC, and about one in three of those is a message addressed to a system
 #: the random bytes name (refused by the codec, counted ``other_system``): about 1/3 reach.
-#: Every kind of frame from the path's senders reaches it more often than not but for the
-#: mutated ones (half are left with their damage) and, signed, the replays among them.
+#: Frames packed by the path's senders (any_id, ours) reach it more often than not (the
+#: others are addressed elsewhere); mutated ones less: half keep their damage and, signed,
+#: the replays among them are refused.
 REACHED = {"random": 0.25, "mutated": 0.3, "any_id": 0.5, "ours": 0.5}
 
 
