@@ -10,7 +10,8 @@ import pytest
 from gcs.cli.main import main
 from gcs.log.writer import McapLog
 from sim_vehicle.records import VehicleInfoRecord
-from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT, lqr_schedule
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scenario, schedule = lqr_schedule(str(PROJECT_ROOT / "scenarios" / "device.toml"))
     path = tmp_path_factory.mktemp("cli-report") / "run.mcap"
     with McapLog(path, metadata={"scenario": scenario.name, "controller": "ftc"}) as log:
-        run_virtual(scenario, RemoteController(schedule), 1.5, seed=4, log=log)
+        VirtualLoop(scenario, RemoteController(schedule), Setup(seed=4), log=log).run(1.5)
     return path
 
 

@@ -9,7 +9,8 @@ import pytest
 
 from gcs.control.remote import RemoteController
 from gcs.log.writer import McapLog
-from tests.helpers import PROJECT_ROOT, lqr_schedule, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT, lqr_schedule
 
 DEVICE = PROJECT_ROOT / "scenarios" / "device.toml"
 
@@ -21,7 +22,7 @@ def write_run_log(path: Path, seconds: float, seed: int) -> Path:
     scenario, schedule = lqr_schedule(str(DEVICE))
     metadata = {"scenario": scenario.name, "controller": "ftc", "fingerprint": scenario.fingerprint}
     with McapLog(path, metadata=metadata) as log:
-        run_virtual(scenario, RemoteController(schedule), seconds, seed=seed, log=log)
+        VirtualLoop(scenario, RemoteController(schedule), Setup(seed=seed), log=log).run(seconds)
     return path
 
 

@@ -10,7 +10,9 @@ import pytest
 from gcs.log.writer import McapLog
 from gcs.report.make import make_report
 from gcs.station.core import StationConfig
-from tests.helpers import PROJECT_ROOT, FakeController, lqr_schedule, run_virtual
+from tests.harness import Setup, VirtualLoop
+from tests.helpers import PROJECT_ROOT, lqr_schedule
+from tests.standin import StandInController
 
 pytest.importorskip("matplotlib", reason="the report extra: pip install -e '.[report]'")
 
@@ -50,14 +52,8 @@ def test_two_vehicles_get_their_own_figures(tmp_path: Path) -> None:
     path = tmp_path / "two.mcap"
     with McapLog(path, metadata={"scenario": scenario.name, "controller": "fake"}) as log:
         for name, seed in (("v1", 1), ("v2", 2)):
-            run_virtual(
-                scenario,
-                FakeController(),
-                1.5,
-                seed=seed,
-                log=log,
-                station_config=StationConfig(name=name),
-            )
+            setup = Setup(seed=seed, station=StationConfig(name=name))
+            VirtualLoop(scenario, StandInController(), setup, log=log).run(1.5)
     summary, figures = make_report(str(path), str(tmp_path / "rep"), dpi=40)
     assert figures == [*FIGURES, *(f"v2-{name}" for name in FIGURES)]
     text = summary.read_text()

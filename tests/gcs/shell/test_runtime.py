@@ -11,7 +11,8 @@ from gcs.log.reader import read_log
 from gcs.model.scenario import load_scenario
 from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
 from gcs.shell.udp import ConnectionSpec as Master
-from tests.helpers import PROJECT_ROOT, FakeController
+from tests.helpers import PROJECT_ROOT
+from tests.standin import StandInController
 
 PAPER = str(PROJECT_ROOT / "scenarios" / "paper.toml")
 
@@ -57,7 +58,7 @@ def test_runtime_without_vehicle_stops_cleanly(tmp_path: Path) -> None:
     summary = asyncio.run(
         run_station(
             scenario,
-            [FakeController(), FakeController()],
+            [StandInController(), StandInController()],
             [parse_master("udpin:127.0.0.1:0"), parse_master("udpin:127.0.0.1:0")],
             RuntimeOptions(log_path=str(log), duration_s=0.5, handle_signals=False),
             announce=lines.append,

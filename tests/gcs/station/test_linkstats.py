@@ -1,13 +1,17 @@
 from __future__ import annotations
 
+import heapq
 import itertools
 import random
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.model.linkmodel import LinkConfig, LinkSettings
+from gcs.model.actuator import AgeSelector, ApplyMode
+from gcs.model.linkmodel import LinkConfig, LinkModel, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
 from gcs.station.linkstats import (
     CommandUseTracker,
@@ -17,12 +21,79 @@ from gcs.station.linkstats import (
     PacketKind,
     wilson_interval,
 )
-from tests.helpers import simulate_command_link, simulate_sensor_link
 
 PAPER_SC = PartialTransitionMatrix(
     ((0.3, 0.4, None, 0.3), (None, 0.5, 0.3, None), (0.5, 0.1, None, 0.2), (0.4, None, 0.5, None))
 )
 DT = 0.01
+
+
+# ------------------------------------------------------------------ links alone
+# The statistics see stamps and delays only: packets over a link model, sample by sample
+# (no station, no clock), with the ground truth of each stamp.
+
+
+@dataclass(frozen=True)
+class EchoRecord:
+    """What the vehicle applied at ``sample`` (as the echo reports it)."""
+
+    sample: int
+    age: int | None
+    fresh: bool
+    stamp: int | None
+
+
+def simulate_command_link(
+    config: LinkConfig, n_samples: int, seed: int, n_ages: int = 4, timeout_samples: int = 20
+) -> tuple[list[EchoRecord], dict[int, int | None]]:
+    """Commands over a C/A link model into an :class:`AgeSelector`, one per sample.
+
+    The command stamped ``s + 1`` is sent at the tick for sample ``s`` (3 ms after it); with
+    delay mode ``d`` it is usable from sample ``s + 1 + d`` on. Returns the echoes (one per
+    sample) and the ground truth: stamp -> delay mode (None when dropped).
+    """
+    model = LinkModel(config, seed)
+    selector = AgeSelector(2, n_ages, timeout_samples)
+    dt = config.dt_s
+    in_flight: list[tuple[int, int]] = []  # (usable sample, stamp)
+    truth: dict[int, int | None] = {}
+    echoes: list[EchoRecord] = []
+    for t in range(n_samples):
+        # the tick for sample t - 1 sent stamp t (before the vehicle applies at t)
+        if t >= 1:
+            stamp = t
+            decision = model.decide((t - 1) * dt + 0.003)
+            truth[stamp] = None if decision.dropped else decision.mode
+            if not decision.dropped:
+                heapq.heappush(in_flight, (stamp + decision.mode, stamp))
+        while in_flight and in_flight[0][0] <= t:
+            _, stamp = heapq.heappop(in_flight)
+            selector.receive(stamp, np.zeros((n_ages, 2)) + stamp)
+        applied = selector.apply(t)
+        echoes.append(EchoRecord(t, applied.age, applied.mode is ApplyMode.FRESH, applied.stamp))
+    return echoes, truth
+
+
+def simulate_sensor_link(
+    config: LinkConfig, n_samples: int, seed: int
+) -> tuple[list[tuple[int, int]], dict[int, int | None]]:
+    """Sensor packets over an S/C link model: ``(stamp, delay)`` in arrival order (with
+    duplicates) and the ground truth stamp -> delay mode (None when dropped)."""
+    model = LinkModel(config, seed)
+    arrivals: list[tuple[int, int, int]] = []  # (arrival sample, seq, stamp)
+    truth: dict[int, int | None] = {}
+    seq = 0
+    for k in range(n_samples):
+        decision = model.decide(k * config.dt_s)
+        truth[k] = None if decision.dropped else decision.mode
+        if decision.dropped:
+            continue
+        copies = 2 if decision.duplicate else 1
+        for _ in range(copies):
+            arrivals.append((k + decision.mode, seq, k))
+            seq += 1
+    arrivals.sort()
+    return [(stamp, at - stamp) for at, _, stamp in arrivals], truth
 
 
 def design(arrival: float = 0.7, modes: PartialTransitionMatrix = PAPER_SC) -> LinkDesign:
@@ -75,7 +146,6 @@ def test_loss_counted_from_stamps_is_order_and_duplicate_invariant(
     rnd.shuffle(stream)
     stats = LinkStats(design())
     kinds = [stats.on_packet(s, d) for s, d in stream]
-    assert stats.lost >= 0
     top = max(stamps) - 4  # stamps within tau_max + 1 of the newest may still come
     settled = {s for s in stamps if s <= top}
     assert stats.lost == base.lost == max(0, top - min(stamps) + 1) - len(settled)
@@ -215,6 +285,7 @@ def test_snapshot_fields() -> None:
     assert len(snap.delay_histogram) == 5 and len(snap.transition_matrix) == 4
     for row, counts in zip(snap.transition_matrix, snap.transition_counts, strict=True):
         assert sum(row) == pytest.approx(1.0 if sum(counts) else 0.0)
+    assert snap.delay_now_samples is not None
     assert snap.delay_now_ms == pytest.approx(snap.delay_now_samples * 10.0)
 
 
@@ -411,13 +482,14 @@ def test_sequential_transition_test_has_no_false_alarm_in_ten_minutes(arrival: f
 
 def test_sequential_transition_test_finds_a_lasting_shift() -> None:
     """One known entry moved by 0.15 (row 1: 0.3 -> 0.15) is found within 40 s; a wholly
-    different matrix within 2 s."""
+    different matrix within 2 s. (Each link runs twice as long as the bound, so a test
+    that finds the shift late, or never, fails.)"""
     shifted = PartialTransitionMatrix(
         ((0.15, 0.55, 0.0, 0.3), (0.1, 0.5, 0.3, 0.1), (0.5, 0.1, 0.2, 0.2), (0.4, 0.05, 0.5, 0.05))
     )
     other = PartialTransitionMatrix(((0.9, 0.1, 0.0, 0.0),) * 4)
     for seed in range(3):
-        found = first_transition_alarm(link(0.7, shifted), 4000, seed)
+        found = first_transition_alarm(link(0.7, shifted), 8000, seed)
         assert found is not None and found < 4000, (seed, found)
         found = first_transition_alarm(link(0.7, other), 400, seed)
         assert found is not None and found < 200, (seed, found)
