@@ -44,13 +44,13 @@ from gcs.model.linkmodel import LinkModel
 from gcs.model.scenario import Scenario
 from gcs.station.core import Station, StationConfig, Tick
 from gcs.station.timing import TickTiming
+from gcs.units import NS_PER_S
 from gcs.wire import protocol, signing
 from gcs.wire.signing import SigningConfig
 from sim_vehicle.vehicle import ClockJump, TruthSample, VehicleCore
 
-NS = 1_000_000_000
 #: Wall clock (Unix ns) at local time 0: what the codecs sign with.
-WALL0_NS = 1_750_000_000 * NS
+WALL0_NS = 1_750_000_000 * NS_PER_S
 VEHICLE_IDS = (protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)
 #: The address the station is told every datagram comes from.
 VEHICLE_ADDRESS = "127.0.0.1:14560"
@@ -119,8 +119,8 @@ class VirtualRun:
     #: (local ns, datagram) of the genuine datagrams delivered to the station.
     delivered: deque[tuple[int, bytes]] = field(default_factory=deque)
     #: Injected datagrams by (label, what became of them): ``parsed`` (at least one
-    #: message reached the station), a codec counter of :data:`CODEC_REJECTIONS`,
-    #: ``empty`` (no bytes), or ``uncounted`` (nothing says why: a defect).
+    #: message reached the station), a codec counter of :data:`CODEC_REJECTIONS`, or
+    #: ``uncounted`` (nothing says why: a defect).
     injected: Counter[tuple[str, str]] = field(default_factory=Counter)
     timer_errors: int = 0  #: station timers that raised (only with an exception hook)
     #: Wall time of the slowest station timer: for the fuzzer's table, never asserted.
@@ -162,7 +162,7 @@ def codec_counts(counters: protocol.CodecCounters) -> tuple[int, ...]:
     return counts
 
 
-def datagram_outcome(before: tuple[int, ...], after: tuple[int, ...], datagram: bytes) -> str:
+def datagram_outcome(before: tuple[int, ...], after: tuple[int, ...]) -> str:
     """What the codec made of one datagram, from its :func:`codec_counts` before and
     after it."""
     if after[0] > before[0]:
@@ -170,7 +170,7 @@ def datagram_outcome(before: tuple[int, ...], after: tuple[int, ...], datagram: 
     for name, was, now in zip(CODEC_REJECTIONS, before[1:], after[1:], strict=True):
         if now > was:
             return name
-    return "empty" if not datagram else "uncounted"
+    return "uncounted"
 
 
 class VirtualLoop:
@@ -197,7 +197,7 @@ class VirtualLoop:
         self.setup = setup = setup or Setup()
         self.log = log
         self.on_exception = on_exception
-        self.dt_ns = round(scenario.dt_s * NS)
+        self.dt_ns = round(scenario.dt_s * NS_PER_S)
         config = setup.station or StationConfig(vehicle_ids=VEHICLE_IDS)
         self.station = Station(scenario, controller, config, now_ns=0)
         self.station_codec = protocol.MavlinkCodec(
@@ -232,16 +232,16 @@ class VirtualLoop:
 
     def kill_vehicle(self, at_s: float) -> None:
         """The vehicle stops at local time ``at_s``: no samples, deaf to commands."""
-        self._push(round(at_s * NS), "kill", None)
+        self._push(round(at_s * NS_PER_S), "kill", None)
 
     def boot_vehicle(self, at_s: float) -> None:
         """A new vehicle starts at local time ``at_s``: its clock from 0, at rest."""
-        at_ns = round(at_s * NS)
+        at_ns = round(at_s * NS_PER_S)
         self._push(at_ns, "boot", -at_ns)
 
     def stop_station(self, at_s: float) -> None:
         """The ground station stops at local time ``at_s``: no timers, deaf to datagrams."""
-        self._push(round(at_s * NS), "stop", None)
+        self._push(round(at_s * NS_PER_S), "stop", None)
 
     def _push(self, at_ns: int, kind: str, payload: Any) -> None:
         self._seq += 1
@@ -252,7 +252,7 @@ class VirtualLoop:
     def run(self, duration_s: float, each_sample: SampleHook | None = None) -> VirtualRun:
         """Run until local time ``duration_s``; ``each_sample(loop, stamp, local_ns)`` after
         every vehicle sample (``stamp`` as the vehicle's messages carry it)."""
-        end_ns = round(duration_s * NS)
+        end_ns = round(duration_s * NS_PER_S)
         self._each_sample = each_sample
         while True:
             event_ns = self._heap[0][0] if self._heap else None
@@ -340,7 +340,7 @@ class VirtualLoop:
             self.result.delivered.append((at_ns, datagram))
         else:
             assert before is not None
-            outcome = datagram_outcome(before, codec_counts(codec.counters), datagram)
+            outcome = datagram_outcome(before, codec_counts(codec.counters))
             self.result.injected[(label, outcome)] += 1
         self._flush(at_ns)
 
@@ -406,7 +406,7 @@ class VirtualLoop:
         vehicle = self.vehicle
         if vehicle is None:
             return
-        vehicle_s = (at_ns + self._vehicle_offset_ns) / NS
+        vehicle_s = (at_ns + self._vehicle_offset_ns) / NS_PER_S
         for msg in self.vehicle_codec.decode(datagram, WALL0_NS + at_ns):
             if msg.get_msgId() == protocol.MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
                 stamp = protocol.usec_to_sample(msg.time_usec, self.scenario.dt_s)
@@ -428,7 +428,7 @@ class VirtualLoop:
     # ------------------------------------------------------------------ links
 
     def _link_s(self, local_ns: int) -> float:
-        return max(0.0, (local_ns + self.setup.offset_ns) / NS)
+        return max(0.0, (local_ns + self.setup.offset_ns) / NS_PER_S)
 
     def _deliver(self, sent_ns: int, mode: int, duplicate: bool, kind: str, data: bytes) -> None:
         at_ns = sent_ns + mode * self.dt_ns + self.setup.processing_ns

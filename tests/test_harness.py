@@ -9,8 +9,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.control.interface import CommandSet
 from gcs.model.scenario import Scenario, load_scenario
+from gcs.units import NS_PER_S
 from gcs.wire import protocol
-from tests.harness import NS, Setup, VirtualLoop
+from tests.harness import Setup, VirtualLoop
 from tests.helpers import PROJECT_ROOT
 from tests.standin import StandInController
 
@@ -75,13 +76,13 @@ def test_kill_boot_and_stop(device: Scenario) -> None:
     run = loop.run(3.0)
     assert run.boots_ns == [50_000_000, 1_500_000_000]
     times = [t for t, _ in run.truth]
-    assert not [t for t in times if 1.0 * NS <= t < 1.5 * NS]  # dead in between
-    reborn = [tr for t, tr in run.truth if t >= 1.5 * NS]
+    assert not [t for t in times if 1.0 * NS_PER_S <= t < 1.5 * NS_PER_S]  # dead in between
+    reborn = [tr for t, tr in run.truth if t >= 1.5 * NS_PER_S]
     assert reborn[0].sample == 0 and run.truth[0][1].sample == 0
-    assert max(t for t, _ in run.truth) == 3 * NS  # the vehicle runs on, to the end
-    assert max(t_ns for _, t_ns, _ in run.records) < 2.5 * NS  # the station does not
+    assert max(t for t, _ in run.truth) == 3 * NS_PER_S  # the vehicle runs on, to the end
+    assert max(t_ns for _, t_ns, _ in run.records) < 2.5 * NS_PER_S  # the station does not
     received = [t for t, _ in run.commands_received]
-    assert not [t for t in received if 1.0 * NS <= t < 1.5 * NS]
+    assert not [t for t in received if 1.0 * NS_PER_S <= t < 1.5 * NS_PER_S]
 
 
 def test_every_injected_datagram_is_counted_by_what_became_of_it(device: Scenario) -> None:
@@ -100,14 +101,14 @@ def test_every_injected_datagram_is_counted_by_what_became_of_it(device: Scenari
         )
     ):
         loop.inject(100_000_000 + i, data, label=label)
-    loop.inject(2 * NS, heartbeat, label="after the end")
+    loop.inject(2 * NS_PER_S, heartbeat, label="after the end")
     run = loop.run(1.0)
     assert run.injected == {
         ("heartbeat", "parsed"): 1,
         ("elsewhere", "other_system"): 1,
         ("bad_crc", "bad_crc"): 1,
         ("junk", "garbage"): 1,
-        ("empty", "empty"): 1,
+        ("empty", "garbage"): 1,  # a datagram with no bytes is garbage to the codec
     }
     # injected datagrams are no genuine traffic
     assert all(d not in (heartbeat, elsewhere) for _, d in run.delivered)

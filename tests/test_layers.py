@@ -12,9 +12,12 @@ import pytest
 
 from tests.helpers import PROJECT_ROOT
 
-#: package -> the gcs packages (and top-level modules) it may import besides itself
+#: top-level modules every layer may use: user errors, units and number formatting
+FOUNDATION = {"errors", "units"}
+#: package -> the gcs packages it may import besides itself and the foundation
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
+    "units": set(),
     "model": {"errors"},
     "wire": {"model", "errors"},
     "log": {"errors"},
@@ -40,7 +43,7 @@ ALLOWED: dict[str, set[str]] = {
 }
 #: what the simulated vehicle may use of the ground station: the pure models, the wire,
 #: the shared UDP endpoint and log writer (a real drone replaces it without gcs changing)
-SIM_VEHICLE_ALLOWED = {"model", "wire", "log", "errors", "shell.udp", "cli.argtypes"}
+SIM_VEHICLE_ALLOWED = {"model", "wire", "log", "errors", "units", "shell.udp", "cli.argtypes"}
 
 
 def _imports(path: Path) -> Iterator[tuple[int, str]]:
@@ -69,7 +72,7 @@ def test_gcs_imports_only_the_layers_below(path: Path) -> None:
     for line, module in _imports(path):
         assert not module.startswith("sim_vehicle"), f"{path.name}:{line}: gcs imports {module}"
         layer = _layer(module)
-        if layer is None or layer == own or own == "__init__":
+        if layer is None or layer == own or own == "__init__" or layer in FOUNDATION:
             continue
         if layer not in ALLOWED.get(own, set()):
             broken.append(f"line {line}: {own} may not import {module}")

@@ -9,10 +9,7 @@ from pathlib import Path
 
 from gcs.report.run import Run
 from gcs.report.stats import delay_stats, rms, time_in_states, true_errors
-
-
-def _f(value: float | int | None, spec: str = ".3f") -> str:
-    return "–" if value is None else format(value, spec)
+from gcs.units import number
 
 
 def summary_markdown(run: Run, figures: Sequence[str], compare: Sequence[Run]) -> str:
@@ -39,12 +36,12 @@ def summary_markdown(run: Run, figures: Sequence[str], compare: Sequence[Run]) -
             "| quantity | value |",
             "|---|---|",
         ]
-        lines.append(f"| RMS error, reference − measured output | {_f(rms(v.errors), '.4f')} |")
+        lines.append(f"| RMS error, reference − measured output | {number(rms(v.errors), '.4f')} |")
         if v.errors:
             lines.append(f"| max abs error, measured | {max(abs(e) for e in v.errors):.4f} |")
         te = true_errors(v)
         if te:
-            lines.append(f"| RMS error, reference − true angle | {_f(rms(te), '.4f')} |")
+            lines.append(f"| RMS error, reference − true angle | {number(rms(te), '.4f')} |")
             lines.append(f"| max abs error, true | {max(abs(e) for e in te):.4f} |")
         lines += [
             "",
@@ -72,11 +69,12 @@ def summary_markdown(run: Run, figures: Sequence[str], compare: Sequence[Run]) -
             mean = s["mean"]
             lines.append(
                 f"| {link.name.upper()} | {s['received']} | {s['lost']} | "
-                f"{_f(None if s['loss'] is None else 100 * s['loss'], '.1f')} % | "
-                f"{_f(None if fin.get('loss_rate') is None else 100 * fin['loss_rate'], '.1f')}"
+                f"{number(None if s['loss'] is None else 100 * s['loss'], '.1f')} % | "
+                f"{number(None if fin.get('loss_rate') is None else 100 * fin['loss_rate'], '.1f')}"
                 f" % | {ci} | "
-                f"{_f(mean, '.2f')} smp ({_f(None if mean is None else mean * dt_ms, '.1f')} ms)"
-                f" | {_f(s['median'], 'g')} smp | {_f(s['max'], 'd')} smp | "
+                f"{number(mean, '.2f')} smp "
+                f"({number(None if mean is None else mean * dt_ms, '.1f')} ms)"
+                f" | {number(s['median'], 'g')} smp | {number(s['max'], 'd')} smp | "
                 f"{fin.get('reordered', '–')} | {fin.get('duplicates', '–')} | {verdict} |"
             )
         lines += ["", "Delay histogram (packets per delay in samples):", ""]
@@ -132,9 +130,9 @@ def summary_markdown(run: Run, figures: Sequence[str], compare: Sequence[Run]) -
             v = next(iter(r.vehicles.values()))
             losses = [(link.final or {}).get("loss_rate") for link in (v.sc, v.ca)]
             lines.append(
-                f"| {r.label} | {_f(rms(v.errors), '.4f')} | "
-                f"{_f(rms(true_errors(v)), '.4f')} | "
-                + " | ".join(f"{_f(None if x is None else 100 * x, '.1f')} %" for x in losses)
+                f"| {r.label} | {number(rms(v.errors), '.4f')} | "
+                f"{number(rms(true_errors(v)), '.4f')} | "
+                + " | ".join(f"{number(None if x is None else 100 * x, '.1f')} %" for x in losses)
                 + " |"
             )
         lines.append("")

@@ -30,10 +30,10 @@ from gcs.station.records import CodecRecord
 from gcs.station.snapshot import CodecSnapshot, StationSnapshot, VehicleSnapshot
 from gcs.station.timing import TickTiming
 from gcs.ui.tui import LiveView
+from gcs.units import NS_PER_S, number
 from gcs.wire import protocol
 from gcs.wire.signing import GCS_FIRST_LINK_ID, SigningConfig, key_id
 
-NS = 1_000_000_000
 #: Period of the codec counters in the log.
 CODEC_LOG_INTERVAL_S = 1.0
 #: Display refresh rate.
@@ -82,10 +82,14 @@ class VehicleSummary:
         )
         return (
             f"{self.name}: state={self.state} ticks={self.ticks} skipped={self.skipped} "
-            f"sc_loss={_fmt(self.sc_loss)} ca_loss={_fmt(self.ca_loss)} "
-            f"proc_ms_median={_fmt(self.proc_ms_median)} proc_ms_p99={_fmt(self.proc_ms_p99)}"
+            f"sc_loss={_num(self.sc_loss)} ca_loss={_num(self.ca_loss)} "
+            f"proc_ms_median={_num(self.proc_ms_median)} proc_ms_p99={_num(self.proc_ms_p99)}"
             f"{signing};"
         )
+
+
+def _num(value: float | None) -> str:
+    return number(value, missing="-")  # the summary line is read by scripts too
 
 
 @dataclass
@@ -108,10 +112,6 @@ class RunSummary:
         if self.log_error:
             parts.append(f"log_error={self.log_error}")
         return " ".join(parts)
-
-
-def _fmt(value: float | None, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def codec_snapshot(codec: protocol.MavlinkCodec) -> CodecSnapshot:
@@ -189,7 +189,7 @@ class VehicleLink:
 
     def _on_datagram(self, data: bytes, addr: Address, arrival_s: float) -> None:
         begin = time.monotonic_ns()
-        recv_ns = round(arrival_s * NS)  # the endpoint's arrival, on the loop's clock
+        recv_ns = round(arrival_s * NS_PER_S)  # the endpoint's arrival, on the loop's clock
         messages = self.codec.decode(data, time.time_ns())
         if messages and self._signed:
             self.endpoint.adopt_peer(addr)
@@ -208,7 +208,7 @@ class VehicleLink:
             if self._timer_due_ns == due:
                 return
             self._timer.cancel()
-        self._timer = asyncio.get_running_loop().call_at(due / NS, self._on_timer)
+        self._timer = asyncio.get_running_loop().call_at(due / NS_PER_S, self._on_timer)
         self._timer_due_ns = due
 
     def _on_timer(self) -> None:
@@ -327,7 +327,7 @@ class StationRuntime:
             if opts.handle_signals:  # after the log is finished: a second signal is moot
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     loop.remove_signal_handler(sig)
-        return self._summary((time.monotonic_ns() - start_ns) / NS)
+        return self._summary((time.monotonic_ns() - start_ns) / NS_PER_S)
 
     async def _open(self, start_ns: int) -> None:
         opts = self.options
@@ -404,7 +404,7 @@ class StationRuntime:
         now = time.monotonic_ns()
         log = self.log
         return StationSnapshot(
-            now_s=now / NS,
+            now_s=now / NS_PER_S,
             scenario=self.scenario.name,
             rate_hz=self.scenario.rate_hz,
             vehicles=tuple(v.snapshot(now) for v in self.vehicles),

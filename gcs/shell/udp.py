@@ -8,6 +8,7 @@ replies. Port 0 with ``udpin`` lets the OS choose; :attr:`UdpEndpoint.local_addr
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import ipaddress
 import socket
 import struct
@@ -83,7 +84,6 @@ class UdpEndpoint:
         self.send_errors = 0
         self.sent = 0
         self.received = 0
-        self.kernel_timestamps = False
         self._loop: asyncio.AbstractEventLoop | None = None
 
     async def open(self) -> None:
@@ -112,11 +112,9 @@ class UdpEndpoint:
             ) from None
         sock.setblocking(False)
         if sys.platform.startswith("linux"):
-            try:
+            # kernel receive times where the kernel gives them; the loop's clock otherwise
+            with contextlib.suppress(OSError):
                 sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-                self.kernel_timestamps = True
-            except OSError:
-                self.kernel_timestamps = False
         self.sock = sock
         loop.add_reader(sock.fileno(), self._on_readable)
 

@@ -35,9 +35,9 @@ from enum import StrEnum
 
 from gcs.station.clockwatch import ClockChange, ClockVerdict, ClockWatch, ClockWatchConfig
 from gcs.station.timesync import SamplePhase, SyncSample, TimeSync, TimeSyncConfig
+from gcs.units import NS_PER_S
 from gcs.wire.protocol import Echo, StatusReport
 
-NS = 1_000_000_000
 #: Packets kept from before the clock is synchronised, for the first tick.
 PRESYNC_BUFFER = 1000
 #: Before the clock is trusted (afterwards the clock watch judges every packet), a
@@ -229,7 +229,7 @@ class StationClock:
         if now_ns < self._next_request_ns:
             return None
         period_s = self.config.resync_interval_s if self.trusted else self.config.sync_interval_s
-        self._next_request_ns = now_ns + round(period_s * NS)
+        self._next_request_ns = now_ns + round(period_s * NS_PER_S)
         return self.sync.request(now_ns)
 
     def on_timesync_reply(
@@ -378,11 +378,11 @@ class StationClock:
                     self._offer_status(packet, recv_ns, None, out)
         vehicle_ns = now_ns + offset
         # TIMESYNC's offset is good to about half the fastest round trip
-        future_ns = min(FUTURE_LIMIT_S * NS, self.config.dt_ns + (self.sync.min_rtt_ns or 0))
+        future_ns = min(FUTURE_LIMIT_S * NS_PER_S, self.config.dt_ns + (self.sync.min_rtt_ns or 0))
         if stamp * self.config.dt_ns > vehicle_ns + future_ns:
             self.rejected["future_stamp"] += 1
             return False
-        if stamp * self.config.dt_ns < vehicle_ns - PAST_LIMIT_S * NS:
+        if stamp * self.config.dt_ns < vehicle_ns - PAST_LIMIT_S * NS_PER_S:
             self.rejected["past_stamp"] += 1
             return False
         return True

@@ -106,9 +106,8 @@ from gcs.station.timesync import TimeSync, TimeSyncConfig
 from gcs.station.timing import LoopTiming, TickTiming
 from gcs.station.tracking import TrackingMonitor
 from gcs.station.view import vehicle_snapshot
+from gcs.units import NS_PER_S
 from gcs.wire import protocol
-
-NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -197,7 +196,7 @@ class Station:
         self._designs = (sc_design, ca_design)
         self.clock = StationClock(
             ClockConfig(
-                dt_ns=round(scenario.dt_s * NS),
+                dt_ns=round(scenario.dt_s * NS_PER_S),
                 tick_guard_ns=round(cfg.tick_guard_ms * 1e6),
                 delay_tolerance_ns=round(cfg.delay_tolerance_ms * 1e6),
                 watch=ClockWatchConfig.for_link(scenario.sc.settings.tau_max),
@@ -213,7 +212,7 @@ class Station:
                 telemetry_timeout_s=scenario.gcs.telemetry_timeout_s,
                 sync_timeout_s=scenario.gcs.sync_timeout_s,
             ),
-            now_s=now_ns / NS,
+            now_s=now_ns / NS_PER_S,
         )
         self.outbox: list[Any] = []
         self.records: list[tuple[str, int, LogRecord]] = []
@@ -320,7 +319,7 @@ class Station:
             self.system_id = msg.get_srcSystem()
             report = protocol.parse_status(msg, self.dt_s)
             self._offered(self.clock.offer_status(report, now_ns, msg.get_seq()), now_ns)
-            self._feed(Telemetry(now_ns / NS), now_ns)
+            self._feed(Telemetry(now_ns / NS_PER_S), now_ns)
         elif mid == protocol.MSG_ID_ACTUATOR_CONTROL_TARGET:
             echo = protocol.parse_echo(msg, self.full_scale, self.dt_s)
             if echo is None:
@@ -328,7 +327,7 @@ class Station:
                 return
             # the link is alive: an echo counts as telemetry as a sensor packet does (with
             # 30 % loss per packet the two together keep the timeout honest)
-            self._feed(Telemetry(now_ns / NS), now_ns)
+            self._feed(Telemetry(now_ns / NS_PER_S), now_ns)
             if not _ages_possible(echo):
                 self._rejected["bad_age"] += 1
                 return
@@ -344,7 +343,7 @@ class Station:
         elif mid == protocol.MSG_ID_HEARTBEAT:
             self.system_id = msg.get_srcSystem()
             self.last_heartbeat_ns = now_ns
-            self._feed(Telemetry(now_ns / NS), now_ns)
+            self._feed(Telemetry(now_ns / NS_PER_S), now_ns)
         else:
             self.ignored += 1
 
@@ -380,14 +379,14 @@ class Station:
             sample = self.clock.sample_at(now_ns)
             self._next_tick = None if sample is None else sample + 1
             self._notice(now_ns, "sync", t.reason)
-            self._feed(Synced(now_ns / NS), now_ns)
+            self._feed(Synced(now_ns / NS_PER_S), now_ns)
             return
         self._next_tick = None
         self._restart_controller = True
         if t.target is ClockState.MEASURING:  # the vehicle's clock moved
             self._notice(now_ns, "clock", t.reason + "; measuring the clock again")
             self._count_anew()
-            self._feed(ClockLost(now_ns / NS, t.reason), now_ns)
+            self._feed(ClockLost(now_ns / NS_PER_S, t.reason), now_ns)
 
     # ------------------------------------------------------------------ the supervisor
 
@@ -417,12 +416,12 @@ class Station:
         self._log_state(now_ns)
 
     def _notice(self, now_ns: int, kind: str, reason: str) -> None:
-        self.events.append(TimedEvent(now_ns / NS, kind, None, self.supervisor.state, reason))
+        self.events.append(TimedEvent(now_ns / NS_PER_S, kind, None, self.supervisor.state, reason))
         self._log(
             "supervisor/events",
             now_ns,
             SupervisorEventRecord(
-                at_s=now_ns / NS, kind=kind, source=None, target=None, reason=reason
+                at_s=now_ns / NS_PER_S, kind=kind, source=None, target=None, reason=reason
             ),
         )
 
@@ -477,7 +476,7 @@ class Station:
             self.poll(now_ns)
             cfg = self.config
             interval_s = cfg.poll_interval_s if self.synced else cfg.sync_poll_interval_s
-            self._next_poll_ns = now_ns + round(interval_s * NS)
+            self._next_poll_ns = now_ns + round(interval_s * NS_PER_S)
         sample = self._next_tick
         if sample is None:
             return None
@@ -499,12 +498,12 @@ class Station:
         """Housekeeping: heartbeat, TIMESYNC, timeouts, the state once a second."""
         if now_ns >= self._next_heartbeat_ns:
             self.outbox.append(protocol.build_heartbeat(mavlink2.MAV_TYPE_GCS))
-            self._next_heartbeat_ns = now_ns + round(self.config.heartbeat_interval_s * NS)
+            self._next_heartbeat_ns = now_ns + round(self.config.heartbeat_interval_s * NS_PER_S)
         ts1 = self.clock.request_due(now_ns)
         if ts1 is not None:
             self.outbox.append(protocol.build_timesync_request(ts1))
-        self._feed(Clock(now_ns / NS), now_ns)
-        if now_ns - self._last_state_log_ns >= NS:
+        self._feed(Clock(now_ns / NS_PER_S), now_ns)
+        if now_ns - self._last_state_log_ns >= NS_PER_S:
             self._log_state(now_ns)
 
     # ------------------------------------------------------------------ the tick
@@ -549,7 +548,7 @@ class Station:
         self._log_tracking(sample, reference, now_ns)
         if sample % self.config.stats_every == 0:
             self._assess(sample, now_ns)
-        self._feed(Clock(now_ns / NS), now_ns)
+        self._feed(Clock(now_ns / NS_PER_S), now_ns)
         return command
 
     def _take_sensor_packets(
@@ -663,7 +662,7 @@ class Station:
         if loop is not None:
             # a link inside the set does not make a loop that has left it safe
             inside, reasons = False, (*reasons, f"LOOP: {loop}")
-        self._feed(LinkAssessed(now_ns / NS, inside, reasons), now_ns)
+        self._feed(LinkAssessed(now_ns / NS_PER_S, inside, reasons), now_ns)
 
     # ------------------------------------------------------------------ timing
 

@@ -350,7 +350,6 @@ class LinkStats:
         self.unused = 0
         self.unobserved = 0
         self._lost_post: dict[int, float] = {}  # overtaking mode: stamp -> P(lost)
-        self._lost_sum = 0.0
         self._tails: dict[int, float] = {}  # overtaking mode: unused stamp -> P(d >= k)
         self._tail_hist = [0] * (TAIL_BINS + 1)
         #: The receiver's own counts (:mod:`gcs.station.receipts`): when given, they replace the
@@ -441,7 +440,6 @@ class LinkStats:
         lost = 1.0 if self._filter is None else self._filter.step("unused", k)
         lost = 1.0 if lost is None else lost
         self._lost_post[stamp] = lost
-        self._lost_sum += lost
         tail = 0.0 if self._filter is None else self._filter.last_tail
         self._tails[stamp] = tail
         self._tail_hist[_tail_bin(tail)] += 1

@@ -84,9 +84,8 @@ from gcs.station.echoes import GainChange
 from gcs.station.snapshot import LinkFigures, LinkSnapshot
 from gcs.station.timesync import SyncSample
 from gcs.station.timing import TickTiming
+from gcs.units import NS_PER_S
 from gcs.wire.protocol import Echo, StatusReport
-
-NS = 1_000_000_000
 
 #: How the S/C statistics took a sensor packet: a :class:`gcs.station.linkstats.PacketKind`
 #: value, or ``presync`` (older than the packets they could count once the clock was
@@ -129,7 +128,7 @@ class SensorRecord(LogRecord):
             kind=kind,
             measured=None if measured is None else tuple(measured.tolist()),
             failure_flags=report.failure_flags,
-            receive_s=receive_ns / NS,
+            receive_s=receive_ns / NS_PER_S,
         )
 
 
@@ -184,7 +183,7 @@ class EchoRecord(LogRecord):
             u_nm=tuple(echo.u.tolist()),
             tick_sample=tick_sample,
             history=echo.history,
-            receive_s=receive_ns / NS,
+            receive_s=receive_ns / NS_PER_S,
         )
 
 
@@ -329,7 +328,7 @@ class LoopTimingRecord(LogRecord):
     def of(cls, timing: TickTiming, sensor_packets: int, echoes: int) -> LoopTimingRecord:
         return cls(
             tick_sample=timing.sample,
-            due_s=timing.due_ns / NS,
+            due_s=timing.due_ns / NS_PER_S,
             lateness_ms=timing.lateness_ms,
             processing_ms=timing.processing_ms,
             tick_ms=(timing.end_ns - timing.start_ns) / 1e6,

@@ -212,7 +212,6 @@ class Supervisor:
         self.synced = False
         self.last_telemetry_s: float | None = None
         self.inside_since_s: float | None = None
-        self.last_assessment: LinkAssessed | None = None
 
     def telemetry_stale(self, now_s: float) -> bool:
         if self.last_telemetry_s is None:
@@ -232,7 +231,6 @@ class Supervisor:
         elif isinstance(event, ClockLost):
             self.synced = False
         elif isinstance(event, LinkAssessed):
-            self.last_assessment = event
             if event.inside is True:
                 if self.inside_since_s is None:
                     self.inside_since_s = event.now_s

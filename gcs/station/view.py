@@ -18,12 +18,11 @@ from gcs.station.snapshot import (
     TimingSnapshot,
     VehicleSnapshot,
 )
+from gcs.units import NS_PER_S
 from gcs.wire.protocol import flag_names
 
 if TYPE_CHECKING:
     from gcs.station.core import Station
-
-NS = 1_000_000_000
 
 
 def _ms(value_ns: float | None) -> float | None:
@@ -132,7 +131,7 @@ def vehicle_snapshot(station: Station, now_ns: int) -> VehicleSnapshot:
         system_id=station.system_id,
         address=station.address,
         vehicle_sample=None if report is None else report.sample,
-        heartbeat_age_s=None if heartbeat is None else (now_ns - heartbeat) / NS,
+        heartbeat_age_s=None if heartbeat is None else (now_ns - heartbeat) / NS_PER_S,
         sc=station.links.sc_snapshot,
         ca=station.links.ca_snapshot,
         controller=controller_snapshot(station),

@@ -53,13 +53,13 @@ from gcs.station.snapshot import (
     StationSnapshot,
     VehicleSnapshot,
 )
+from gcs.units import DASH, number
 
 #: Below this width or height the compact layout is used.
 WIDE_MIN_WIDTH = 150
 WIDE_MIN_HEIGHT = 46
 #: Characters of a sparkline, lowest to highest.
 SPARK = "▁▂▃▄▅▆▇█"
-DASH = "–"
 
 _STATE_STYLE = {
     "ACTIVE": "bold green",
@@ -73,14 +73,6 @@ SnapshotInput = StationSnapshot | Sequence[StationSnapshot]
 
 
 # --------------------------------------------------------------------------- formatting
-
-
-def fmt(value: float | int | None, spec: str = ".3f", unit: str = "") -> str:
-    """``value`` formatted with ``spec`` and its unit; a dash when unknown or not finite."""
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return DASH
-    text = format(value, spec)
-    return f"{text} {unit}" if unit else text
 
 
 def pct(rate: float | None, digits: int = 1) -> str:
@@ -152,7 +144,7 @@ def _link_title(link: LinkSnapshot) -> str:
 def _delay_now(link: LinkSnapshot) -> str:
     if link.delay_now_samples is None:
         return f"now {DASH}"
-    return f"now {link.delay_now_samples} smp = {fmt(link.delay_now_ms, '.0f', 'ms')}"
+    return f"now {link.delay_now_samples} smp = {number(link.delay_now_ms, '.0f', 'ms')}"
 
 
 def _matrix_rows(link: LinkSnapshot, counts: bool) -> list[str]:
@@ -250,18 +242,20 @@ def controller_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     mode = g.apply_mode or DASH
     gain = DASH if c.gain_in_use is None else f"K{c.gain_in_use}"
     rows: list[Text | str] = [
-        f"law {c.kind}  S/C mode {fmt(v.sc.delay_now_samples, 'd')}  C/A age {age} ({mode})",
+        f"law {c.kind}  S/C mode {number(v.sc.delay_now_samples, 'd')}  C/A age {age} ({mode})",
         f"gain in use {gain}  rows " + (" ".join(f"K{m}" for m in c.gain_modes) or DASH),
         Text.assemble(
-            "estimator ", health, f"  fused @{fmt(c.fused_stamp, 'd')} S/C age {fmt(c.sc_age, 'd')}"
+            "estimator ",
+            health,
+            f"  fused @{number(c.fused_stamp, 'd')} S/C age {number(c.sc_age, 'd')}",
         ),
-        f"loop {fmt(t.processing_ms_median, '.2f', 'ms')} med "
-        f"p99 {fmt(t.processing_ms_p99, '.1f', 'ms')} skip {t.skipped_ticks}",
+        f"loop {number(t.processing_ms_median, '.2f', 'ms')} med "
+        f"p99 {number(t.processing_ms_p99, '.1f', 'ms')} skip {t.skipped_ticks}",
     ]
     if not wide:
-        rows.append(f"sent {c.commands_sent} cmds  rtt {fmt(v.timesync.rtt_ms, '.1f', 'ms')}")
+        rows.append(f"sent {c.commands_sent} cmds  rtt {number(v.timesync.rtt_ms, '.1f', 'ms')}")
     if wide:
-        rows.insert(2, f"commands sent {c.commands_sent}  last stamp {fmt(c.last_stamp, 'd')}")
+        rows.insert(2, f"commands sent {c.commands_sent}  last stamp {number(c.last_stamp, 'd')}")
         for a, u in enumerate(c.u_by_age):
             rows.append(
                 f"  age {a}: u = "
@@ -269,7 +263,7 @@ def controller_panel(v: VehicleSnapshot, wide: bool) -> Panel:
                 + " N m"
                 + (f"  (K{c.gain_modes[a]})" if a < len(c.gain_modes) else "")
             )
-        rows.append(f"innovation {fmt(c.innovation_rad, '+.4f', 'rad')}")
+        rows.append(f"innovation {number(c.innovation_rad, '+.4f', 'rad')}")
     return Panel(
         Group(*rows),
         title="controller",
@@ -290,11 +284,11 @@ def gimbal_panel(
     g = v.gimbal
     est = _camera_estimate(v)
     rows: list[Text | str] = [
-        f"reference {fmt(g.reference_rad, '+.3f', 'rad')} {deg(g.reference_rad)}",
-        f"measured  {fmt(g.output_rad, '+.3f', 'rad')} {deg(g.output_rad)}",
-        f"estimate  {fmt(est, '+.3f', 'rad')} {deg(est)}",
-        f"error {fmt(g.tracking_error_rad, '+.3f', 'rad')} "
-        f"RMS {fmt(g.rms_error_rad, '.3f', 'rad')}",
+        f"reference {number(g.reference_rad, '+.3f', 'rad')} {deg(g.reference_rad)}",
+        f"measured  {number(g.output_rad, '+.3f', 'rad')} {deg(g.output_rad)}",
+        f"estimate  {number(est, '+.3f', 'rad')} {deg(est)}",
+        f"error {number(g.tracking_error_rad, '+.3f', 'rad')} "
+        f"RMS {number(g.rms_error_rad, '.3f', 'rad')}",
     ]
     if wide:
         u = g.applied_u
@@ -302,10 +296,10 @@ def gimbal_panel(
             "applied u " + (DASH if u is None else ", ".join(f"{x:+.3f}" for x in u) + " N m")
         )
         rows.append(
-            f"  at sample {fmt(g.applied_sample, 'd')}, age {fmt(g.applied_age, 'd')}"
+            f"  at sample {number(g.applied_sample, 'd')}, age {number(g.applied_age, 'd')}"
             f" ({g.apply_mode or DASH})"
         )
-        rows.append(f"measured at sample {fmt(g.output_stamp, 'd')}")
+        rows.append(f"measured at sample {number(g.output_stamp, 'd')}")
         m = g.measured
         if m is not None and len(m) == 4:
             rows.append(f"sensors angle1 {m[0]:+.3f} rad  rate1 {m[1]:+.3f} rad/s")
@@ -447,15 +441,15 @@ def timing_panel(v: VehicleSnapshot) -> Panel:
     t = v.timing
     ts = v.timesync
     rows = [
-        f"tick sample {fmt(t.tick_sample, 'd')}  skipped {t.skipped_ticks}",
-        f"processing last {fmt(t.processing_ms_last, '.2f', 'ms')}",
-        f"  median {fmt(t.processing_ms_median, '.2f', 'ms')}  "
-        f"p99 {fmt(t.processing_ms_p99, '.2f', 'ms')}",
-        f"tick lateness {fmt(t.lateness_ms_last, '.2f', 'ms')}",
-        f"clock {'synced' if ts.synced else 'NOT synced'}  rtt {fmt(ts.rtt_ms, '.2f', 'ms')}"
-        f" (min {fmt(ts.min_rtt_ms, '.2f', 'ms')})",
+        f"tick sample {number(t.tick_sample, 'd')}  skipped {t.skipped_ticks}",
+        f"processing last {number(t.processing_ms_last, '.2f', 'ms')}",
+        f"  median {number(t.processing_ms_median, '.2f', 'ms')}  "
+        f"p99 {number(t.processing_ms_p99, '.2f', 'ms')}",
+        f"tick lateness {number(t.lateness_ms_last, '.2f', 'ms')}",
+        f"clock {'synced' if ts.synced else 'NOT synced'}  rtt {number(ts.rtt_ms, '.2f', 'ms')}"
+        f" (min {number(ts.min_rtt_ms, '.2f', 'ms')})",
         f"TIMESYNC accepted {ts.accepted} rejected {ts.rejected}",
-        f"heartbeat {fmt(v.heartbeat_age_s, '.1f', 's')} ago  from {v.address or DASH}",
+        f"heartbeat {number(v.heartbeat_age_s, '.1f', 's')} ago  from {v.address or DASH}",
     ]
     if v.codec is not None:
         rows.append(rejected_line(v))
@@ -495,7 +489,7 @@ def vehicles_table(snapshot: StationSnapshot, selected: int) -> Table:
             Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, "")),
             pct(v.sc.loss_rate),
             pct(v.ca.loss_rate),
-            fmt(v.gimbal.rms_error_rad, ".3f", "rad"),
+            number(v.gimbal.rms_error_rad, ".3f", "rad"),
             inside,
         )
     return table
@@ -506,7 +500,7 @@ def header(snapshot: StationSnapshot, v: VehicleSnapshot | None, wide: bool = Fa
     scenario, sample, log."""
     parts: list[Text | str] = [Text("q", style="bold"), " quits"]
     if v is not None:
-        sys_id = f" sys {fmt(v.system_id, 'd')}" if wide else ""
+        sys_id = f" sys {number(v.system_id, 'd')}" if wide else ""
         parts += [
             f" │ {v.name}{sys_id} ",
             Text(v.supervisor.state, style=_STATE_STYLE.get(v.supervisor.state, "")),
@@ -520,7 +514,7 @@ def header(snapshot: StationSnapshot, v: VehicleSnapshot | None, wide: bool = Fa
             )
     parts.append(f" │ {snapshot.scenario} {snapshot.rate_hz:.0f} Hz")
     if v is not None:
-        parts.append(f" │ sample {fmt(v.vehicle_sample, 'd')}")
+        parts.append(f" │ sample {number(v.vehicle_sample, 'd')}")
     parts.append(
         f" │ log {os.path.basename(snapshot.log_path)} ({snapshot.log_dropped} dropped)"
         if snapshot.log_path

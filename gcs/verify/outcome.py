@@ -7,6 +7,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from gcs.units import number
+
 
 @dataclass(frozen=True)
 class Verification:
@@ -35,7 +37,7 @@ class Verification:
             f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"
         )
         for name, row in self.controllers.items():
-            rms = "-" if row["rms"] is None else f"{row['rms']:.4f}"
-            mu = "-" if row["max_abs_input"] is None else f"{row['max_abs_input']:.3f}"
+            rms = number(row["rms"], ".4f", missing="-")
+            mu = number(row["max_abs_input"], ".3f", missing="-")
             lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
         return lines

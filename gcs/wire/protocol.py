@@ -568,12 +568,15 @@ class MavlinkCodec:
         """Every well-formed (and, with signing, authentic) message in ``datagram``, whoever
         it is for; counts the rest."""
         self.counters.datagrams += 1
+        out: list[MAVLinkMessage] = []
+        if not datagram:  # nothing to parse, and still a datagram to account for
+            self.counters.garbage += 1
+            return out
         rx = self._rx
         rx.buf = bytearray()
         rx.buf_index = 0
         rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
         rx.have_prefix_error = False
-        out: list[MAVLinkMessage] = []
         try:
             found = rx.parse_buffer(datagram)
         except Exception:  # a parser bug must not take the endpoint down

@@ -26,6 +26,7 @@ import pytest
 from gcs.log.check import check_log
 from gcs.log.reader import read_log
 from gcs.log.recover import recover_log
+from gcs.units import NS_PER_S
 from tests.helpers import (
     PROJECT_ROOT,
     ManagedProcess,
@@ -39,7 +40,6 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 
 ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
-NS = 1_000_000_000
 #: After a return the camera error stays within this of its level before the blackout (the
 #: loop's own settling toward its steady error moves it by about half as much meanwhile; a
 #: stale estimate moves it by tenths of a radian). test_blackout_leaves_no_lasting_trace
@@ -210,7 +210,7 @@ def test_killed_ground_station_vehicle_goes_safe_and_log_recovers(
     fresh, safe, fresh_ns, safe_ns = safe_after_last_use(run.vehicle_log)
     timeout = 20
     assert safe - fresh == timeout
-    kill_to_safe_s = (safe_ns - kill_ns) / NS
+    kill_to_safe_s = (safe_ns - kill_ns) / NS_PER_S
     assert 0.0 < kill_to_safe_s < 0.2 + 0.1, kill_to_safe_s
     broken = read_log(run.gcs_log)
     assert not broken.finished
@@ -219,7 +219,7 @@ def test_killed_ground_station_vehicle_goes_safe_and_log_recovers(
     result = check_log(fixed)
     assert result.ok and result.contents.finished, result.problems
     last_ns = max(m.log_time_ns for m in result.contents.messages)
-    lost_s = (kill_ns - last_ns) / NS
+    lost_s = (kill_ns - last_ns) / NS_PER_S
     assert 0.0 <= lost_s <= 1.0, lost_s
     assert recovered.messages == len(result.contents.messages) > 1000
     print(
@@ -281,7 +281,7 @@ def test_blackout_link_lost_in_time_and_back_within_a_second(tmp_path: Path, gai
             for t, d in records(run.gcs_log, "/v1/supervisor/events")
             if d.get("target") == "LINK_LOST" and d["at_s"] == lost
         )
-        / NS
+        / NS_PER_S
     )
     back_wall = lost_wall + (back - lost)
     resumed_wall = lost_wall + (first_after - lost)
@@ -292,14 +292,16 @@ def test_blackout_link_lost_in_time_and_back_within_a_second(tmp_path: Path, gai
     after_return = [
         d
         for t, d in applied
-        if back_wall <= t / NS < resumed_wall + 2.0 and d["mode"] in ("fresh", "hold")
+        if back_wall <= t / NS_PER_S < resumed_wall + 2.0 and d["mode"] in ("fresh", "hold")
     ]
     torque = max(abs(u) for d in after_return for u in d["u"])
     assert torque <= bound, torque
 
     def errors(t0: float, t1: float) -> list[float]:
         return [
-            d["angle2_rad"] - sc.reference.at(d["time_s"]) for t, d in states if t0 <= t / NS < t1
+            d["angle2_rad"] - sc.reference.at(d["time_s"])
+            for t, d in states
+            if t0 <= t / NS_PER_S < t1
         ]
 
     def rms(t0: float, t1: float) -> float:
@@ -344,7 +346,7 @@ def test_restarted_vehicle_is_resynchronised(tmp_path: Path, gains: str) -> None
             str(DEVICE), f"udpout:127.0.0.1:{port_of(run.link_a)}", "--log", str(restarted)
         )
         run.procs.append(second)
-        started_wall = time.time_ns() / NS
+        started_wall = time.time_ns() / NS_PER_S
         run.gcs.wait_for_line(r"^gcs run: \d+\.\d s", timeout_s=30)
         assert run.gcs.proc.wait(10) == 0, run.gcs.stderr()
         assert second.stop() == 0
@@ -360,9 +362,9 @@ def test_restarted_vehicle_is_resynchronised(tmp_path: Path, gains: str) -> None
             for t, d in records(run.gcs_log, "/v1/supervisor/events")
             if d.get("target") == "ACTIVE"
         )
-        / NS
+        / NS_PER_S
     )
-    applied = [d for t, d in records(restarted, "/truth/applied") if t / NS > back_wall + 0.2]
+    applied = [d for t, d in records(restarted, "/truth/applied") if t / NS_PER_S > back_wall + 0.2]
     fresh = sum(d["mode"] == "fresh" for d in applied) / max(1, len(applied))
     assert fresh > 0.5, fresh
     assert check_log(run.gcs_log).ok
@@ -387,14 +389,14 @@ def test_vehicle_clock_jumps_are_resynchronised(tmp_path: Path, gains: str) -> N
         assert run.gcs.proc.wait(10) == 0, run.gcs.stderr()
     evs = events(run.gcs_log)
     log_times = records(run.gcs_log, "/v1/supervisor/events")
-    first_active_wall = next(t for t, d in log_times if d.get("target") == "ACTIVE") / NS
+    first_active_wall = next(t for t, d in log_times if d.get("target") == "ACTIVE") / NS_PER_S
     jumps = records(run.vehicle_log, "/truth/clock")
     assert [d["jump_ms"] for _, d in jumps] == [500.0, -300.0]
     # a jump before the first sync (which can take a few seconds on these links) is part
     # of that sync; every jump after it must be seen, by its size, and the loop closed again
-    expected = [d["jump_ms"] for t, d in jumps if t / NS > first_active_wall + 0.1]
+    expected = [d["jump_ms"] for t, d in jumps if t / NS_PER_S > first_active_wall + 0.1]
     assert expected, "the first sync came after both jumps"
-    clock = [(t / NS, d) for t, d in log_times if d["kind"] == "clock"]
+    clock = [(t / NS_PER_S, d) for t, d in log_times if d["kind"] == "clock"]
     sizes = [
         int(m.group(1))
         for _, d in clock
@@ -489,14 +491,14 @@ def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
         name: {tr.sample: tr.x[2] - base.reference.at(tr.time_s) for _, tr in r.truth}
         for name, r in runs.items()
     }
-    boot = runs["gap"].boots_ns[0] / NS
+    boot = runs["gap"].boots_ns[0] / NS_PER_S
     back = 10.0 + 2.0  # link time of the return
     later = [k for k in err["gap"] if back + 1.0 <= k * base.dt_s <= back + 2.5]
     worst = max(abs(err["gap"][k] - err["none"][k]) for k in later)
     used = [
         tr.u
         for t_ns, tr in runs["gap"].truth
-        if t_ns / NS > boot + back and tr.mode in ("fresh", "hold")
+        if t_ns / NS_PER_S > boot + back and tr.mode in ("fresh", "hold")
     ]
     torque = max(abs(u) for pair in used for u in pair)
     assert worst < 0.005, worst

@@ -21,8 +21,8 @@ Datagrams are drawn, seeded, from four kinds:
   negative ages.
 
 Every datagram is accounted for: it reached the handler (``parsed``: at least one message
-of it did) or the codec counted why not (``tests.harness.CODEC_REJECTIONS``; ``empty`` for a
-datagram without bytes); the handlers' own refusals are counted after that.
+of it did) or the codec counted why not (``tests.harness.CODEC_REJECTIONS``; an empty
+datagram is garbage); the handlers' own refusals are counted after that.
 
 Run ``python tests/fuzz/fuzz_inbound.py --frames 100000 --seed 1``: a table per path of
 frames, what became of them by kind, rejections by reason, and exceptions (the target is
@@ -421,7 +421,7 @@ class PathResult:
     frames: int = 0
     by_kind: Counter[str] = field(default_factory=Counter)
     #: (kind, outcome) of every fuzz datagram: ``parsed`` (a message of it reached the
-    #: handler), the codec's reason, or ``empty`` (``tests.harness.datagram_outcome``)
+    #: handler), the codec's reason (``tests.harness.datagram_outcome``)
     outcomes: Counter[tuple[str, str]] = field(default_factory=Counter)
     rejected: Counter[str] = field(default_factory=Counter)  #: codec and handler reasons
     exceptions: Counter[str] = field(default_factory=Counter)  #: "where: type at file:line"
@@ -552,7 +552,7 @@ def handle_vehicle(
                 codec.encode(reply, WALL0_NS + k * 10_000_000)
         except Exception as exc:
             res.caught(f"on_message {msg.get_type()}", exc, data)
-    return datagram_outcome(before, codec_counts(codec.counters), data)
+    return datagram_outcome(before, codec_counts(codec.counters))
 
 
 # --------------------------------------------------------------------------- emulator path
@@ -592,7 +592,7 @@ def fuzz_emulator(scenario: Scenario, frames: int, seed: int) -> PathResult:
         try:
             fate = core.offer(direction, data, now[0], has_peer=rnd.random() < 0.95)
             # the emulator only reads the frames: parsed, they are not "messages" it takes
-            outcome = datagram_outcome(before, codec_counts(core._codec.counters), data)
+            outcome = datagram_outcome(before, codec_counts(core._codec.counters))
             res.outcomes[(kind, "parsed" if fate.info.msg_ids else outcome)] += 1
             if not fate.dropped:
                 offered[(direction, fate.index)] = data
@@ -739,7 +739,7 @@ def flood_compare(
 
 # --------------------------------------------------------------------------- table
 
-OUTCOMES = ("parsed", *CODEC_REJECTIONS, "empty", "exception", "uncounted")
+OUTCOMES = ("parsed", *CODEC_REJECTIONS, "exception", "uncounted")
 
 
 def table(results: Sequence[PathResult]) -> str:

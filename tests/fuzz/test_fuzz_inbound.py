@@ -77,9 +77,8 @@ def test_station_path_never_raises_and_keeps_its_loop(device: Scenario, key: byt
 
 
 def assert_accounted_and_reached(r: fz.PathResult) -> None:
-    """Every fuzz datagram reached the handler or was counted with a reason (``empty``
-    only for the ones without bytes), and each kind reached the handler as often as
-    :data:`REACHED` says."""
+    """Every fuzz datagram reached the handler or was counted with a reason, and each kind
+    reached the handler as often as :data:`REACHED` says."""
     assert r.unaccounted() == 0, r.outcomes
     outcomes = {outcome for _, outcome in r.outcomes}
     assert "uncounted" not in outcomes and "exception" not in outcomes, r.outcomes
@@ -121,7 +120,7 @@ def assert_counted(
 ) -> None:
     """The codec gave the datagram to the handler or counted why not; a framed one it
     always parsed: handed on, unless it is addressed (by its random bytes) elsewhere."""
-    outcome = datagram_outcome(before, codec_counts(codec.counters), data)
+    outcome = datagram_outcome(before, codec_counts(codec.counters))
     assert outcome != "uncounted", data.hex()
     if msg_id is not None:
         addressed = "target_system" in mavlink2.mavlink_map[msg_id].fieldnames

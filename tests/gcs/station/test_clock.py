@@ -12,6 +12,7 @@ import pytest
 
 from gcs.model.linkmodel import Blackout
 from gcs.model.scenario import Reference, Scenario, Step, load_scenario
+from gcs.units import NS_PER_S
 from sim_vehicle.vehicle import ClockJump
 from tests.harness import Setup, VirtualLoop, VirtualRun
 from tests.helpers import PROJECT_ROOT, lqr_schedule
@@ -19,7 +20,6 @@ from tests.standin import StandInController
 
 ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
-NS = 1_000_000_000
 #: One reference step at 1 s, then constant: tracking before and after a gap compare.
 STEADY = Reference(steps=(Step(1.0, 0.1),), smoothing_s=0.3)
 #: Tracking after a return may be this much worse than before the gap (and 2 mrad).
@@ -70,7 +70,7 @@ def test_link_lost_within_its_timeout_and_nothing_commanded_until_the_clock_chec
     latency = lost - last_arrival_before(run, lost)
     assert 0.3 < latency <= 0.3 + device.dt_s + 1e-9, latency
     back = state_at(run, "ACTIVE", after_s=lost)
-    sent = [t_ns / NS for t_ns, _ in run.topic("command")]
+    sent = [t_ns / NS_PER_S for t_ns, _ in run.topic("command")]
     assert not [t for t in sent if lost < t < back]
     assert [t for t in sent if t > back]
     # the vehicle: first SAFE after the last FRESH sample, exactly the timeout later
@@ -97,7 +97,7 @@ def tracking(
 ) -> tuple[float, tuple[float, float]]:
     """True camera tracking RMS over [start_s, end_s) (station clock) and the largest torque
     the ground station commanded there (applied fresh or held; not the failsafe's own)."""
-    window = [tr for t_ns, tr in run.truth if start_s <= t_ns / NS < end_s]
+    window = [tr for t_ns, tr in run.truth if start_s <= t_ns / NS_PER_S < end_s]
     err = [tr.x[2] - scenario.reference.at(tr.time_s) for tr in window]
     used = [tr.u for tr in window if tr.mode in ("fresh", "hold")] or [(0.0, 0.0)]
     biggest = np.max(np.abs(np.array(used)), axis=0)
@@ -154,11 +154,13 @@ def test_vehicle_restart_is_seen_and_the_clock_measured_again(device: Scenario) 
         ("ACTIVE", "clock synchronised"),
     ], targets
     [(at, why)] = run.notices("clock")
-    assert "vehicle restarted" in why and at - run.boots_ns[1] / NS < 0.3
+    assert "vehicle restarted" in why and at - run.boots_ns[1] / NS_PER_S < 0.3
     back = state_at(run, "ACTIVE", after_s=lost)
-    assert back - run.boots_ns[1] / NS < 1.5
+    assert back - run.boots_ns[1] / NS_PER_S < 1.5
     # the new vehicle uses the commands of the new clock
-    after = [tr for t_ns, tr in run.truth if t_ns > run.boots_ns[1] and t_ns / NS > back + 0.1]
+    after = [
+        tr for t_ns, tr in run.truth if t_ns > run.boots_ns[1] and t_ns / NS_PER_S > back + 0.1
+    ]
     assert sum(tr.mode == "fresh" for tr in after) > 0.5 * len(after)
     assert run.station.clock_epoch == 1
 
@@ -176,12 +178,12 @@ def test_clock_jump_is_seen_and_the_loop_closes_again(device: Scenario, jump_ms:
     assert told is not None, why
     tau_ms = device.sc.settings.tau_max * device.dt_s * 1e3
     assert jump_ms - tau_ms <= int(told.group(1)) <= jump_ms, why
-    jumped_s = (run.boots_ns[0] / NS) + 3.0
+    jumped_s = (run.boots_ns[0] / NS_PER_S) + 3.0
     assert at - jumped_s < 0.3
     targets = [(t, dst) for t, _, dst, _ in run.transitions() if t > jumped_s]
     assert targets[0][1] == "SYNCING" and targets[-1][1] == "ACTIVE"
     assert targets[-1][0] - jumped_s < 1.5
-    after = [tr for t_ns, tr in run.truth if t_ns / NS > targets[-1][0] + 0.1]
+    after = [tr for t_ns, tr in run.truth if t_ns / NS_PER_S > targets[-1][0] + 0.1]
     assert sum(tr.mode == "fresh" for tr in after) > 0.5 * len(after)
 
 

@@ -14,7 +14,8 @@ from rich.console import Console
 
 from gcs.model.scenario import load_scenario
 from gcs.station.snapshot import EventSnapshot, StationSnapshot, VehicleSnapshot
-from gcs.ui.tui import LiveView, fmt, pct, prob, render, sparkline
+from gcs.ui.tui import LiveView, pct, prob, render, sparkline
+from gcs.units import number
 from tests.harness import Setup, VirtualLoop
 from tests.helpers import PROJECT_ROOT
 from tests.standin import StandInController
@@ -182,9 +183,9 @@ def test_before_any_packet(width: int, height: int) -> None:
 
 
 def test_formatting_helpers() -> None:
-    assert fmt(None) == "–"
-    assert fmt(float("nan"), ".1f", "ms") == "–"
-    assert fmt(12.345, ".1f", "ms") == "12.3 ms"
+    assert number(None) == "–"
+    assert number(float("nan"), ".1f", "ms") == "–"
+    assert number(12.345, ".1f", "ms") == "12.3 ms"
     assert pct(0.305) == "30.5 %"
     assert prob(None) == "  ?" and prob(1.0) == "1.0" and prob(0.28) == ".28"
     assert sparkline([0.0, 1.0], 10) == "▁█"
