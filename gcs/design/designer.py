@@ -211,8 +211,6 @@ def design(
             b,
             [center_chain],
             aggregated=True,
-            warmup=150,
-            window=450,
             stop_above=LOOP_RADIUS_LIMIT,
         )
         timings["loop_check"] = timings.get("loop_check", 0.0) + time.perf_counter() - t1

@@ -38,8 +38,6 @@ def exact_mss(
     schedule: GainSchedule,
     scenario: Scenario,
     progress: Progress | None = None,
-    warmup: int = 300,
-    window: int = 900,
     workers: int | None = None,
 ) -> dict[str, Any]:
     """Radius over (gain vertex, completion) pairs on the exact age chains."""
@@ -54,8 +52,6 @@ def exact_mss(
         chains,
         aggregated=False,
         progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
-        warmup=warmup,
-        window=window,
         workers=workers or min(2, os.cpu_count() or 1),
     )
     worst = max(results, key=lambda r: r.radius)

@@ -9,13 +9,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
 
 from gcs.control.gains import GainSchedule
 from gcs.model.agechain import AgeChain
 from gcs.model.faultbox import NetGainBox
 from gcs.model.scenario import Scenario
 from gcs.verify.closedloop import ClosedLoop
-from gcs.verify.mss import second_moment_radius
+from gcs.verify.mss import Radius, moment_radius
 
 
 @dataclass(frozen=True)
@@ -41,23 +43,26 @@ def closed_loop_at(
     return ClosedLoop(schedule, ad, bd @ np.diag(actuator_gain), c_true)
 
 
+def _moments(
+    chain: AgeChain, aggregated: bool
+) -> tuple[NDArray[np.float64] | sp.spmatrix, NDArray[np.int64]]:
+    if aggregated:
+        return chain.aggregated(), np.arange(chain.n_ages + 1)
+    return chain.transition, chain.ages
+
+
 def loop_radius(
     loop: ClosedLoop,
     chain: AgeChain,
     sc_arrival: float,
     aggregated: bool,
-    warmup: int = 300,
-    window: int = 1200,
-) -> float:
-    """Second-moment spectral radius of the loop over the age chain and S/C arrivals."""
+    start: NDArray[np.float64] | None = None,
+) -> Radius:
+    """Second-moment spectral radius of the loop over the age chain and S/C arrivals (from
+    ``start``, the Perron vector of a neighbouring case on the same chain, if given)."""
     weights = np.array([1.0 - sc_arrival, sc_arrival])
-    if aggregated:
-        return second_moment_radius(
-            loop.matrices, weights, chain.aggregated(), np.arange(chain.n_ages + 1), warmup, window
-        )
-    return second_moment_radius(
-        loop.matrices, weights, chain.transition, chain.ages, warmup, window
-    )
+    transition, modes = _moments(chain, aggregated)
+    return moment_radius(loop.matrices, weights, transition, modes, start=start)
 
 
 def check_vertices(
@@ -68,38 +73,46 @@ def check_vertices(
     aggregated: bool,
     progress: Callable[[int, int], None] | None = None,
     stop_above: float | None = None,
-    warmup: int = 300,
-    window: int = 1200,
     workers: int = 1,
 ) -> list[VertexResult]:
     """Radius at every (gain vertex, completion) pair; stops early past ``stop_above``.
 
-    With ``workers > 1`` the cases run in that many forked processes (no early stop).
+    The vertices of one chain are taken in turn, each starting from the previous one's
+    Perron vector (a neighbouring loop has a nearby one). With ``workers > 1`` the chains
+    are spread over that many forked processes (no early stop).
     """
-    cases = [(v, i) for v in gain_vertices(box) for i in range(len(chains))]
-    args = [
-        (schedule, scenario, act, sen, chains[i], aggregated, warmup, window)
-        for (act, sen), i in cases
-    ]
-    radii: list[float] = []
-    if workers > 1 and len(cases) > 1:
+    vertices = gain_vertices(box)
+    jobs = [(schedule, scenario, vertices, chains[i], i, aggregated) for i in range(len(chains))]
+    total = len(vertices) * len(chains)
+    results: list[VertexResult] = []
+
+    def collect(batch: list[VertexResult]) -> None:
+        results.extend(batch)
+        if progress is not None:
+            progress(len(results), total)
+
+    if workers > 1 and len(jobs) > 1:
         ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(workers) as pool:
-            for n, r in enumerate(pool.imap(_case_radius, args)):
-                radii.append(r)
-                if progress is not None:
-                    progress(n + 1, len(cases))
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            for batch in pool.imap(_chain_radii, jobs):
+                collect(batch)
     else:
-        for n, a in enumerate(args):
-            radii.append(_case_radius(a))
-            if progress is not None:
-                progress(n + 1, len(cases))
-            if stop_above is not None and radii[-1] >= stop_above:
+        for job in jobs:
+            collect(_chain_radii(job, stop_above))
+            if stop_above is not None and max(r.radius for r in results) >= stop_above:
                 break
-    return [VertexResult(act, sen, i, r) for ((act, sen), i), r in zip(cases, radii, strict=False)]
+    return results
 
 
-def _case_radius(args: tuple[Any, ...]) -> float:
-    schedule, scenario, act, sen, chain, aggregated, warmup, window = args
-    loop = closed_loop_at(schedule, scenario, act, sen)
-    return loop_radius(loop, chain, scenario.sc.settings.arrival, aggregated, warmup, window)
+def _chain_radii(job: tuple[Any, ...], stop_above: float | None = None) -> list[VertexResult]:
+    schedule, scenario, vertices, chain, index, aggregated = job
+    out: list[VertexResult] = []
+    start = None
+    for act, sen in vertices:
+        loop = closed_loop_at(schedule, scenario, act, sen)
+        r = loop_radius(loop, chain, scenario.sc.settings.arrival, aggregated, start)
+        start = r.vector
+        out.append(VertexResult(act, sen, index, r.value))
+        if stop_above is not None and r.value >= stop_above:
+            break
+    return out

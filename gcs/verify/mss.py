@@ -9,41 +9,147 @@ linear operator
 
 (Costa, Fragoso & Marques, *Discrete-Time Markov Jump Linear Systems*, 2005, ch. 3). The
 system is mean-square stable iff the spectral radius of this operator is below 1.
+
+Computing the radius. The operator of the ground station's loop over the exact age chain
+has ~10^5 to 10^6 entries and the eigenvalues at its top come in a tight cluster (products
+of the loop's slow poles: 0.99458 +- 0.0023j, 0.99459, 0.99459 on device.toml), so
+power iteration does not converge (its growth rate beats with the cluster's phases to
++-5e-4 after thousands of steps). The radius is found instead by Arnoldi iteration
+(ARPACK) on the operator, which needs only its application:
+
+- the chain is first reduced exactly: to its strongly connected classes (the operator is
+  block-triangular over them, so its radius is the largest of theirs; classes without an
+  internal transition contribute nothing), and within each class to the coarsest
+  partition by mode that is strongly lumpable (the sums ``Q_B = sum_{s in B} Q_s`` then
+  evolve by the same law on the blocks, with the same radius);
+- a cold start takes ~1000-2000 applications; a start from the Perron vector of a
+  neighbouring case (another vertex of the same gain box on the same chain) takes 300-500:
+  :class:`Radius` carries the vector for that.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 Matrix = NDArray[np.float64]
+Vector = NDArray[np.float64]
+
+#: Operators up to this many entries are formed and their eigenvalues computed densely.
+DENSE_LIMIT = 600
+#: ARPACK's relative residual tolerance for the Perron eigenvalue.
+EIGEN_TOL = 1e-7
+#: Arnoldi gives up after about this many operator applications: from a neighbour's
+#: vector (it converges in a few hundred when the neighbour is close) and from scratch.
+WARM_APPLICATIONS = 2_000
+MAX_APPLICATIONS = 20_000
+#: Power iterations before a cold Arnoldi start (they put the start vector in the cone's
+#: dominant directions, which halves the Arnoldi work).
+COLD_POWER_STEPS = 200
 
 
-def second_moment_radius(
+@dataclass(frozen=True)
+class Radius:
+    """The spectral radius of a second-moment operator, with what produced it."""
+
+    value: float
+    #: The Perron vector found (stacked moments over the reduced chain), to start a
+    #: neighbouring case from; None from the dense path.
+    vector: Vector | None
+    applications: int  #: operator applications it took
+    reduced_states: int  #: chain states after the exact reduction
+
+
+@dataclass(frozen=True)
+class ReducedChain:
+    """An exact reduction of a mode-labelled chain (see the module docstring)."""
+
+    transition: sp.csr_matrix
+    modes: NDArray[np.int64]
+
+    @property
+    def size(self) -> int:
+        return int(self.transition.shape[0])
+
+
+def classes_with_cycles(transition: sp.spmatrix | Matrix) -> list[NDArray[np.int64]]:
+    """States of each strongly connected class with a transition inside it (the classes
+    whose diagonal block of the operator is not zero)."""
+    p = sp.csr_matrix(transition)
+    n_classes, labels = csgraph.connected_components(p, directed=True, connection="strong")
+    out = []
+    rows, cols = p.nonzero()
+    inside = labels[rows] == labels[cols]
+    with_loop = set(labels[rows[inside]].tolist())
+    for c in range(n_classes):
+        if c in with_loop:
+            out.append(np.flatnonzero(labels == c))
+    return out
+
+
+def lump(transition: sp.spmatrix | Matrix, modes: NDArray[np.int64]) -> ReducedChain:
+    """The coarsest strongly lumpable partition of a chain that keeps its modes apart.
+
+    Blocks start as the modes; a block splits while its states differ in their transition
+    mass into some block (partition refinement). On the result, ``Q_B`` of every block
+    evolves exactly by the second-moment law with the block's mode and the block-to-block
+    transitions (Kemeny & Snell's lumpability), so the operator's radius is unchanged.
+    """
+    p = sp.csr_matrix(transition)
+    labels = np.asarray(modes, dtype=np.int64).copy()
+    _, labels = np.unique(labels, return_inverse=True)
+    while True:
+        n_blocks = int(labels.max()) + 1
+        member = sp.csr_matrix(
+            (np.ones(len(labels)), (np.arange(len(labels)), labels)), shape=(len(labels), n_blocks)
+        )
+        mass = np.asarray((p @ member).todense())
+        keys = np.column_stack([labels, np.round(mass, 12)])
+        _, new = np.unique(keys, axis=0, return_inverse=True)
+        new = np.asarray(new).reshape(-1)
+        if int(new.max()) + 1 == n_blocks:
+            break
+        labels = new
+    n_blocks = int(labels.max()) + 1
+    first = np.array([np.flatnonzero(labels == b)[0] for b in range(n_blocks)])
+    member = sp.csr_matrix(
+        (np.ones(len(labels)), (np.arange(len(labels)), labels)), shape=(len(labels), n_blocks)
+    )
+    lumped = sp.csr_matrix((p @ member)[first])
+    return ReducedChain(lumped, np.asarray(modes, dtype=np.int64)[first])
+
+
+def reduced_chains(
+    transition: sp.spmatrix | Matrix, modes: NDArray[np.int64]
+) -> list[ReducedChain]:
+    """The chain's recurrent classes, each lumped (what the radius is computed on)."""
+    p = sp.csr_matrix(transition)
+    modes = np.asarray(modes, dtype=np.int64)
+    out = []
+    for states in classes_with_cycles(p):
+        sub = p[states][:, states]
+        out.append(lump(sub, modes[states]))
+    return out
+
+
+def second_moment_operator(
     matrices: list[list[Matrix]],
     sub_weights: NDArray[np.float64],
     transition: sp.spmatrix | NDArray[np.float64],
     state_modes: NDArray[np.int64],
-    warmup: int = 500,
-    window: int = 2000,
-) -> float:
-    """Spectral radius of the second-moment operator (see the module docstring).
+) -> tuple[Callable[[Vector], Vector], int]:
+    """The second-moment operator of the module docstring as a function on the stacked,
+    flattened moments ``[Q_0, Q_1, ...]``, and its size.
 
-    Parameters
-    ----------
-    matrices
-        ``matrices[a][g]``: the system matrix in mode ``a`` with sub-mode ``g``.
-    sub_weights
-        Probabilities of the sub-modes ``g`` (i.i.d. each sample).
-    transition
-        Chain transition matrix ``P[s, s']`` (dense or sparse).
-    state_modes
-        ``a(s)`` for each chain state.
-    warmup, window
-        Iterations before and while the growth rate is averaged (large operators).
+    Each application costs two matrix products per chain state and sub-mode: the states of
+    one mode are stacked and multiplied together, and the transition is one sparse
+    product.
     """
     p = sp.csr_matrix(transition)
     n_states = p.shape[0]
@@ -59,8 +165,8 @@ def second_moment_radius(
     by_mode = [(a, np.flatnonzero(modes == a)) for a in range(len(matrices))]
     by_mode = [(a, idx) for a, idx in by_mode if idx.size]
 
-    def apply(vec: NDArray[np.float64]) -> NDArray[np.float64]:
-        q = vec.reshape(n_states, dim, dim)
+    def apply(vec: Vector) -> Vector:
+        q = np.asarray(vec, dtype=float).reshape(n_states, dim, dim)
         out = np.empty_like(q)
         for a, idx in by_mode:
             qa = q[idx]
@@ -71,41 +177,119 @@ def second_moment_radius(
         flat = out.reshape(n_states, dim * dim)
         return np.asarray(pt @ flat).reshape(-1)
 
-    size = n_states * dim * dim
-    if size <= 600:
-        dense = np.column_stack([apply(e) for e in np.eye(size)])
-        return float(np.max(np.abs(np.linalg.eigvals(dense))))
-    return _growth_rate(apply, n_states, dim, warmup, window)
+    return apply, n_states * dim * dim
 
 
-def _growth_rate(
-    apply: Callable[[NDArray[np.float64]], NDArray[np.float64]],
-    n_states: int,
-    dim: int,
-    warmup: int,
-    window: int,
+def second_moment_radius(
+    matrices: list[list[Matrix]],
+    sub_weights: NDArray[np.float64],
+    transition: sp.spmatrix | NDArray[np.float64],
+    state_modes: NDArray[np.int64],
 ) -> float:
-    """Spectral radius of a cone-preserving operator as the growth rate of its iterates.
+    """Spectral radius of the second-moment operator (see the module docstring).
 
-    Starting inside the cone (identity second moments), ``||T^k Q||^(1/k)`` tends to the
-    spectral radius; the rate is averaged over ``window`` steps after ``warmup``, which also
-    handles the periodic (complex) peripheral eigenvalues that stall plain power iteration.
+    Parameters
+    ----------
+    matrices
+        ``matrices[a][g]``: the system matrix in mode ``a`` with sub-mode ``g``.
+    sub_weights
+        Probabilities of the sub-modes ``g`` (i.i.d. each sample).
+    transition
+        Chain transition matrix ``P[s, s']`` (dense or sparse).
+    state_modes
+        ``a(s)`` for each chain state.
     """
-    q = np.tile(np.eye(dim).reshape(-1), n_states) / n_states
-    for _ in range(warmup):
-        q = apply(q)
-        q /= _trace(q, n_states, dim)
-    log_growth = 0.0
-    for _ in range(window):
-        q = apply(q)
-        tr = _trace(q, n_states, dim)
-        if not np.isfinite(tr) or tr <= 0.0:
-            return float("inf")
-        log_growth += float(np.log(tr))
-        q /= tr
-    return float(np.exp(log_growth / window))
+    return moment_radius(matrices, sub_weights, transition, state_modes).value
 
 
-def _trace(vec: NDArray[np.float64], n_states: int, dim: int) -> float:
-    q = vec.reshape(n_states, dim, dim)
-    return float(np.trace(q, axis1=1, axis2=2).sum())
+def moment_radius(
+    matrices: list[list[Matrix]],
+    sub_weights: NDArray[np.float64],
+    transition: sp.spmatrix | NDArray[np.float64],
+    state_modes: NDArray[np.int64],
+    start: Vector | None = None,
+    dense_limit: int = DENSE_LIMIT,
+) -> Radius:
+    """:func:`second_moment_radius` with the Perron vector, from ``start`` if given (the
+    vector of a neighbouring case on the same chain, see the module docstring).
+
+    The radius is the largest over the chain's classes; ``start`` and the
+    returned vector belong to the largest class (the one that takes the work).
+    """
+    classes = sorted(reduced_chains(transition, state_modes), key=lambda c: c.size)
+    if not classes:  # every state transient: the moments vanish after finitely many steps
+        return Radius(0.0, None, 0, 0)
+    best = Radius(0.0, None, 0, 0)
+    applications = 0
+    for i, chain in enumerate(classes):
+        largest = i == len(classes) - 1
+        r = _class_radius(matrices, sub_weights, chain, start if largest else None, dense_limit)
+        applications += r.applications
+        if largest:
+            vector = r.vector
+        best = r if r.value > best.value else best
+    total_states = sum(c.size for c in classes)
+    return Radius(best.value, vector, applications, total_states)
+
+
+def _class_radius(
+    matrices: list[list[Matrix]],
+    sub_weights: NDArray[np.float64],
+    chain: ReducedChain,
+    start: Vector | None,
+    dense_limit: int,
+) -> Radius:
+    apply, size = second_moment_operator(matrices, sub_weights, chain.transition, chain.modes)
+    dim = matrices[0][0].shape[0]
+    if size <= dense_limit:
+        dense = np.column_stack([apply(e) for e in np.eye(size)])
+        return Radius(float(np.max(np.abs(np.linalg.eigvals(dense)))), None, size, chain.size)
+    count = [0]
+
+    def counted(vec: Vector) -> Vector:
+        count[0] += 1
+        return apply(vec)
+
+    warm = start is not None and start.shape == (size,)
+    if start is None or not warm:
+        v = np.tile(np.eye(dim).reshape(-1), chain.size) / chain.size
+        for _ in range(COLD_POWER_STEPS):
+            v = counted(v)
+            v /= np.linalg.norm(v)
+        start = v
+    value, vector = _perron(counted, size, start, warm)
+    return Radius(value, vector, count[0], chain.size)
+
+
+def _perron(
+    apply: Callable[[Vector], Vector], size: int, start: Vector, warm: bool
+) -> tuple[float, Vector]:
+    """The largest eigenvalue in modulus of a cone-preserving map and its eigenvector.
+
+    The map's spectral radius is one of its eigenvalues (Krein-Rutman); ARPACK finds it
+    from ``start``. From a neighbour's vector (``warm``) one eigenvalue with a small search
+    space converges in a few hundred applications; from a cold start the tight cluster at
+    the top needs a few eigenvalues at once and a larger space, which is also the fallback.
+    """
+    op = spla.LinearOperator((size, size), matvec=apply, dtype=float)
+    tries = ((1, 30), (4, 60)) if warm else ((4, 60),)
+    last: spla.ArpackNoConvergence | None = None
+    for k, ncv in tries:
+        ncv = min(ncv, size - 1)
+        try:
+            values, vectors = spla.eigs(
+                op,
+                k=min(k, ncv - 2),
+                which="LM",
+                tol=EIGEN_TOL,
+                v0=start,
+                ncv=ncv,
+                maxiter=MAX_APPLICATIONS // ncv,
+            )
+        except spla.ArpackNoConvergence as exc:
+            last = exc
+            continue
+        i = int(np.argmax(np.abs(values)))
+        vector = np.real(vectors[:, i])
+        return float(np.abs(values[i])), vector if vector.sum() >= 0 else -vector
+    raise RuntimeError(f"the mean-square radius did not converge ({last})")

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from gcs.verify.mss import second_moment_radius
+from gcs.verify.mss import moment_radius, reduced_chains, second_moment_radius
 
 
 def test_scalar_bernoulli_has_closed_form() -> None:
@@ -25,23 +27,69 @@ def test_scalar_markov_jump_is_radius_of_weighted_transition() -> None:
     assert r == pytest.approx(expected)
 
 
-def test_large_operator_path_agrees_with_dense_eigenvalues() -> None:
-    rng = np.random.default_rng(4)
-    n, states = 12, 5  # 720 entries: takes the iterative path
+def _dense_radius(mats: list[list[np.ndarray]], w: np.ndarray, p: np.ndarray) -> float:
+    """The operator written out with Kronecker products (the definition, for checking)."""
+    states, n = len(mats), mats[0][0].shape[0]
+    big = np.zeros((states * n * n, states * n * n))
+    for s in range(states):
+        k = sum(w[g] * np.kron(mats[s][g], mats[s][g]) for g in range(len(w)))
+        for t in range(states):
+            big[t * n * n : (t + 1) * n * n, s * n * n : (s + 1) * n * n] = p[s, t] * k
+    return float(np.max(np.abs(np.linalg.eigvals(big))))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_arnoldi_agrees_with_the_dense_operator_to_1e_6(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n, states = 8, 5  # 320 entries: small enough to write out, solved iteratively here
     mats = [
         [0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n) for _ in range(2)]
         for _ in range(states)
     ]
     p = rng.dirichlet(np.ones(states), size=states)
     w = np.array([0.4, 0.6])
-    r = second_moment_radius(mats, w, p, np.arange(states), warmup=2000, window=6000)
-    big = np.zeros((states * n * n, states * n * n))
-    for s in range(states):
-        k = sum(w[g] * np.kron(mats[s][g], mats[s][g]) for g in range(2))
-        for t in range(states):
-            big[t * n * n : (t + 1) * n * n, s * n * n : (s + 1) * n * n] = p[s, t] * k
-    expected = np.max(np.abs(np.linalg.eigvals(big)))
-    assert r == pytest.approx(expected, rel=2e-3)
+    r = moment_radius(mats, w, p, np.arange(states), dense_limit=0)
+    assert r.applications > 0 and r.vector is not None
+    assert r.value == pytest.approx(_dense_radius(mats, w, p), rel=1e-6)
+
+
+def test_a_neighbour_s_vector_starts_the_next_case() -> None:
+    rng = np.random.default_rng(11)
+    n, states = 8, 5
+    base = [[0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n)] for _ in range(states)]
+    near = [[m[0] + 0.01 * rng.standard_normal((n, n))] for m in base]
+    p = rng.dirichlet(np.ones(states), size=states)
+    w = np.array([1.0])
+    first = moment_radius(base, w, p, np.arange(states), dense_limit=0)
+    cold = moment_radius(near, w, p, np.arange(states), dense_limit=0)
+    warm = moment_radius(near, w, p, np.arange(states), start=first.vector, dense_limit=0)
+    assert warm.value == pytest.approx(cold.value, rel=1e-6)
+    assert warm.applications < cold.applications
+
+
+@settings(derandomize=True, max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 7))
+def test_the_exact_reduction_keeps_the_radius(seed: int, states: int) -> None:
+    """Lumping and splitting into classes change the chain, never the radius: a chain with
+    copies of its states (same mode, same rows into the copies) and a transient state."""
+    rng = np.random.default_rng(seed)
+    n = 3
+    modes = rng.integers(0, 2, size=states)
+    mats = [[0.5 * rng.standard_normal((n, n)) + 0.5 * np.eye(n)] for _ in range(2)]
+    p = rng.dirichlet(np.ones(states), size=states)
+    # double every state: each copy sends half of its row's mass to each copy
+    doubled = np.kron(p, np.full((2, 2), 0.5))
+    big = np.zeros((2 * states + 1, 2 * states + 1))
+    big[1:, 1:] = doubled
+    big[0, 1:] = 1.0 / (2 * states)  # a transient entry state, never returned to
+    big_modes = np.concatenate([[0], np.repeat(modes, 2)])
+    chains = reduced_chains(big, big_modes)
+    # the copies lump back together and the transient state is dropped
+    assert sum(c.size for c in chains) <= states
+    w = np.array([1.0])
+    expected = _dense_radius([mats[m] for m in modes], w, p)
+    got = moment_radius(mats, w, big, big_modes, dense_limit=0).value
+    assert got == pytest.approx(expected, rel=1e-6)
 
 
 def test_second_moments_agree_with_monte_carlo() -> None:
