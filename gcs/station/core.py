@@ -18,7 +18,8 @@ part                            job
 :mod:`gcs.station.receipts`     the vehicle's count of commands received (exact C/A loss)
 the controller                  :class:`gcs.control.interface.Controller`
 :mod:`gcs.station.supervisor`   ACTIVE / DEGRADED / LINK_LOST ..., with reasons
-:mod:`gcs.station.tracking`     reference, measured output, RMS error
+:mod:`gcs.station.reference`    the reference: the script, or an operator's shaped setpoint
+:mod:`gcs.station.tracking`     measured output against the reference, RMS error
 :mod:`gcs.station.timing`       processing time and lateness of the ticks
 :mod:`gcs.station.records`      the log's record types
 :mod:`gcs.station.view`         the operator's snapshot
@@ -82,6 +83,7 @@ from gcs.station.records import (
     GainsRecord,
     LinkStatsRecord,
     LoopTimingRecord,
+    PointingRecord,
     ReferenceRecord,
     SensorKind,
     SensorRecord,
@@ -89,6 +91,7 @@ from gcs.station.records import (
     SupervisorStateRecord,
     TimeSyncRecord,
 )
+from gcs.station.reference import CameraReference, PointingLimits
 from gcs.station.snapshot import VehicleSnapshot
 from gcs.station.supervisor import (
     Clock,
@@ -177,9 +180,12 @@ class Station:
         now_ns: int = 0,
         timesync: TimeSyncConfig | None = None,
         certified_arrival: tuple[float, float] | None = None,
+        pointing: PointingLimits | None = None,
     ) -> None:
         """``certified_arrival`` is (S/C, C/A) arrival the gains were certified for (from the
-        gain schedule); by default the scenario's designed arrivals."""
+        gain schedule); by default the scenario's designed arrivals. ``pointing``: how far
+        and fast an operator may move the reference (by default what the scenario's design
+        section states)."""
         self.scenario = scenario
         self.controller = controller
         self.config = cfg = config or StationConfig()
@@ -231,9 +237,13 @@ class Station:
         self.commands_sent = 0
         self.ignored = 0
         self._rejected: Counter[str] = Counter()
-        self.tracking = TrackingMonitor(
-            lambda sample: scenario.reference.at(sample * scenario.dt_s), cfg.error_window
+        self.reference = CameraReference(
+            scenario.reference.at,
+            scenario.dt_s,
+            pointing or PointingLimits.of(scenario),
+            log=lambda now_ns, d: self._log("pointing", now_ns, PointingRecord.of(d)),
         )
+        self.tracking = TrackingMonitor(self.reference.at, cfg.error_window)
         self.timing = LoopTiming(cfg.timing_window)
         self._tick_counts = (0, 0)
         #: The controller starts again from the measurements at the next tick (after a
@@ -529,6 +539,7 @@ class Station:
             self._take_echo(echo, recv_ns, sample, now_ns)
         self.ledger.prune(sample)
         first_uses = self.links.settle(sample)
+        self.reference.on_tick(sample, now_ns)
         reference = self.tracking.on_tick(sample)
         command = self.controller.step(sample, reference)
         self._send(command, sample, reference, now_ns)

@@ -52,6 +52,10 @@ topic                        record (schema)            one message per
                              (gcs.TimeSync)             used?)
 ``/V/reference``             ReferenceRecord            tick: reference and tracking error
                              (gcs.Reference)
+``/V/pointing``              PointingRecord             pointing request decided (source,
+                             (gcs.Pointing)             what asked, angle or rate, accepted
+                                                        / clamped / refused and why, the
+                                                        target in force)
 ``/V/codec``                 CodecRecord                once a second and at the end:
                              (gcs.Codec)                datagrams, garbage, bad CRC, and
                                                         with signing the frames refused
@@ -81,6 +85,7 @@ from gcs.control.interface import CommandSet, ControllerState
 from gcs.log.record import LogRecord
 from gcs.log.stats import LOG_STATS_TOPIC, LogStatsRecord
 from gcs.station.echoes import GainChange
+from gcs.station.reference import Outcome, PointingDecision, Request, SourceKind
 from gcs.station.snapshot import LinkFigures, LinkSnapshot
 from gcs.station.timesync import SyncSample
 from gcs.station.timing import TickTiming
@@ -374,6 +379,38 @@ class ReferenceRecord(LogRecord):
 
 
 @dataclass(frozen=True, slots=True)
+class PointingRecord(LogRecord):
+    """Pointing request and what became of it"""
+
+    SCHEMA: ClassVar[str] = "gcs.Pointing"
+    source: SourceKind  #: who asked: the script, the keys, or a MAVLink component
+    system: int | None  #: the MAVLink component's system and component ids
+    component: int | None
+    via: str  #: the message or command name, or the key
+    request: Request
+    requested_rad: float | None
+    rate_rad_s: float | None
+    outcome: Outcome
+    target_rad: float | None  #: the operator's target in force after it (None: the script)
+    reason: str
+
+    @classmethod
+    def of(cls, d: PointingDecision) -> PointingRecord:
+        return cls(
+            source=d.source.kind,
+            system=d.source.system,
+            component=d.source.component,
+            via=d.via,
+            request=d.request,
+            requested_rad=d.requested_rad,
+            rate_rad_s=d.rate_rad_s,
+            outcome=d.outcome,
+            target_rad=d.target_rad,
+            reason=d.reason,
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class CodecRecord(LogRecord):
     """MAVLink codec counters of one vehicle's link (cumulative)"""
 
@@ -411,6 +448,7 @@ STATION_TOPICS: Mapping[str, type[LogRecord]] = MappingProxyType(
         "timing": LoopTimingRecord,
         "timesync": TimeSyncRecord,
         "reference": ReferenceRecord,
+        "pointing": PointingRecord,
         "codec": CodecRecord,
     }
 )
