@@ -1,7 +1,7 @@
 """``gcs demo``: vehicle, link emulator and ground station on this machine, one command.
 
 ``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]
-[--signing-key-file KEY]``
+[--signing-key-file KEY] [--out ENDPOINT ...] [--foxglove [HOST:]PORT]``
 
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies its
    faults, else ``device.toml`` (the paper's faults with the device's full sensor report),
@@ -18,6 +18,8 @@
    station's log is ready for ``gcs log check``, beside ``X.vehicle.mcap`` (the
    simulation's true state) and ``X.link.mcap`` (every decision of the link emulator);
    with ``--report DIR`` too, ``gcs report``'s figures and summary are written to DIR.
+   ``--out`` and ``--foxglove`` are handed to ``gcs run`` (other ground stations point the
+   camera there; Foxglove shows the run live), and so are the keys of its screen.
 
 Exit status: 0 when the ground station ran to the end, 1 when it failed, 2 on bad input,
 130 on Ctrl-C.
@@ -36,7 +38,9 @@ from gcs.errors import UsageError
 from gcs.model.scenario import Scenario
 from gcs.report.figures import pyplot
 from gcs.report.make import make_report
+from gcs.shell.live import LiveAddress
 from gcs.shell.processes import LoopbackPlan, run_loopback
+from gcs.shell.udp import parse_connection
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 #: Exit status after Ctrl-C.
@@ -65,6 +69,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="after the run, write gcs report's figures and summary here (needs --log)",
     )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
+    parser.add_argument(
+        "--out",
+        action="append",
+        default=[],
+        help="endpoint for other ground stations, as for gcs run; repeat for several",
+    )
+    parser.add_argument(
+        "--foxglove", default=None, metavar="[HOST:]PORT", help="live view, as for gcs run"
+    )
 
 
 def _say(line: str) -> None:
@@ -85,6 +98,13 @@ def run(args: argparse.Namespace) -> int:
     if args.signing_key_file is not None:
         load_key(args.signing_key_file)
         key_path = str(Path(args.signing_key_file).resolve())
+    station_args: list[str] = []
+    for out in args.out:
+        parse_connection(out, "--out")  # refused now, not after a minute of design
+        station_args += ["--out", out]
+    if args.foxglove is not None:
+        LiveAddress.parse(args.foxglove)
+        station_args += ["--foxglove", args.foxglove]
     progress = ProgressLog()
 
     def designed_gains(scenario: Scenario) -> tuple[Path | None, str]:
@@ -100,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         headless=args.headless,
         log_path=args.log,
         signing_key_path=key_path,
+        station_args=tuple(station_args),
     )
     result = run_loopback(plan, say=_say, forward=_forward)
     for line in result.closing_lines:

@@ -1,12 +1,18 @@
 """``gcs run``: the ground station; closes each vehicle's loop over MAVLink/UDP.
 
 ``gcs run --scenario F --gains G.json --master udpin:HOST:PORT [--master ...]
-[--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]
-[--signing-key-file KEY]``
+[--out udpin:HOST:PORT ...] [--foxglove [HOST:]PORT] [--log RUN.mcap] [--headless]
+[--duration S] [--controller ftc|conventional] [--signing-key-file KEY]``
 
 Each ``--master`` is one vehicle (``udpin`` listens, port 0 lets the OS choose; the bound
 address is printed as ``gcs run: v1 master=udpin:HOST:PORT ...``). The run ends on Ctrl-C,
 SIGTERM or after ``--duration`` seconds with a finished log and a one-line summary.
+
+Each ``--out`` is an endpoint for other ground stations (MAVProxy, QGroundControl): there
+each vehicle ``vN`` is system N with its gimbal manager (component 1) and its gimbal device
+(component 154); see docs/pointing.md. ``--foxglove`` serves the log's topics live over the
+Foxglove WebSocket protocol (port 0: the system chooses; printed as
+``gcs run: foxglove=ws://HOST:PORT``).
 """
 
 from __future__ import annotations
@@ -20,7 +26,10 @@ from gcs.control.factory import CONTROLLER_KINDS, make_controllers
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
+from gcs.shell.live import LiveAddress
 from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
+from gcs.shell.udp import parse_connection
+from gcs.station.reference import PointingLimits
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 
@@ -36,6 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         required=True,
         help="vehicle connection, udpin:HOST:PORT or udpout:HOST:PORT; repeat for several vehicles",
+    )
+    parser.add_argument(
+        "--out",
+        action="append",
+        default=[],
+        help="endpoint for other ground stations (udpin:HOST:PORT or udpout:HOST:PORT), "
+        "served by each vehicle's gimbal manager; repeat for several",
+    )
+    parser.add_argument(
+        "--foxglove",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the log's topics live to Foxglove (needs the live extra)",
     )
     parser.add_argument("--log", default=None, help="write the run to this MCAP file")
     parser.add_argument("--headless", action="store_true", help="no terminal display")
@@ -57,6 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     masters = [parse_master(m) for m in args.master]
+    outs = tuple(parse_connection(o, "--out") for o in args.out)
+    live = None if args.foxglove is None else LiveAddress.parse(args.foxglove)
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
     schedule = None
     if args.controller == "ftc":
@@ -81,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
                 certified_arrival=made.certified_arrival,
                 metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
                 signing_key=key,
+                outs=outs,
+                pointing=PointingLimits.of(
+                    scenario, None if schedule is None else schedule.certified
+                ),
+                foxglove=live,
             ),
             announce=announce,
         )

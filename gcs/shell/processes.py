@@ -180,6 +180,8 @@ class LoopbackPlan:
     #: The ground station's MCAP log; the vehicle's and the link's are written beside it.
     log_path: str | None = None
     signing_key_path: str | None = None
+    #: More options of ``gcs run`` (``--out``, ``--foxglove``).
+    station_args: tuple[str, ...] = ()
 
     def _beside_log(self, what: str) -> str | None:
         if self.log_path is None:
@@ -278,6 +280,7 @@ def run_loopback(
                 *(["--log", plan.log_path] if plan.log_path else []),
                 *(["--headless"] if plan.headless else []),
                 *signing,
+                *plan.station_args,
             ],
             capture=plan.headless,
         )

@@ -24,9 +24,13 @@ from dataclasses import dataclass, field, replace
 from gcs.control.interface import Controller
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
+from gcs.shell.clients import ClientLinks
+from gcs.shell.live import LiveAddress, LiveServer, RecordSink, Tee
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint, parse_connection
 from gcs.station.core import Station, StationConfig
+from gcs.station.keys import Key, press
 from gcs.station.records import CodecRecord
+from gcs.station.reference import PointingLimits
 from gcs.station.snapshot import CodecSnapshot, StationSnapshot, VehicleSnapshot
 from gcs.station.timing import TickTiming
 from gcs.ui.tui import LiveView
@@ -58,6 +62,12 @@ class RuntimeOptions:
     #: reach the stations, and a listening master answers only an authentic sender.
     signing_key: bytes | None = None
     handle_signals: bool = True  #: SIGINT/SIGTERM stop the run cleanly
+    #: Other ground stations' endpoints (``--out``): each vehicle's gimbal manager serves them.
+    outs: tuple[ConnectionSpec, ...] = ()
+    #: How far and fast an operator may point (None: what the scenario's design states).
+    pointing: PointingLimits | None = None
+    #: Serve the log's topics live over the Foxglove WebSocket protocol (``--foxglove``).
+    foxglove: LiveAddress | None = None
 
 
 @dataclass(frozen=True)
@@ -161,10 +171,12 @@ class VehicleLink:
         station: Station,
         spec: ConnectionSpec,
         codec: protocol.MavlinkCodec,
-        log: McapLog | None,
+        log: RecordSink | None,
         clock_shift_ns: int,
     ) -> None:
         self.station = station
+        #: Told every message of the vehicle with its receive time (the ``--out`` managers).
+        self.on_vehicle_message: Callable[[object, int], None] | None = None
         self.codec = codec
         self._signed = codec.signing is not None
         self.endpoint = UdpEndpoint(spec, self._on_datagram, learn_peer=not self._signed)
@@ -194,8 +206,11 @@ class VehicleLink:
         if messages and self._signed:
             self.endpoint.adopt_peer(addr)
         where = f"{addr[0]}:{addr[1]}"
+        hook = self.on_vehicle_message
         for msg in messages:
             self.station.on_message(msg, recv_ns, where)
+            if hook is not None:
+                hook(msg, recv_ns)
         self._flush()
         self._receive_ns += time.monotonic_ns() - begin
         self._arm()
@@ -240,6 +255,15 @@ class VehicleLink:
         if self._log is not None:
             for topic, t_ns, record in records:
                 self._log.write(topic, t_ns + self._clock_shift_ns, record)
+
+    def send(self, msg: protocol.MAVLinkMessage) -> None:
+        """A message of the station's own for the vehicle (its gimbal manager's request)."""
+        self.endpoint.send(self.codec.encode(msg, time.time_ns()))
+
+    def flush(self) -> None:
+        """Send and log what the station made outside its timer and datagrams (a key)."""
+        self._flush()
+        self._arm()
 
     def log_codec(self) -> None:
         if self._log is not None:
@@ -287,6 +311,8 @@ class StationRuntime:
         self.announce = announce
         self.vehicles: list[VehicleLink] = []
         self.log: McapLog | None = None
+        self.clients: ClientLinks | None = None
+        self.live: LiveServer | None = None
         self._stop = asyncio.Event()
         self._view: LiveView | None = None
         self._latest: StationSnapshot | None = None
@@ -342,6 +368,12 @@ class StationRuntime:
                     **opts.metadata,
                 },
             )
+        sink: RecordSink | None = self.log
+        if opts.foxglove is not None:
+            self.live = LiveServer(opts.foxglove)
+            self.live.start()
+            sink = self.live if self.log is None else Tee(self.log, self.live)
+            self.announce(f"gcs run: foxglove=ws://{self.live.host}:{self.live.port}")
         clock_shift_ns = time.time_ns() - time.monotonic_ns()
         key = opts.signing_key
         for i, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
@@ -356,12 +388,13 @@ class StationRuntime:
                 ),
                 now_ns=start_ns,
                 certified_arrival=opts.certified_arrival,
+                pointing=opts.pointing,
             )
             signing = None if key is None else SigningConfig(key, GCS_FIRST_LINK_ID + i)
             codec = protocol.MavlinkCodec(
                 protocol.GCS_SYSTEM_ID, protocol.GCS_COMPONENT_ID, signing=signing
             )
-            vehicle = VehicleLink(station, master, codec, self.log, clock_shift_ns)
+            vehicle = VehicleLink(station, master, codec, sink, clock_shift_ns)
             await vehicle.open()
             self.vehicles.append(vehicle)
             signed = "" if key is None else f" signing=on key={key_id(key)}"
@@ -369,16 +402,41 @@ class StationRuntime:
                 f"gcs run: {name} master={vehicle.endpoint.describe()} "
                 f"scenario={self.scenario.name} controller={opts.kind}{signed}"
             )
+        if opts.outs:
+            await self._open_clients(start_ns)
+
+    async def _open_clients(self, start_ns: int) -> None:
+        clients = ClientLinks(
+            self.options.outs,
+            [v.station.reference for v in self.vehicles],
+            [v.send for v in self.vehicles],
+            start_ns,
+        )
+        await clients.open()
+        self.clients = clients
+        for i, vehicle in enumerate(self.vehicles):
+            vehicle.on_vehicle_message = lambda msg, now_ns, i=i: clients.from_vehicle(
+                i, msg, now_ns
+            )
+        for spec in clients.describe():
+            systems = ", ".join(
+                f"{v.station.prefix[1:]}=system {i + 1}" for i, v in enumerate(self.vehicles)
+            )
+            self.announce(f"gcs run: out={spec} gimbal manager {systems}")
 
     def _close(self) -> None:
         if self._view is not None:
             self._latest = self._snapshot()
             self._view.stop()
+        if self.clients is not None:
+            self.clients.close()
         for vehicle in self.vehicles:
             vehicle.close()
             vehicle.log_codec()
         if self.log is not None:
             self.log.close()
+        if self.live is not None:
+            self.live.stop()
 
     async def _log_codecs(self) -> None:
         while not self._stop.is_set():
@@ -392,13 +450,29 @@ class StationRuntime:
         def quit_from_screen() -> None:  # q on the screen stops the run like Ctrl-C
             loop.call_soon_threadsafe(self._stop.set)
 
+        def key_from_screen(key: Key) -> None:  # pointing keys act on the loop's thread
+            loop.call_soon_threadsafe(self._press, key)
+
         self._latest = self._snapshot()
-        self._view = LiveView(lambda: self._latest, on_quit=quit_from_screen, rate_hz=DISPLAY_HZ)
+        self._view = LiveView(
+            lambda: self._latest,
+            on_quit=quit_from_screen,
+            on_key=key_from_screen,
+            rate_hz=DISPLAY_HZ,
+        )
         self._view.start()
         while not self._stop.is_set():
             # built on the loop's thread, handed over whole: the view thread only reads it
             self._latest = self._snapshot()
             await asyncio.sleep(1.0 / DISPLAY_HZ)
+
+    def _press(self, key: Key) -> None:
+        """A pointing key, for the vehicle shown (the first)."""
+        if not self.vehicles:
+            return
+        vehicle = self.vehicles[0]
+        press(vehicle.station.reference, key, time.monotonic_ns())
+        vehicle.flush()
 
     def _snapshot(self) -> StationSnapshot:
         now = time.monotonic_ns()

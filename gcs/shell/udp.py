@@ -187,6 +187,18 @@ class UdpEndpoint:
         self.sent += 1
         return True
 
+    def send_to(self, data: bytes, address: Address) -> bool:
+        """Send to ``address`` (an endpoint that serves several peers); False on failure."""
+        if self.sock is None:
+            return False
+        try:
+            self.sock.sendto(data, address)
+        except OSError:
+            self.send_errors += 1
+            return False
+        self.sent += 1
+        return True
+
     def close(self) -> None:
         if self.sock is not None:
             if self._loop is not None and not self._loop.is_closed():

@@ -237,11 +237,17 @@ class GimbalManager:
     def _vehicle_side(
         self, msg: Any, cmd: gimbal.Command | None, ids: tuple[int, int], client: Hashable
     ) -> None:
+        """Dropped; a command is DENIED and a setpoint or torque said why (once per kind:
+        other traffic for the device, such as a ground station's parameter requests, is
+        dropped without a word)."""
         self.counters.vehicle_side += 1
-        reason = "only the station commands the gimbal device: point through its manager"
+        name = msg.get_type() if cmd is None else cmd.name
         if cmd is not None:
             self._ack(cmd.command, mavlink2.MAV_RESULT_DENIED, ids, client, source="device")
-        self._warn(client, f"vehicle-side {msg.get_type()}", reason)
+        elif msg.get_msgId() not in _VEHICLE_SIDE:
+            return
+        reason = f"{name} refused: only the station commands the gimbal device"
+        self._warn(client, f"vehicle-side {name}", reason)
 
     def _on_command(
         self, cmd: gimbal.Command, ids: tuple[int, int], client: Hashable, now_ns: int

@@ -139,6 +139,18 @@ class GimbalSnapshot:
 
 
 @dataclass(frozen=True)
+class PointingSnapshot:
+    """Where the reference comes from, the operator's target, and the last decision."""
+
+    source: str  #: ``script``, ``key`` or ``mavlink SYS/COMP``
+    target_rad: float | None  #: the operator's target (None: the script drives)
+    rate_rad_s: float  #: the target's own motion (a rate request)
+    range_rad: float  #: a target may ask for at most this (the certified range)
+    last: str | None  #: the last decision, in words (``refused +0.300 rad: ...``)
+    last_source: str | None  #: who asked for it
+
+
+@dataclass(frozen=True)
 class FaultSnapshot:
     """Faults as the device reports them, and the fault set the design certifies."""
 
@@ -232,6 +244,7 @@ class VehicleSnapshot:
     timesync: TimeSyncSnapshot
     timing: TimingSnapshot
     codec: CodecSnapshot | None = None  #: the link's codec (filled in by the runtime)
+    pointing: PointingSnapshot | None = None
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from gcs.station.snapshot import (
     EventSnapshot,
     FaultSnapshot,
     GimbalSnapshot,
+    PointingSnapshot,
     SupervisorSnapshot,
     TimeSyncSnapshot,
     TimingSnapshot,
@@ -110,6 +111,19 @@ def timesync_snapshot(station: Station) -> TimeSyncSnapshot:
     )
 
 
+def pointing_snapshot(station: Station) -> PointingSnapshot:
+    ref = station.reference
+    last = ref.last_decision
+    return PointingSnapshot(
+        source=ref.source.label,
+        target_rad=ref.target_rad,
+        rate_rad_s=ref.rate_rad_s,
+        range_rad=ref.limits.range_rad,
+        last=None if last is None else last.describe(),
+        last_source=None if last is None else last.source.label,
+    )
+
+
 def timing_snapshot(station: Station) -> TimingSnapshot:
     timing = station.timing
     return TimingSnapshot(
@@ -140,4 +154,5 @@ def vehicle_snapshot(station: Station, now_ns: int) -> VehicleSnapshot:
         supervisor=supervisor_snapshot(station),
         timesync=timesync_snapshot(station),
         timing=timing_snapshot(station),
+        pointing=pointing_snapshot(station),
     )

@@ -24,8 +24,10 @@ Meaning never rests on colour alone: states and verdicts are words (``INSIDE``,
 ``OUTSIDE``, ``DIVERGED``), colour only repeats them.
 
 :class:`LiveView` is the shell: a thread that refreshes ``rich.live.Live`` at about 10 Hz
-from a snapshot provider, and a second thread that reads the key ``q`` from a terminal in
-cbreak mode (nothing when stdin is not a terminal). It never touches the control loop: the
+from a snapshot provider, and a second thread that reads the keys from a terminal in
+cbreak mode (nothing when stdin is not a terminal; the terminal's mode is restored on every
+way out): ``q`` quits, and the pointing keys of :mod:`gcs.station.keys` (shown in the
+gimbal panel's bottom line) move the camera's reference. It never touches the control loop: the
 provider hands it immutable snapshots.
 """
 
@@ -48,6 +50,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from gcs.station.keys import HELP as KEYS_HELP
+from gcs.station.keys import Key, keys_in
 from gcs.station.snapshot import (
     LinkSnapshot,
     StationSnapshot,
@@ -278,11 +282,36 @@ def _camera_estimate(v: VehicleSnapshot) -> float | None:
     return est[2] if len(est) > 2 else None
 
 
+def _pointing_rows(v: VehicleSnapshot, wide: bool) -> list[Text | str]:
+    """The operator's target and the last pointing decision (refused, clamped: why)."""
+    p = v.pointing
+    if p is None:
+        return []
+    rows: list[Text | str] = []
+    if wide:
+        target = (
+            "script"
+            if p.target_rad is None
+            else f"{p.target_rad:+.3f} rad {deg(p.target_rad)}"
+            + (f" moving {p.rate_rad_s:+.3f} rad/s" if p.rate_rad_s else "")
+        )
+        rows.append(f"target {target}  range ±{p.range_rad:.3f} rad {deg(p.range_rad)[1:]}")
+    if p.last is not None:
+        style = "bold red" if p.last.startswith("refused") else (
+            "yellow" if p.last.startswith("clamped") else ""
+        )  # fmt: skip
+        rows.append(
+            Text(f"{p.last_source}: {p.last}", style=style, no_wrap=True, overflow="ellipsis")
+        )
+    return rows
+
+
 def gimbal_panel(
     v: VehicleSnapshot, history: Sequence[VehicleSnapshot], wide: bool, width: int
 ) -> Panel:
     g = v.gimbal
     est = _camera_estimate(v)
+    pointing = _pointing_rows(v, wide)
     rows: list[Text | str] = [
         f"reference {number(g.reference_rad, '+.3f', 'rad')} {deg(g.reference_rad)}",
         f"measured  {number(g.output_rad, '+.3f', 'rad')} {deg(g.output_rad)}",
@@ -304,14 +333,20 @@ def gimbal_panel(
         if m is not None and len(m) == 4:
             rows.append(f"sensors angle1 {m[0]:+.3f} rad  rate1 {m[1]:+.3f} rad/s")
             rows.append(f"        angle2 {m[2]:+.3f} rad  rate2 {m[3]:+.3f} rad/s")
+        rows += pointing
+    elif len(pointing) == 1:  # the last decision, where the trend was
+        rows += pointing
     else:
         rows.append(
             _trend_line("trend", [h.gimbal.output_rad for h in history], max(6, width - 25))
         )
+    source = "" if v.pointing is None else f" ← {v.pointing.source}"
     return Panel(
         Group(*rows),
-        title="gimbal (camera channel)",
+        title=("gimbal (camera channel)" if wide else "gimbal") + source,
         title_align="left",
+        subtitle=Text(KEYS_HELP, style="dim"),
+        subtitle_align="left",
         box=box.ROUNDED,
         padding=(0, 0 if not wide else 1),
     )
@@ -618,7 +653,7 @@ def _screen(
     several = len(snap.vehicles) > 1
     if wide:
         links_h = 10 + len(v.sc.delay_histogram) + len(v.sc.designed_matrix)
-        middle_h = 13
+        middle_h = 15
         trend_h = 5
         root.split_column(
             Layout(header(snap, v, wide=True), name="header", size=1),
@@ -699,6 +734,8 @@ class LiveView:
     ``provider`` must be cheap and thread-safe (return the newest snapshot the loop
     offered, or None). ``on_quit`` is called once, from the key thread, when ``q`` is
     pressed; the caller stops its loop (``loop.call_soon_threadsafe(stop.set)``).
+    ``on_key`` is called from the key thread with each pointing key
+    (:class:`gcs.station.keys.Key`); the caller hands it to its loop the same way.
 
     Rendering a frame is 4-8 ms of pure Python. With the interpreter's default 5 ms thread
     switch interval the display thread could then hold the GIL for up to 5 ms while a tick
@@ -713,6 +750,7 @@ class LiveView:
         provider: Provider,
         *,
         on_quit: Callable[[], None] | None = None,
+        on_key: Callable[[Key], None] | None = None,
         rate_hz: float = 10.0,
         history: int = 120,
         console: Console | None = None,
@@ -722,6 +760,7 @@ class LiveView:
     ) -> None:
         self.provider = provider
         self.on_quit = on_quit
+        self.on_key = on_key
         self.period_s = 1.0 / rate_hz
         self.console = console or Console()
         self.screen = screen
@@ -813,13 +852,16 @@ class LiveView:
                 ready, _, _ = select.select([fd], [], [], 0.1)
                 if not ready:
                     continue
-                ch = os.read(fd, 1)
-                if not ch:
+                data = os.read(fd, 16)  # an arrow is three bytes at once
+                if not data:
                     return
-                if ch in (b"q", b"Q") and not self.quit_requested.is_set():
+                if (b"q" in data or b"Q" in data) and not self.quit_requested.is_set():
                     self.quit_requested.set()
                     if self.on_quit is not None:
                         self.on_quit()
+                if self.on_key is not None:
+                    for key in keys_in(data):
+                        self.on_key(key)
         except BaseException as exc:
             self.error = exc
         finally:
