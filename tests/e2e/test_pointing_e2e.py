@@ -82,8 +82,9 @@ class Loop:
 
 
 @contextlib.contextmanager
-def pointing_loop(tmp_path: Path, gains: Path) -> Iterator[Loop]:
-    """``gcs run --out`` serving sim-vehicle through sim-link; every process stopped after."""
+def pointing_loop(tmp_path: Path, gains: Path, extra: tuple[str, ...] = ()) -> Iterator[Loop]:
+    """``gcs run --out`` (and ``extra`` options) serving sim-vehicle through sim-link; every
+    process stopped after."""
     gcs_log, vehicle_log = tmp_path / "gcs.mcap", tmp_path / "vehicle.mcap"
     procs: list[ManagedProcess] = []
     try:
@@ -91,7 +92,7 @@ def pointing_loop(tmp_path: Path, gains: Path) -> Iterator[Loop]:
             [
                 "--scenario", str(DEVICE), "--gains", str(gains),
                 "--master", "udpin:127.0.0.1:0", "--out", "udpin:127.0.0.1:0",
-                "--log", str(gcs_log), "--duration", "300",
+                "--log", str(gcs_log), "--duration", "300", *extra,
             ]
         )  # fmt: skip
         procs.append(gcs)

@@ -128,3 +128,60 @@ def test_demo_screen_in_tmux(tmp_path: Path, device_gains: Path) -> None:
     )
     assert check.returncode == 0, check.stdout[-2000:]
     assert "gcs log check: OK" in check.stdout
+
+
+@pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")
+def test_keys_point_the_camera_in_tmux(tmp_path: Path, device_gains: Path) -> None:
+    """c centres, three ↑ raise the target 3°, r hands back to the script: on the screen
+    (the gimbal panel's source and reference) and in the log (/v1/pointing, /v1/reference);
+    q still stops with a finished log."""
+    import json
+
+    from gcs.log.check import check_log
+    from gcs.log.reader import read_log
+
+    log = tmp_path / "keys.mcap"
+    command = (
+        f"{_gcs()} demo --scenario {shlex.quote(str(DEVICE))} --duration 60 "
+        f"--log {shlex.quote(str(log))}; echo DEMO-EXIT=$?; sleep 60"
+    )
+    tmux = Tmux(tmp_path / "tmux.sock")
+    env = {**os.environ, "TERM": "xterm-256color"}
+    subprocess.run(
+        [*tmux.base, "new-session", "-d", "-s", "demo", "-x", "80", "-y", "24", command],
+        check=True,
+        env=env,
+        timeout=10,
+    )
+    try:
+        first = tmux.wait_for(lambda t: "ACTIVE" in t and "← script" in t, timeout_s=20)
+        assert "↑↓ ±1°" in first  # the keys' help line
+        tmux("send-keys", "-t", "demo", "c")
+        for _ in range(3):
+            tmux("send-keys", "-t", "demo", "Up")
+        # 3° = 0.052 rad, reached at the rate limit and through the lag in about 2 s
+        moved = tmux.wait_for(
+            lambda t: "← key" in t and re.search(r"reference \+0\.05\d rad", t), timeout_s=10
+        )
+        assert "key ↑: accepted" in moved, moved
+        tmux("send-keys", "-t", "demo", "r")
+        tmux.wait_for(lambda t: "← script" in t, timeout_s=5)
+        tmux("send-keys", "-t", "demo", "q")
+        done = tmux.wait_for(lambda t: "DEMO-EXIT=" in t, timeout_s=15)
+        assert "DEMO-EXIT=0" in done, done
+    finally:
+        tmux("kill-server")
+    result = check_log(log)
+    assert result.contents.finished and result.ok, result.problems[:5]
+    messages = read_log(log).messages
+    pointing = [json.loads(m.data) for m in messages if m.topic == "/v1/pointing"]
+    assert [(d["via"], d["source"], d["outcome"]) for d in pointing] == [
+        ("key c", "key", "accepted"),
+        ("key ↑", "key", "accepted"),
+        ("key ↑", "key", "accepted"),
+        ("key ↑", "key", "accepted"),
+        ("key r", "key", "accepted"),
+    ]
+    assert abs(pointing[3]["target_rad"] - 0.0523599) < 1e-6
+    refs = [json.loads(m.data)["reference_rad"] for m in messages if m.topic == "/v1/reference"]
+    assert any(abs(r - 0.0523599) < 1e-3 for r in refs)
