@@ -16,7 +16,7 @@ from gcs.station.reference import KEYS, CameraReference, PointingDecision
 STEP_RAD = math.radians(1.0)
 FINE_STEP_RAD = math.radians(0.1)
 #: The screen's help line for these keys.
-HELP = "↑↓ ±1°  +- ±0.1°  c centre  r script"
+HELP = "↑↓ ±1° +- ±0.1° c centre r script"
 
 
 class Key(enum.Enum):

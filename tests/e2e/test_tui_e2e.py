@@ -161,9 +161,9 @@ def test_keys_point_the_camera_in_tmux(tmp_path: Path, device_gains: Path) -> No
             tmux("send-keys", "-t", "demo", "Up")
         # 3° = 0.052 rad, reached at the rate limit and through the lag in about 2 s
         moved = tmux.wait_for(
-            lambda t: "← key" in t and re.search(r"reference \+0\.05\d rad", t), timeout_s=10
+            lambda t: "← key" in t and re.search(r"reference \+0\.052 rad", t), timeout_s=10
         )
-        assert "key ↑: accepted" in moved, moved
+        assert "key: accepted +0.052 rad" in moved, moved
         tmux("send-keys", "-t", "demo", "r")
         tmux.wait_for(lambda t: "← script" in t, timeout_s=5)
         tmux("send-keys", "-t", "demo", "q")
