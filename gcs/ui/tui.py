@@ -653,7 +653,7 @@ def _screen(
     several = len(snap.vehicles) > 1
     if wide:
         links_h = 10 + len(v.sc.delay_histogram) + len(v.sc.designed_matrix)
-        middle_h = 15
+        middle_h = 13
         trend_h = 5
         root.split_column(
             Layout(header(snap, v, wide=True), name="header", size=1),
