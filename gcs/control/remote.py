@@ -19,6 +19,8 @@ mean-square test; ``tests/gcs/test_closedloop.py`` checks the two agree sample b
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -47,6 +49,20 @@ def steady_state(
     rhs[-1] = reference_rad
     sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
     return sol[:n], sol[n:]
+
+
+@dataclass(frozen=True)
+class StepMaps:
+    """The linear maps one :meth:`RemoteController.step` applies (built once per schedule):
+    the estimate at ``k`` and the state predicted for ``k + 1`` from the filtered state and
+    the planned commands ``u(k - D) .. u(k)``, and the packet's rows from
+    ``[x(k + 1), u(k), q, r]``. A batched loop applies the same maps to many runs at once."""
+
+    to_now_x: NDArray[np.float64]
+    to_now_u: NDArray[np.float64]
+    to_next_x: NDArray[np.float64]
+    to_next_u: NDArray[np.float64]
+    rows: NDArray[np.float64]
 
 
 class RemoteController:
@@ -216,6 +232,12 @@ class RemoteController:
                 e[:n], e[n : n + m], float(e[n + m]), [float(e[n + m + 1])] * self.n_ages
             )
             self._rows_map[:, i] = rows.reshape(-1)
+
+    @property
+    def step_maps(self) -> StepMaps:
+        return StepMaps(
+            self._to_now_x, self._to_now_u, self._to_next_x, self._to_next_u, self._rows_map
+        )
 
     def reset(self) -> None:
         """Start the estimator again from the next measurements.

@@ -200,6 +200,58 @@ class LinkModel:
         )
         return mode, 0, duplicate
 
+    def draw_many(
+        self, times_s: NDArray[np.float64]
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+        """``[draw(t) for t in times_s]`` as arrays ``(modes, reason codes, duplicates)``,
+        the same fates from the same random stream; ``times_s`` in time order.
+
+        A link with fixed settings, no bursts, blackouts or duplicates uses exactly one
+        uniform per sample the chain advances and one per packet, so those are drawn as one
+        block (``Generator.random(n)`` gives the numbers ``n`` calls would) and only the
+        chain is stepped in Python. Any other link draws packet by packet.
+        """
+        n = len(times_s)
+        modes = np.zeros(n, dtype=np.int64)
+        codes = np.zeros(n, dtype=np.int64)
+        dups = np.zeros(n, dtype=bool)
+        settings = self._fixed
+        simple = (
+            settings is not None
+            and settings.bursts is None
+            and settings.duplicate_probability == 0
+            and not self.config.blackouts
+        )
+        i = 0
+        # until the completion is drawn (at the chain's first step) its draws interleave
+        while i < n and (not simple or self._fixed_cdfs is None):
+            modes[i], codes[i], dups[i] = self.draw(float(times_s[i]))
+            i += 1
+        if i == n or settings is None:
+            return modes, codes, dups
+        dt_s = self.config.dt_s
+        targets = np.maximum(0, np.floor(times_s[i:] / dt_s + 1e-9)).astype(np.int64)
+        reached = np.maximum.accumulate(np.maximum(targets, self._sample))
+        steps = np.diff(reached, prepend=self._sample)
+        # per packet: its chain steps' uniforms, then its arrival uniform
+        ends = np.cumsum(steps + 1)
+        uniforms = self._rng.random(int(ends[-1]))
+        arrival_at = ends - 1
+        cdfs = self._fixed_cdfs or self._cdf_rows(settings)
+        last = len(cdfs) - 1
+        is_step = np.ones(uniforms.size, dtype=bool)
+        is_step[arrival_at] = False
+        mode = self._mode
+        chain = [mode]  # the mode after each step of the chain, from before the first
+        for u in uniforms[is_step].tolist():
+            mode = bisect_right(cdfs[min(mode, last)], u)
+            chain.append(mode)
+        modes[i:] = np.asarray(chain)[np.cumsum(steps)]
+        self._mode = mode
+        self._sample = int(reached[-1])
+        codes[i:] = np.where(uniforms[arrival_at] >= settings.arrival, 1, 0)
+        return modes, codes, dups
+
     def decide(self, now_s: float) -> Decision:
         """The fate of a packet offered to the link at ``now_s``."""
         mode, code, duplicate = self.draw(now_s)

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -27,8 +26,16 @@ from gcs.model.faults import FaultModel, FaultState
 from gcs.model.linkmodel import LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
 from gcs.model.scenario import Scenario
-from gcs.verify.loopcheck import check_vertices
-from gcs.verify.simloop import LoopSetup, run_loop
+from gcs.verify.batchloop import run_many
+from gcs.verify.executor import Executor, LocalPool
+from gcs.verify.loopcheck import (
+    VertexResult,
+    check_vertices,
+    closed_loop_at,
+    gain_vertices,
+    loop_radius,
+)
+from gcs.verify.simloop import LoopSetup
 
 CONTROLLERS = ("ftc", "conventional", "ideal")
 Progress = Callable[[str, int, int], None]
@@ -41,23 +48,35 @@ def exact_mss(
     warmup: int = 300,
     window: int = 900,
     workers: int | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
-    """Radius over (gain vertex, completion) pairs on the exact age chains."""
+    """Radius over (gain vertex, completion) pairs on the exact age chains; the cases run on
+    ``executor`` when given (e.g. a Dask cluster), else on ``workers`` local processes."""
     completions = list(scenario.ca.settings.delay_modes.vertices())
     chains = [
         build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages) for p in completions
     ]
-    results = check_vertices(
-        schedule,
-        scenario,
-        schedule.certified.box,
-        chains,
-        aggregated=False,
-        progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
-        warmup=warmup,
-        window=window,
-        workers=workers or min(2, os.cpu_count() or 1),
-    )
+    if executor is None:
+        results = check_vertices(
+            schedule,
+            scenario,
+            schedule.certified.box,
+            chains,
+            aggregated=False,
+            progress=None if progress is None else (lambda i, n: progress("mss", i, n)),
+            warmup=warmup,
+            window=window,
+            workers=workers or min(2, os.cpu_count() or 1),
+        )
+    else:
+        cases = [(v, i) for v in gain_vertices(schedule.certified.box) for i in range(len(chains))]
+        radii: dict[tuple[Any, int], float] = {}
+        shared = (schedule, scenario, chains, warmup, window)
+        for case, radius in executor.run(exact_case, shared, cases):
+            radii[case] = radius
+            if progress is not None:
+                progress("mss", len(radii), len(cases))
+        results = [VertexResult(a, s, i, radii[((a, s), i)]) for (a, s), i in cases]
     worst = max(results, key=lambda r: r.radius)
     return {
         "radius_max": worst.radius,
@@ -70,6 +89,15 @@ def exact_mss(
         },
         "chain_states_max": max(c.size for c in chains),
     }
+
+
+def exact_case(shared: tuple[Any, ...], case: tuple[tuple[tuple[float, ...], float], int]) -> float:
+    """Second-moment radius of one (gain vertex, completion) case on its exact age chain."""
+    schedule, scenario, chains, warmup, window = shared
+    (actuator_gain, sensor_gain), completion = case
+    loop = closed_loop_at(schedule, scenario, actuator_gain, sensor_gain)
+    arrival = scenario.sc.settings.arrival
+    return loop_radius(loop, chains[completion], arrival, False, warmup, window)
 
 
 def _perfect(link: LinkConfig) -> LinkConfig:
@@ -105,39 +133,89 @@ def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> Loop
     )
 
 
+#: One run's row: (controller, seed, diverged, RMS, max |u|, max |camera angle|).
+RunRow = tuple[str, int, bool, float | None, float, float]
+#: Runs per piece of work: enough for the batched loop to pay (its step costs about as much
+#: for 100 runs as for 10), few enough that 2 workers share a 200-run campaign evenly.
+CHUNK_RUNS = 50
+
+
 @dataclass(frozen=True)
-class _Job:
+class McChunk:
+    """A piece of a Monte Carlo: these seeds of one controller."""
+
     controller: str
-    seed: int
+    seeds: tuple[int, ...]
     duration_s: float
 
 
-_WORKER: dict[str, Any] = {}
+class CampaignStopped(Exception):
+    """The campaign was stopped (Ctrl-C) before the end: what it had finished."""
+
+    def __init__(self, partial: dict[str, Any], done: int, total: int) -> None:
+        super().__init__(f"stopped after {done} of {total} runs")
+        self.partial = partial
+        self.done = done
+        self.total = total
 
 
-def _init_worker(scenario: Scenario, schedule: GainSchedule) -> None:
-    _WORKER["scenario"] = scenario
-    _WORKER["schedule"] = schedule
+def make_controller(kind: str, scenario: Scenario, schedule: GainSchedule) -> Any:
+    """A fresh controller of the Monte Carlo's ``kind`` (``ideal`` flies the ftc gains)."""
+    if kind == "conventional":
+        return ConventionalController(scenario.plant, schedule.n_ages)
+    return RemoteController(schedule)
 
 
-def _run_job(job: _Job) -> tuple[str, int, bool, float | None, float, float]:
-    scenario: Scenario = _WORKER["scenario"]
-    schedule: GainSchedule = _WORKER["schedule"]
-    ideal = job.controller == "ideal"
-    setup = loop_setup(scenario, schedule.n_ages, ideal)
-    if job.controller == "conventional":
-        controller: Any = ConventionalController(scenario.plant, schedule.n_ages)
-    else:
-        controller = RemoteController(schedule)
-    res = run_loop(setup, controller, job.duration_s, job.seed)
-    return (
-        job.controller,
-        job.seed,
-        res.diverged,
-        res.rms_error_rad,
-        float(max(res.max_abs_input)),
-        res.max_abs_output_rad,
+def run_chunk(shared: tuple[Scenario, GainSchedule], chunk: McChunk) -> list[RunRow]:
+    """The rows of one :class:`McChunk` (batched where the controller has a batched form)."""
+    scenario, schedule = shared
+    setup = loop_setup(scenario, schedule.n_ages, chunk.controller == "ideal")
+    results = run_many(
+        setup,
+        lambda: make_controller(chunk.controller, scenario, schedule),
+        chunk.duration_s,
+        chunk.seeds,
     )
+    return [
+        (
+            chunk.controller,
+            seed,
+            res.diverged,
+            res.rms_error_rad,
+            float(max(res.max_abs_input)),
+            res.max_abs_output_rad,
+        )
+        for seed, res in zip(chunk.seeds, results, strict=True)
+    ]
+
+
+def chunks(
+    controllers: tuple[str, ...], runs: int, seed: int, duration_s: float, size: int = CHUNK_RUNS
+) -> list[McChunk]:
+    """The Monte Carlo's pieces: seeds ``seed .. seed + runs - 1`` of every controller."""
+    out = []
+    for start in range(0, runs, size):
+        seeds = tuple(range(seed + start, seed + min(runs, start + size)))
+        out += [McChunk(c, seeds, duration_s) for c in controllers]
+    return out
+
+
+def summarise(rows: list[RunRow], controllers: tuple[str, ...]) -> dict[str, Any]:
+    """Per controller: runs, diverged, RMS over the runs that did not diverge, largest
+    input and camera angle; taken in seed order, so equal rows give equal numbers however
+    the runs were shared out."""
+    summary: dict[str, Any] = {}
+    for c in controllers:
+        mine = sorted((r for r in rows if r[0] == c), key=lambda r: r[1])
+        ok = [r[3] for r in mine if not r[2] and r[3] is not None]
+        summary[c] = {
+            "runs": len(mine),
+            "diverged": sum(1 for r in mine if r[2]),
+            "rms": math.sqrt(float(np.mean(np.square(ok)))) if ok else None,
+            "max_abs_input": max((r[4] for r in mine if not r[2]), default=None),
+            "max_abs_output_rad": max((r[5] for r in mine if not r[2]), default=None),
+        }
+    return summary
 
 
 def monte_carlo(
@@ -149,33 +227,28 @@ def monte_carlo(
     workers: int | None = None,
     progress: Progress | None = None,
     controllers: tuple[str, ...] = CONTROLLERS,
+    executor: Executor | None = None,
+    chunk_runs: int = CHUNK_RUNS,
 ) -> dict[str, Any]:
-    """``runs`` seeded runs per controller; RMS over the runs that did not diverge."""
-    jobs = [_Job(c, seed + i, duration_s) for i in range(runs) for c in controllers]
-    workers = workers or min(2, os.cpu_count() or 1)
-    out: list[tuple[str, int, bool, float | None, float, float]] = []
-    if workers > 1 and len(jobs) > 4:
-        ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(scenario, schedule)) as pool:
-            for i, row in enumerate(pool.imap_unordered(_run_job, jobs, chunksize=4)):
-                out.append(row)
-                if progress is not None:
-                    progress("monte carlo", i + 1, len(jobs))
-    else:
-        _init_worker(scenario, schedule)
-        for i, job in enumerate(jobs):
-            out.append(_run_job(job))
+    """``runs`` seeded runs per controller; RMS over the runs that did not diverge.
+
+    The runs go out in pieces of ``chunk_runs`` seeds to ``executor`` (default: ``workers``
+    local processes); results do not depend on where they ran (:func:`summarise`).
+
+    Raises
+    ------
+    CampaignStopped
+        On Ctrl-C, with the summary of the runs finished by then.
+    """
+    pieces = chunks(controllers, runs, seed, duration_s, chunk_runs)
+    executor = executor or LocalPool(workers)
+    total = runs * len(controllers)
+    rows: list[RunRow] = []
+    try:
+        for _, got in executor.run(run_chunk, (scenario, schedule), pieces):
+            rows += got
             if progress is not None:
-                progress("monte carlo", i + 1, len(jobs))
-    summary: dict[str, Any] = {}
-    for c in controllers:
-        rows = [r for r in out if r[0] == c]
-        ok = [r[3] for r in rows if not r[2] and r[3] is not None]
-        summary[c] = {
-            "runs": len(rows),
-            "diverged": sum(1 for r in rows if r[2]),
-            "rms": math.sqrt(float(np.mean(np.square(ok)))) if ok else None,
-            "max_abs_input": max((r[4] for r in rows if not r[2]), default=None),
-            "max_abs_output_rad": max((r[5] for r in rows if not r[2]), default=None),
-        }
-    return summary
+                progress("monte carlo", len(rows), total)
+    except KeyboardInterrupt:
+        raise CampaignStopped(summarise(rows, controllers), len(rows), total) from None
+    return summarise(rows, controllers)

@@ -17,11 +17,16 @@ class Verification:
 
     mss: dict[str, Any] | None
     controllers: dict[str, Any]
+    #: (runs finished, runs asked for) when the Monte Carlo was stopped before the end.
+    stopped: tuple[int, int] | None = None
 
     def to_json(self) -> str:
-        """One JSON object: ``controllers``, and ``mss`` when the exact test ran."""
+        """One JSON object: ``controllers``, ``mss`` when the exact test ran, ``stopped``
+        when the Monte Carlo did not finish."""
         data: dict[str, Any] = {} if self.mss is None else {"mss": self.mss}
         data["controllers"] = self.controllers
+        if self.stopped is not None:
+            data["stopped"] = {"runs_done": self.stopped[0], "runs_total": self.stopped[1]}
         return json.dumps(data)
 
     def table_lines(self) -> list[str]:
@@ -40,4 +45,7 @@ class Verification:
             rms = number(row["rms"], ".4f", missing="-")
             mu = number(row["max_abs_input"], ".3f", missing="-")
             lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+        if self.stopped is not None:
+            done, total = self.stopped
+            lines.append(f"stopped: {done} of {total} runs finished; the rows count those only")
         return lines
