@@ -5,6 +5,7 @@ command        what it does
 =============  ==========================================================================
 ``design``     synthesises a scenario's gain schedule with LMIs and says what it certifies
 ``verify``     checks a gain schedule: exact mean-square test and Monte Carlo
+``sweep``      the margins of a gain schedule over a grid of scenario values
 ``run``        the ground station: closes each vehicle's loop over MAVLink/UDP
 ``demo``       vehicle, link emulator and ground station on this machine, one command
 ``log``        checks a run's MCAP log (``check``), or repairs a killed run's (``recover``)
@@ -30,6 +31,7 @@ from gcs.errors import UsageError
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "design": ("gcs.cli.design", "synthesise the gain schedule and its certificate (LMIs)"),
     "verify": ("gcs.cli.verify", "check a gain schedule: exact mean-square test and Monte Carlo"),
+    "sweep": ("gcs.cli.sweep", "margins of a gain schedule over a grid of scenario values"),
     "run": ("gcs.cli.run", "close the loop over MAVLink/UDP with one or more vehicles"),
     "demo": ("gcs.cli.demo", "vehicle + link emulator + ground station on loopback, one command"),
     "log": ("gcs.cli.log", "inspect MCAP logs (gcs log check RUN.mcap)"),

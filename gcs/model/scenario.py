@@ -647,12 +647,12 @@ def _design_relevant(data: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; raises :class:`ScenarioError` on any problem."""
+def read_scenario_data(path: str | Path) -> dict[str, Any]:
+    """The TOML document of a scenario file, not yet validated (see :func:`load_scenario`)."""
     p = str(path)
     try:
         with open(p, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ScenarioError(p, "file", "no such file") from None
     except OSError as exc:
@@ -663,4 +663,8 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(p, "toml", f"not UTF-8 text (byte {exc.start})") from None
     except RecursionError:
         raise ScenarioError(p, "toml", "nested too deeply") from None
-    return parse_scenario(data, p)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises :class:`ScenarioError` on any problem."""
+    return parse_scenario(read_scenario_data(path), str(path))
