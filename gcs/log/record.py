@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import numpy as np
+import orjson
 
 JsonSchema = dict[str, Any]
 
@@ -101,7 +102,17 @@ def _plain(value: Any) -> Any:
 
 
 def encode(record: LogRecord) -> bytes:
-    """Strict JSON of a record (no NaN literals: non-finite numbers become null)."""
+    """Strict JSON of a record (no NaN literals: non-finite numbers become null).
+
+    orjson writes a record (a dataclass) directly, non-finite numbers as null, in about a
+    fifth of the standard encoder's time: at 100 Hz the log encodes 7 records per vehicle
+    and sample. What it refuses (a value of no JSON type, an integer beyond 64 bits) goes
+    the standard way, which encodes it or says why not.
+    """
+    try:
+        return orjson.dumps(record, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:  # orjson.JSONEncodeError is a TypeError
+        pass
     try:  # the C encoder walks the fields; most records hold no non-finite number
         text = json.dumps(record, default=_json_value, allow_nan=False, separators=(",", ":"))
     except ValueError:

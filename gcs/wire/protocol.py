@@ -153,6 +153,29 @@ def quaternion_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def _single_frame(rx: mavlink2.MAVLink, datagram: bytes) -> MAVLinkMessage | None:
+    """The message of a datagram that is exactly one well-formed MAVLink 2 frame of a known
+    message, decoded as pymavlink's parser would (its ``decode``), without its byte-by-byte
+    framing (two thirds of a parse); None for anything else, which the full parser counts."""
+    n = len(datagram)
+    if n < 12 or datagram[0] != mavlink2.PROTOCOL_MARKER_V2:
+        return None
+    flags = datagram[2]
+    if flags & ~mavlink2.MAVLINK_IFLAG_SIGNED:
+        return None
+    signature = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if flags & mavlink2.MAVLINK_IFLAG_SIGNED else 0
+    if n != mavlink2.HEADER_LEN_V2 + datagram[1] + 2 + signature:
+        return None
+    try:
+        msg = rx.decode(bytearray(datagram))
+    except Exception:  # a bad CRC, or a parser bug: the full parser tells which
+        return None
+    if isinstance(msg, mavlink2.MAVLink_unknown | mavlink2.MAVLink_bad_data):
+        return None
+    rx.total_packets_received += 1
+    return msg
+
+
 # --------------------------------------------------------------------------- normalisation
 
 
@@ -311,15 +334,16 @@ def build_command(
 
     Rows beyond those given, or rows containing None/NaN, are sent as NaN.
     """
-    table = np.asarray(u_by_age, dtype=float).reshape(-1, N_TORQUES)
+    values = np.asarray(u_by_age, dtype=float).reshape(-1).tolist()
+    scale = [float(v) for v in full_scale[:N_TORQUES]]
     controls = [math.nan] * (N_AGES * N_TORQUES)
-    for age in range(min(N_AGES, len(table))):
-        row = table[age]
-        if not np.all(np.isfinite(row)):
+    # normalise() per row, on floats: the same divisions and clipping, a tenth of the time
+    for age in range(min(N_AGES, len(values) // N_TORQUES)):
+        row = values[N_TORQUES * age : N_TORQUES * (age + 1)]
+        if not all(math.isfinite(v) for v in row):
             continue
-        pair = normalise(row, full_scale)
-        controls[2 * age] = float(pair[0])
-        controls[2 * age + 1] = float(pair[1])
+        for i, (v, fs) in enumerate(zip(row, scale, strict=True)):
+            controls[N_TORQUES * age + i] = min(1.0, max(-1.0, v / fs))
     return mavlink2.MAVLink_set_actuator_control_target_message(
         sample_to_usec(stamp, dt_s), GIMBAL_CONTROL_GROUP, target_system, target_component, controls
     )
@@ -573,6 +597,12 @@ class MavlinkCodec:
             self.counters.garbage += 1
             return out
         rx = self._rx
+        single = _single_frame(rx, datagram)
+        if single is not None:  # the usual datagram: one whole, valid frame
+            if self.signing_state is not None and not self._authentic(single, now_unix_ns):
+                return out
+            out.append(single)
+            return out
         rx.buf = bytearray()
         rx.buf_index = 0
         rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
