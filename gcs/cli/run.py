@@ -2,24 +2,28 @@
 
 ``gcs run --scenario F --gains G.json --master udpin:HOST:PORT [--master ...]
 [--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]
-[--signing-key-file KEY]``
+[--signing-key-file KEY] [--workers N]``
 
 Each ``--master`` is one vehicle (``udpin`` listens, port 0 lets the OS choose; the bound
 address is printed as ``gcs run: v1 master=udpin:HOST:PORT ...``). The run ends on Ctrl-C,
-SIGTERM or after ``--duration`` seconds with a finished log and a one-line summary.
+SIGTERM or after ``--duration`` seconds with a finished log and a one-line summary. With
+several masters the vehicles are shared out to ``--workers`` processes (default: one per
+core; :mod:`gcs.shell.fleet`), whose logs are merged into the ``--log`` file at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import sys
 
-from gcs.cli.argtypes import positive_float
+from gcs.cli.argtypes import positive_float, positive_int
 from gcs.control.factory import CONTROLLER_KINDS, make_controllers
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
+from gcs.shell.fleet import run_fleet
 from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
@@ -52,6 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="ftc: the designed gain schedule; conventional: LQR + observer",
     )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="processes the vehicles are shared out to (default: one per core)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,22 +78,23 @@ def run(args: argparse.Namespace) -> int:
     def announce(line: str) -> None:
         print(line, flush=True)
 
-    summary = asyncio.run(
-        run_station(
-            scenario,
-            made.controllers,
-            masters,
-            RuntimeOptions(
-                log_path=args.log,
-                duration_s=args.duration,
-                display=not args.headless and sys.stdout.isatty(),
-                kind=args.controller,
-                certified_arrival=made.certified_arrival,
-                metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
-                signing_key=key,
-            ),
-            announce=announce,
-        )
+    options = RuntimeOptions(
+        log_path=args.log,
+        duration_s=args.duration,
+        display=not args.headless and sys.stdout.isatty(),
+        kind=args.controller,
+        certified_arrival=made.certified_arrival,
+        metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
+        signing_key=key,
     )
+    workers = min(args.workers or os.cpu_count() or 1, len(masters))
+    if workers > 1:
+        summary = run_fleet(
+            scenario, args.controller, schedule, masters, options, workers, announce=announce
+        )
+    else:
+        summary = asyncio.run(
+            run_station(scenario, made.controllers, masters, options, announce=announce)
+        )
     print(summary.line(), flush=True)
     return 0

@@ -58,6 +58,12 @@ class RuntimeOptions:
     #: reach the stations, and a listening master answers only an authentic sender.
     signing_key: bytes | None = None
     handle_signals: bool = True  #: SIGINT/SIGTERM stop the run cleanly
+    #: Number of the first vehicle (v1, v2, ...): a fleet worker serves a share of them.
+    first_vehicle: int = 1
+    #: Called on the loop with a snapshot ``publish_hz`` times a second (a fleet worker
+    #: sends them to the process that shows the screen).
+    on_snapshot: Callable[[StationSnapshot], None] | None = None
+    publish_hz: float = DISPLAY_HZ
 
 
 @dataclass(frozen=True)
@@ -312,6 +318,8 @@ class StationRuntime:
             tasks = [asyncio.create_task(self._log_codecs())]
             if opts.display:
                 tasks.append(asyncio.create_task(self._show()))
+            if opts.on_snapshot is not None:
+                tasks.append(asyncio.create_task(self._publish(opts.on_snapshot)))
             try:
                 await self._stop.wait()
             finally:
@@ -344,7 +352,8 @@ class StationRuntime:
             )
         clock_shift_ns = time.time_ns() - time.monotonic_ns()
         key = opts.signing_key
-        for i, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
+        for j, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
+            i = opts.first_vehicle - 1 + j
             name = f"v{i + 1}"
             station = Station(
                 self.scenario,
@@ -399,6 +408,11 @@ class StationRuntime:
             # built on the loop's thread, handed over whole: the view thread only reads it
             self._latest = self._snapshot()
             await asyncio.sleep(1.0 / DISPLAY_HZ)
+
+    async def _publish(self, sink: Callable[[StationSnapshot], None]) -> None:
+        while not self._stop.is_set():
+            sink(self._snapshot())
+            await asyncio.sleep(1.0 / self.options.publish_hz)
 
     def _snapshot(self) -> StationSnapshot:
         now = time.monotonic_ns()

@@ -573,6 +573,10 @@ def render(
         history = [*history[:-1], replace(last, messages=(*last.messages, *refused))]
     if width is None or height is None:
         return _Deferred(history, width, height, selected)
+    from gcs.ui.fleet import FLEET_MIN, fleet_screen  # (it draws its detail with render)
+
+    if len(history[-1].vehicles) >= FLEET_MIN:
+        return fleet_screen(history, width, height, selected)
     return _screen(history, width, height, selected)
 
 
@@ -590,7 +594,7 @@ class _Deferred:
     def __rich_console__(self, console: Console, options: Any) -> Any:
         width = self.width or options.max_width
         height = self.height or options.height or console.height
-        yield _screen(self.history, width, height, self.selected)
+        yield render(self.history, width, height, self.selected)
 
 
 def _screen(
