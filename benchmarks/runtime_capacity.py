@@ -284,6 +284,7 @@ def run_capacity(
     profile: str | None = None,
     stagger: bool = False,
     switch_interval_s: float | None = None,
+    workers: int = 1,
 ) -> RunResult:
     """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
     is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
@@ -304,6 +305,7 @@ def run_capacity(
         f"{duration_s:g}",
     ]
     cmd += [a for _ in range(n) for a in ("--master", "udpin:127.0.0.1:0")]
+    cmd += ["--workers", str(workers)]
     if log:
         cmd += ["--log", log_path]
     result = RunResult(n, log)
@@ -523,13 +525,24 @@ def main(argv: list[str] | None = None) -> int:
         metavar="S",
         help="run the station with this GIL switch interval (trial)",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="gcs run --workers (1: one process, as pinned to core 0; more: not pinned)",
+    )
     parser.add_argument("--no-pin", action="store_true", help="do not pin with taskset")
     parser.add_argument("--quick", action="store_true", help="1 and 2 vehicles, 4 s, short floor")
     args = parser.parse_args(argv)
     if args.quick:
         args.vehicles, args.duration, args.warmup = [1, 2], 4.0, 1.0
         args.udp_rounds, args.codec_rounds = 500, 200
-    pin = not args.no_pin and shutil.which("taskset") is not None and (os.cpu_count() or 1) > 1
+    pin = (
+        not args.no_pin
+        and args.workers == 1
+        and shutil.which("taskset") is not None
+        and (os.cpu_count() or 1) > 1
+    )
     scenario = load_scenario(args.scenario)
     schedule, where = load_gains(scenario, args.gains)
     if schedule is None:
@@ -589,6 +602,7 @@ def main(argv: list[str] | None = None) -> int:
                 tmp,
                 stagger=args.stagger,
                 switch_interval_s=args.switch_interval,
+                workers=args.workers,
             )
             row = capacity_row(r, scenario.dt_s * 1e3, args.warmup)
             rows.append(row)
