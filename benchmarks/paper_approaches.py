@@ -55,9 +55,7 @@ def main() -> None:
             chain,
             s.sc.settings.arrival,
             aggregated=True,
-            warmup=200,
-            window=600,
-        )
+        ).value
         print(f"| {name} | {', '.join(f'{a:.2f}' for a in act)}; {sen:.2f} | {r:.4f} |")
     print()
     print(f"| model | reference scale | diverged of {args.runs} | rms (rad) |")

@@ -68,6 +68,12 @@ class RuntimeOptions:
     pointing: PointingLimits | None = None
     #: Serve the log's topics live over the Foxglove WebSocket protocol (``--foxglove``).
     foxglove: LiveAddress | None = None
+    #: Number of the first vehicle (v1, v2, ...): a fleet worker serves a share of them.
+    first_vehicle: int = 1
+    #: Called on the loop with a snapshot ``publish_hz`` times a second (a fleet worker
+    #: sends them to the process that shows the screen).
+    on_snapshot: Callable[[StationSnapshot], None] | None = None
+    publish_hz: float = DISPLAY_HZ
 
 
 @dataclass(frozen=True)
@@ -338,6 +344,8 @@ class StationRuntime:
             tasks = [asyncio.create_task(self._log_codecs())]
             if opts.display:
                 tasks.append(asyncio.create_task(self._show()))
+            if opts.on_snapshot is not None:
+                tasks.append(asyncio.create_task(self._publish(opts.on_snapshot)))
             try:
                 await self._stop.wait()
             finally:
@@ -376,7 +384,8 @@ class StationRuntime:
             self.announce(f"gcs run: foxglove=ws://{self.live.host}:{self.live.port}")
         clock_shift_ns = time.time_ns() - time.monotonic_ns()
         key = opts.signing_key
-        for i, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
+        for j, (master, controller) in enumerate(zip(self.masters, self.controllers, strict=True)):
+            i = opts.first_vehicle - 1 + j
             name = f"v{i + 1}"
             station = Station(
                 self.scenario,
@@ -473,6 +482,11 @@ class StationRuntime:
         vehicle = self.vehicles[0]
         press(vehicle.station.reference, key, time.monotonic_ns())
         vehicle.flush()
+
+    async def _publish(self, sink: Callable[[StationSnapshot], None]) -> None:
+        while not self._stop.is_set():
+            sink(self._snapshot())
+            await asyncio.sleep(1.0 / self.options.publish_hz)
 
     def _snapshot(self) -> StationSnapshot:
         now = time.monotonic_ns()

@@ -94,17 +94,19 @@ def check_vertices(
     if workers > 1 and len(jobs) > 1:
         ctx = multiprocessing.get_context("fork")
         with ctx.Pool(min(workers, len(jobs))) as pool:
-            for batch in pool.imap(_chain_radii, jobs):
+            for batch in pool.imap(chain_radii, jobs):
                 collect(batch)
     else:
         for job in jobs:
-            collect(_chain_radii(job, stop_above))
+            collect(chain_radii(job, stop_above))
             if stop_above is not None and max(r.radius for r in results) >= stop_above:
                 break
     return results
 
 
-def _chain_radii(job: tuple[Any, ...], stop_above: float | None = None) -> list[VertexResult]:
+def chain_radii(job: tuple[Any, ...], stop_above: float | None = None) -> list[VertexResult]:
+    """Radii at the given gain vertices on one chain: ``(schedule, scenario, vertices,
+    chain, index, aggregated)``."""
     schedule, scenario, vertices, chain, index, aggregated = job
     out: list[VertexResult] = []
     start = None
