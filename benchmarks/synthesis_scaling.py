@@ -54,7 +54,7 @@ def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]) ->
 
     Clarabel keeps the module's own settings and retries; SCS gets a time limit.
     """
-    original: Callable[[cp.Problem], str] = synthesis._solve
+    original: Callable[[cp.Problem], str] = synthesis.solve
 
     def solve(problem: cp.Problem) -> str:
         seen.append(problem)
@@ -68,11 +68,11 @@ def solver_hook(solver: str, scs_time_limit_s: float, seen: list[cp.Problem]) ->
             return "solver_error"
         return str(problem.status)
 
-    synthesis._solve = solve
+    synthesis.solve = solve
     try:
         yield
     finally:
-        synthesis._solve = original  # type: ignore[assignment]
+        synthesis.solve = original  # type: ignore[assignment]
 
 
 def size_of(problem: cp.Problem) -> dict[str, Any]:

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         display=not args.headless and sys.stdout.isatty(),
         kind=args.controller,
-        certified_arrival=made.certified_arrival,
+        certified_links=made.certified_links,
         metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
         signing_key=key,
         outs=outs,

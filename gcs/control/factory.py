@@ -11,6 +11,7 @@ from gcs.control.conventional import ConventionalController
 from gcs.control.gains import GainSchedule
 from gcs.control.interface import Controller
 from gcs.control.remote import RemoteController
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 
 ControllerKind = Literal["ftc", "conventional"]
@@ -19,11 +20,11 @@ CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("ftc", "conventional")
 
 @dataclass(frozen=True)
 class ControllerSet:
-    """One controller per vehicle, and the (S/C, C/A) arrival probabilities their gains are
-    certified for (None: no certificate; the links are judged by the scenario's arrivals)."""
+    """One controller per vehicle, and the (S/C, C/A) links their gains are certified for
+    (None: no certificate; the links are judged by the set the scenario asks to certify)."""
 
     controllers: tuple[Controller, ...]
-    certified_arrival: tuple[float, float] | None
+    certified_links: tuple[LinkSet, LinkSet] | None
 
 
 def make_controllers(
@@ -37,5 +38,5 @@ def make_controllers(
         )
     if schedule is None:
         raise ValueError("the ftc controller needs a gain schedule")
-    certified = (schedule.certified.sc_arrival, schedule.certified.ca_arrival)
+    certified = schedule.certified.link_sets(scenario)
     return ControllerSet(tuple(RemoteController(schedule) for _ in range(count)), certified)

@@ -18,6 +18,9 @@ from numpy.typing import NDArray
 
 from gcs.errors import UsageError, short_repr
 from gcs.model.faultbox import NetGainBox
+from gcs.model.linkset import LinkSet
+from gcs.model.markov import Entry, PartialTransitionMatrix, TransitionMatrixError
+from gcs.model.scenario import Scenario
 
 FORMAT_VERSION = 1
 
@@ -33,6 +36,25 @@ class CertifiedSet:
     sc_arrival: float
     ca_completions: int
     note: str = ""
+    #: The delay-mode chains certified on each side within its delay bound (entries as in a
+    #: scenario: a number, None for "?", ``[lo, hi]``), for every arrival from the side's
+    #: ``*_arrival`` up to 1. None (files written before link sets): the scenario's own
+    #: matrices at exactly those arrivals.
+    sc_chains: tuple[tuple[Entry, ...], ...] | None = None
+    ca_chains: tuple[tuple[Entry, ...], ...] | None = None
+
+    def link_sets(self, scenario: Scenario) -> tuple[LinkSet, LinkSet]:
+        """(S/C, C/A) as certified; for a file without link sets, the scenario's links."""
+        sides = []
+        for link, chains, arrival in (
+            (scenario.sc, self.sc_chains, self.sc_arrival),
+            (scenario.ca, self.ca_chains, self.ca_arrival),
+        ):
+            matrix = (
+                link.settings.delay_modes if chains is None else PartialTransitionMatrix(chains)
+            )
+            sides.append(LinkSet(link.settings.tau_max, matrix, arrival))
+        return sides[0], sides[1]
 
 
 @dataclass(frozen=True)
@@ -199,6 +221,28 @@ class _Fields:
             raise self.fail(name, f"must be >= {lo}, got {value}")
         return value
 
+    def chains(self, value: Any, name: str) -> None:
+        """A partly known transition matrix: rows of numbers, nulls and [lo, hi] pairs."""
+        if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
+            raise self.fail(name, "expected a matrix (list of rows)")
+        rows = []
+        for i, row in enumerate(value):
+            cells: list[Entry] = []
+            for j, v in enumerate(row):
+                if v is None:
+                    cells.append(None)
+                elif isinstance(v, list) and len(v) == 2:
+                    lo = self.number(v[0], f"{name}[{i}][{j}][0]")
+                    hi = self.number(v[1], f"{name}[{i}][{j}][1]")
+                    cells.append((lo, hi))
+                else:
+                    cells.append(self.number(v, f"{name}[{i}][{j}]"))
+            rows.append(tuple(cells))
+        try:
+            PartialTransitionMatrix(tuple(rows))
+        except TransitionMatrixError as exc:
+            raise self.fail(name, str(exc)) from None
+
     def vector(self, value: Any, name: str, length: int) -> None:
         if not isinstance(value, list) or len(value) != length:
             raise self.fail(name, f"expected a list of {length} numbers")
@@ -261,6 +305,9 @@ def _validate(data: dict[str, Any], where: str) -> None:
     for name in ("ca_arrival", "sc_arrival"):
         f.number(cert[name], f"certified.{name}", lo=0.0, hi=1.0)
     f.integer(cert["ca_completions"], "certified.ca_completions", 0)
+    for name in ("sc_chains", "ca_chains"):
+        if cert.get(name) is not None:
+            f.chains(cert[name], f"certified.{name}")
     if "note" in cert:
         f.string(cert["note"], "certified.note")
     if "timings_s" in data:

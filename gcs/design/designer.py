@@ -1,11 +1,14 @@
 """``gcs design``: from a scenario to a certified gain schedule.
 
-1. The net gain box the scenario asks for (:mod:`gcs.model.faultbox`), the partly known C/A
-   delay matrix's vertex completions, and from each the exact age chain of the applied
-   command, lumped to ages (:mod:`gcs.model.agechain`).
-2. Synthesis LMI on the centre completion's age rows over the actuator box vertices;
-   certificate LMI on every completion's rows (:mod:`gcs.design.synthesis`).
-3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI.
+1. The net gain box the scenario asks for (:mod:`gcs.model.faultbox`) and the links it asks
+   to certify (:mod:`gcs.model.linkset`: ``[design] links``, by default every delay chain
+   within each link's bound and every arrival from the link's up to 1).
+2. Synthesis LMI on the age rows of the scenario's centre completion (its exact age chain
+   lumped to ages, :mod:`gcs.model.agechain`) over the actuator box vertices
+   (:mod:`gcs.design.synthesis`); certificate LMI over every link of the set on its exact
+   age chain, with a Lyapunov matrix per exact state (:mod:`gcs.design.robust`).
+3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI
+   at both ends of the S/C arrival range.
 4. Loop check: the full closed loop (estimator, commands by age, S/C losses) is mean-square
    stable at every vertex of the gain box, on the lumped chain of the centre completion.
 5. If any step fails, bisect: first on the sectors' scale with the whole fault box, then,
@@ -22,17 +25,18 @@ import numpy as np
 
 from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
 from gcs.design.jumpmodel import DesignModel
+from gcs.design.robust import certify_links
 from gcs.design.synthesis import (
     Weights,
     box_vertices,
-    certify,
     certify_estimator,
     kalman_gain,
     synthesize,
     unique_rows,
 )
-from gcs.model.agechain import AgeChain, build_age_chain
+from gcs.model.agechain import AgeChain, build_age_chain, build_polytope_chain
 from gcs.model.faultbox import NetGainBox, requested_box
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.verify.loopcheck import check_vertices
 
@@ -115,17 +119,19 @@ def design(
     report = DesignReport(schedule=None, requested=requested_box(scenario))
 
     t0 = time.perf_counter()
-    completions = list(scenario.ca.settings.delay_modes.vertices())
-    chains = [build_age_chain(p, scenario.ca.settings.arrival, N_AGES) for p in completions]
+    sc_links = LinkSet.requested(scenario.sc, scenario.design.links)
+    ca_links = LinkSet.requested(scenario.ca, scenario.design.links)
     center_chain = build_age_chain(
         scenario.ca.settings.delay_modes.uniform_completion(), scenario.ca.settings.arrival, N_AGES
     )
-    rows_all = _age_rows(chains)
     rows_center = _age_rows([center_chain])
+    polytope = build_polytope_chain(ca_links.chains, ca_links.arrival_min, N_AGES)
     timings["age_chains"] = time.perf_counter() - t0
+    say(f"links to certify: S/C {sc_links.describe()}; C/A {ca_links.describe()}")
     say(
-        f"age chains: {len(chains)} vertex completions of the C/A matrix, "
-        f"{max(c.size for c in chains)} states at most"
+        f"age chains: the scenario's centre completion ({center_chain.size} states) for the "
+        f"synthesis; every C/A link of the set ({polytope.size} states, "
+        f"{sum(len(r) for r in polytope.rows)} successor laws) for the certificate"
     )
 
     lag = estimator_lag(scenario)
@@ -150,7 +156,7 @@ def design(
             f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
             f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ..."
         )
-        cert = certify(model, syn.gains, rows_all, vertices, weights)
+        cert = certify_links(model, syn.gains, polytope, vertices, weights)
         timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
         if not cert.feasible:
             report.attempts.append(Attempt(scale, False, "certificate", cert.status))
@@ -158,7 +164,7 @@ def design(
             return None
         sensor_gain = b.sensor_center
         c_hat, l_gain = _estimator(scenario, sensor_gain, b)
-        est = certify_estimator(ad, c_hat, l_gain, scenario.sc.settings.arrival)
+        est = certify_estimator(ad, c_hat, l_gain, (sc_links.arrival_min, 1.0))
         if not est.feasible:
             report.attempts.append(Attempt(scale, False, "estimator", est.status))
             return None
@@ -167,9 +173,11 @@ def design(
             box=b,
             input_bound=scenario.design.input_bound,
             output_bound_rad=scenario.design.output_bound_rad,
-            ca_arrival=scenario.ca.settings.arrival,
-            sc_arrival=scenario.sc.settings.arrival,
-            ca_completions=len(chains),
+            ca_arrival=ca_links.arrival_min,
+            sc_arrival=sc_links.arrival_min,
+            ca_completions=ca_links.chains.n_vertices(),
+            sc_chains=sc_links.chains.entries,
+            ca_chains=ca_links.chains.entries,
         )
         schedule = GainSchedule(
             scenario_name=scenario.name,
@@ -187,9 +195,11 @@ def design(
                 "mode-dependent state feedback on the age-of-command Markov jump system "
                 "(z = [x, u_prev, q], ages 0..3 + hold), guaranteed-cost LMI on the centre "
                 "completion, polytopic over the net actuator gain box (sector of g by "
-                "vertices); certificate: analysis LMI over every vertex completion and box "
-                "vertex; estimator: fixed-lag Kalman gain with Bernoulli-arrival LMI; loop: "
-                "exact second-moment radius of the full linear loop at the box vertices"
+                "vertices); certificate: analysis LMI with a Lyapunov matrix per state of the "
+                "exact age chain, at every vertex of the certified links' delay rows and "
+                "arrival range and of the gain box; estimator: fixed-lag Kalman gain with a "
+                "Bernoulli-arrival LMI at both ends of the S/C arrival range; loop: exact "
+                "second-moment radius of the full linear loop at the box vertices"
             ),
             solver="cvxpy/CLARABEL",
             certificate={
@@ -200,7 +210,7 @@ def design(
                     "cost_bound": syn.cost_bound,
                 },
                 "analysis": {"status": cert.status, "lmis": cert.n_lmis, "margin": cert.margin},
-                "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
+                "estimator": {"status": est.status, "arrival": [sc_links.arrival_min, 1.0]},
             },
         )
         say("  loop check (full linear loop at the box vertices) ...")

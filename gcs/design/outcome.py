@@ -6,6 +6,7 @@ from __future__ import annotations
 from gcs.control.gains import GainSchedule
 from gcs.design.designer import MIN_SCALE, DesignReport
 from gcs.model.faultbox import requested_box
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 
 #: What is said when no attempt passed.
@@ -45,7 +46,12 @@ def certified_lines(schedule: GainSchedule, scenario: Scenario) -> list[str]:
     bounds = schedule.certified
     c = bounds.box
     req = requested_box(scenario)
-    whole = c.fault_scale == 1.0 and c.sector_scale == 1.0
+    links = bounds.link_sets(scenario)
+    asked = (
+        LinkSet.requested(scenario.sc, scenario.design.links),
+        LinkSet.requested(scenario.ca, scenario.design.links),
+    )
+    whole = c.fault_scale == 1.0 and c.sector_scale == 1.0 and links == asked
     part = (
         "the whole requested set" if whole else "NOT the whole requested set, only this part of it"
     )
@@ -77,9 +83,12 @@ def certified_lines(schedule: GainSchedule, scenario: Scenario) -> list[str]:
     lines += [
         f"  net actuator gain {_box(c.actuator_min, c.actuator_max)}, net camera "
         f"sensor gain [{c.sensor_min:.3f}, {c.sensor_max:.3f}]",
-        f"  every completion of the C/A delay matrix ({bounds.ca_completions} vertices), "
-        f"arrival {bounds.ca_arrival} (C/A) and {bounds.sc_arrival} (S/C)",
-        f"  loop radius at the box vertices: {loop.get('radius_max', float('nan')):.4f} "
-        "(run gcs verify for the exact test on every completion and the Monte Carlo)",
     ]
+    for name, got, want in zip(("S/C", "C/A"), links, asked, strict=True):
+        note = "" if got == want else f" (requested: {want.describe()})"
+        lines.append(f"  {name}: {got.describe()}{note}")
+    lines.append(
+        f"  loop radius at the box vertices: {loop.get('radius_max', float('nan')):.4f} "
+        "(run gcs verify for the exact test at the vertices of the links and the Monte Carlo)"
+    )
     return lines

@@ -16,11 +16,9 @@ in time inside the box, which is how the sector-bounded ``g`` enters: ``g(u) = k
 ``kappa(t)`` in the sector (this vertex form is the S-procedure's quadratic bound, without
 its multiplier conservatism for these diagonal sectors).
 
-Certificate (analysis, gains fixed). With the gains from synthesis, find ``P_i >= I`` with
-``sum_j p_ij M_i^T P_j M_i - P_i <= -margin I`` for every mode, every vertex of the actuator
-box and every row of every vertex completion of the partly known delay matrix -- an LMI in
-``P`` alone, small and well conditioned. Coordinates are scaled by the LQR Riccati matrix
-of the nominal design model before solving.
+The certificate of the synthesised gains over the links to certify is
+:mod:`gcs.design.robust`. Coordinates are scaled by the LQR Riccati matrix of the nominal
+design model before solving.
 """
 
 from __future__ import annotations
@@ -82,7 +80,7 @@ def unique_rows(rows: Sequence[NDArray[np.float64]]) -> list[NDArray[np.float64]
     return out
 
 
-def _scaling(model: DesignModel, theta: NDArray[np.float64], weights: Weights) -> Matrix:
+def scaling(model: DesignModel, theta: NDArray[np.float64], weights: Weights) -> Matrix:
     """``T`` with ``z = T z~``: the inverse square root of the nominal LQR Riccati matrix."""
     q = np.diag(weights.state)
     r = np.diag(weights.input)
@@ -105,7 +103,7 @@ _CLARABEL_TRIES: tuple[dict[str, float], ...] = (
 )
 
 
-def _solve(problem: cp.Problem) -> str:
+def solve(problem: cp.Problem) -> str:
     status = "solver_error"
     for options in _CLARABEL_TRIES:
         try:
@@ -130,7 +128,7 @@ def synthesize(
     """Mode-dependent gains ``K_a`` by the guaranteed-cost LMI (module docstring)."""
     nz, nu, nm = model.n_z, model.n_u, model.n_modes
     center = np.mean(np.stack(theta_vertices), axis=0)
-    t_mat = _scaling(model, center, weights)
+    t_mat = scaling(model, center, weights)
     t_inv = np.linalg.inv(t_mat)
     q_half = np.sqrt(np.diag(weights.state)) @ t_mat
     r_half = np.sqrt(np.diag(weights.input))
@@ -175,7 +173,7 @@ def synthesize(
         constraints.append(cp.bmat([[bound * np.eye(nz), np.eye(nz)], [np.eye(nz), xs[i]]]) >> 0)
     problem = cp.Problem(cp.Minimize(bound), constraints)
     start = time.perf_counter()
-    status = _solve(problem)
+    status = solve(problem)
     elapsed = time.perf_counter() - start
     gains = None
     if status in ("optimal", "optimal_inaccurate") and all(y.value is not None for y in ys):
@@ -187,63 +185,6 @@ def synthesize(
             gains = None
     cost = float(bound.value) if bound.value is not None else None
     return SynthesisResult(gains, status, elapsed, n_lmis, max_size, cost)
-
-
-def certify(
-    model: DesignModel,
-    gains: Sequence[Matrix],
-    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
-    theta_vertices: Sequence[NDArray[np.float64]],
-    weights: Weights,
-    margin: float = 1e-4,
-) -> CertificateResult:
-    """Analysis LMI in ``P`` for fixed gains over every vertex (module docstring)."""
-    nz, nm = model.n_z, model.n_modes
-    center = np.mean(np.stack(theta_vertices), axis=0)
-    t_mat = _scaling(model, center, weights)
-    t_inv = np.linalg.inv(t_mat)
-    ps = [cp.Variable((nz, nz), symmetric=True) for _ in range(nm)]
-    constraints = [p >> np.eye(nz) for p in ps]
-    n_lmis = 0
-    for i in range(nm):
-        for theta in theta_vertices:
-            m_i = t_inv @ model.closed_loop(i, list(gains), theta) @ t_mat
-            for row in rows_by_mode[i]:
-                expected = sum(row[j] * ps[j] for j in range(nm) if row[j] > 1e-12)
-                lhs = m_i.T @ expected @ m_i - ps[i]
-                constraints.append((lhs + lhs.T) / 2 << -margin * np.eye(nz))
-                n_lmis += 1
-    problem = cp.Problem(cp.Minimize(0), constraints)
-    start = time.perf_counter()
-    status = _solve(problem)
-    elapsed = time.perf_counter() - start
-    feasible = status == "optimal"
-    if status == "optimal_inaccurate" and all(p.value is not None for p in ps):
-        feasible = _check_lyapunov(
-            model, gains, rows_by_mode, theta_vertices, [t_inv.T @ p.value @ t_inv for p in ps]
-        )
-    return CertificateResult(feasible, status, elapsed, n_lmis, margin)
-
-
-def _check_lyapunov(
-    model: DesignModel,
-    gains: Sequence[Matrix],
-    rows_by_mode: Sequence[Sequence[NDArray[np.float64]]],
-    theta_vertices: Sequence[NDArray[np.float64]],
-    ps: list[Matrix],
-) -> bool:
-    """Check a returned certificate numerically (used when the solver says 'inaccurate')."""
-    if any(np.min(np.linalg.eigvalsh((p + p.T) / 2)) <= 0 for p in ps):
-        return False
-    for i in range(model.n_modes):
-        for theta in theta_vertices:
-            m_i = model.closed_loop(i, list(gains), theta)
-            for row in rows_by_mode[i]:
-                expected = sum(row[j] * ps[j] for j in range(model.n_modes))
-                lhs = m_i.T @ expected @ m_i - ps[i]
-                if np.max(np.linalg.eigvalsh((lhs + lhs.T) / 2)) >= 0:
-                    return False
-    return True
 
 
 def kalman_gain(
@@ -261,19 +202,26 @@ def kalman_gain(
 
 
 def certify_estimator(
-    ad: Matrix, c: Matrix, gain: Matrix, arrival: float, margin: float = 1e-6
+    ad: Matrix, c: Matrix, gain: Matrix, arrivals: Sequence[float], margin: float = 1e-6
 ) -> CertificateResult:
     """LMI for mean-square stability of the filtered error under Bernoulli arrivals.
 
     The error at the filter's stamp obeys ``e+ = (I - gamma L C) A e`` with
     ``gamma ~ Bernoulli(arrival)``; it is mean-square stable iff some ``P >= I`` satisfies
-    ``arrival F^T P F + (1 - arrival) A^T P A - P < 0`` with ``F = (I - L C) A``.
+    ``arrival F^T P F + (1 - arrival) A^T P A - P < 0`` with ``F = (I - L C) A``. The left
+    side is affine in the arrival: one ``P`` for both ends of a range holds for all of it
+    (and for an arrival that changes within it).
     """
     n = ad.shape[0]
     f = (np.eye(n) - gain @ c) @ ad
     p = cp.Variable((n, n), symmetric=True)
-    lhs = arrival * f.T @ p @ f + (1 - arrival) * ad.T @ p @ ad - p
-    problem = cp.Problem(cp.Minimize(0), [p >> np.eye(n), (lhs + lhs.T) / 2 << -margin * np.eye(n)])
+    constraints = [p >> np.eye(n)]
+    for arrival in arrivals:
+        lhs = arrival * f.T @ p @ f + (1 - arrival) * ad.T @ p @ ad - p
+        constraints.append((lhs + lhs.T) / 2 << -margin * np.eye(n))
+    problem = cp.Problem(cp.Minimize(0), constraints)
     start = time.perf_counter()
-    status = _solve(problem)
-    return CertificateResult(status == "optimal", status, time.perf_counter() - start, 1, margin)
+    status = solve(problem)
+    return CertificateResult(
+        status == "optimal", status, time.perf_counter() - start, len(arrivals), margin
+    )

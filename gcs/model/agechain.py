@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from gcs.model.markov import stationary_distribution
+from gcs.model.markov import PartialTransitionMatrix, stationary_distribution
 
 # (delay mode of newest sent packet, age (n_ages = hold), in-flight packets as
 # (age of the packet now, samples until usable))
@@ -149,3 +149,66 @@ def _successors(
             # Keep only packets still in flight that are newer than the one in use.
             kept = tuple(sorted((a, w) for a, w in moved if w > 0 and a < new_age))
             yield (d, new_age, kept), pd * pb
+
+
+@dataclass(frozen=True)
+class PolytopeAgeChain:
+    """The exact age chain for a whole set of links: every delay-mode chain of a partly
+    known matrix (its rows anywhere in their polytopes) and every arrival in
+    ``[arrival_min, 1]``.
+
+    The states are those reachable when every transition the set allows has positive
+    probability. The transition out of a state depends on one row of the delay matrix (the
+    row of its newest packet's mode) and on the arrival, affinely in each; ``rows[s]`` holds
+    its successor distribution at every vertex of that row's polytope and both ends of the
+    arrival range. A condition affine in the transition probabilities that holds at all of
+    them holds for every link of the set, and for links whose delay law and arrival change
+    from one packet to the next within the set.
+    """
+
+    states: tuple[State, ...]
+    ages: NDArray[np.int64]
+    n_ages: int
+    #: per state: the distinct successor distributions, each ((next state, prob), ...)
+    rows: tuple[tuple[tuple[tuple[int, float], ...], ...], ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.states)
+
+
+def build_polytope_chain(
+    chains: PartialTransitionMatrix, arrival_min: float, n_ages: int
+) -> PolytopeAgeChain:
+    """:class:`PolytopeAgeChain` of a set of links (see there)."""
+    n = chains.size
+    tau_max = n - 1
+    hold = n_ages
+    # every transition of the set with positive probability: the mean of the row vertices
+    # puts mass on every delay a row allows, and the lowest arrival keeps both fates (only
+    # delivery when it is 1)
+    inner = chains.uniform_completion()
+    everything = build_age_chain(inner, arrival_min, n_ages)
+    states = everything.states
+    index = {s: i for i, s in enumerate(states)}
+    arrivals = sorted({arrival_min, 1.0})
+    vertices = [chains.row_vertices(d) for d in range(n)]
+    rows: list[tuple[tuple[tuple[int, float], ...], ...]] = []
+    for state in states:
+        d_prev = state[0]
+        found: list[tuple[tuple[int, float], ...]] = []
+        for row in vertices[d_prev]:
+            p = inner.copy()
+            p[d_prev] = row
+            for arrival in arrivals:
+                succ: dict[int, float] = {}
+                for nxt, prob in _successors(state, p, arrival, hold, tau_max):
+                    if prob > 0.0:
+                        j = index[nxt]
+                        succ[j] = succ.get(j, 0.0) + prob
+                dist = tuple(sorted(succ.items()))
+                if dist not in found:
+                    found.append(dist)
+        rows.append(tuple(found))
+    ages = np.array([s[1] for s in states], dtype=np.int64)
+    return PolytopeAgeChain(states, ages, n_ages, tuple(rows))

@@ -97,6 +97,14 @@ class DesignSet:
     #: (None: the synthesis defaults, :class:`gcs.design.synthesis.Weights`).
     state_weights: tuple[float, ...] | None = None
     input_weights: tuple[float, ...] | None = None
+    #: The links the design certifies: ``"any"``, every delay chain within each link's
+    #: bound; ``"scenario"``, the links' own partly known matrices (points, intervals and
+    #: "?" as written). Either way every arrival from the link's up to 1.
+    links: str = "any"
+
+
+#: Values of ``design.links``.
+DESIGN_LINKS = ("any", "scenario")
 
 
 @dataclass(frozen=True)
@@ -546,6 +554,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
             "estimator_lag_samples",
             "state_weights",
             "input_weights",
+            "links",
         },
         pre,
     )
@@ -586,6 +595,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         input_weights=r.vector(d, "input_weights", pre, n_in, lo=1e-9)
         if "input_weights" in d
         else None,
+        links=r.string(d, "links", pre, default="any", choices=DESIGN_LINKS),
     )
 
     v = r.table(data, "vehicle", "", required=False)

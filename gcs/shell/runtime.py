@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 
 from gcs.control.interface import Controller
 from gcs.log.writer import McapLog
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.shell.clients import ClientLinks
 from gcs.shell.live import LiveAddress, LiveServer, RecordSink, Tee
@@ -55,8 +56,8 @@ class RuntimeOptions:
     duration_s: float | None = None  #: None: until stopped
     display: bool = False  #: the full-screen view (needs a terminal)
     kind: str = "ftc"  #: controller kind shown and logged
-    #: (S/C, C/A) arrival the gains were certified for; None: the scenario's.
-    certified_arrival: tuple[float, float] | None = None
+    #: (S/C, C/A) links the gains were certified for; None: what the scenario asks for.
+    certified_links: tuple[LinkSet, LinkSet] | None = None
     metadata: Mapping[str, str] = field(default_factory=dict)  #: more MCAP run metadata
     #: With a key every link is signed (each vehicle its own link id): only authentic frames
     #: reach the stations, and a listening master answers only an authentic sender.
@@ -396,7 +397,7 @@ class StationRuntime:
                     vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID),
                 ),
                 now_ns=start_ns,
-                certified_arrival=opts.certified_arrival,
+                certified_links=opts.certified_links,
                 pointing=opts.pointing,
             )
             signing = None if key is None else SigningConfig(key, GCS_FIRST_LINK_ID + i)

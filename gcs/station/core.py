@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,7 @@ from gcs.control.interface import CommandSet, Controller
 from gcs.log.record import LogRecord
 from gcs.model.actuator import ApplyMode
 from gcs.model.faultbox import camera_bound_rad
+from gcs.model.linkset import LinkSet
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
 from gcs.station.clock import (
@@ -179,11 +180,11 @@ class Station:
         config: StationConfig | None = None,
         now_ns: int = 0,
         timesync: TimeSyncConfig | None = None,
-        certified_arrival: tuple[float, float] | None = None,
+        certified_links: tuple[LinkSet, LinkSet] | None = None,
         pointing: PointingLimits | None = None,
     ) -> None:
-        """``certified_arrival`` is (S/C, C/A) arrival the gains were certified for (from the
-        gain schedule); by default the scenario's designed arrivals. ``pointing``: how far
+        """``certified_links``: the (S/C, C/A) links the gains were certified for (from the
+        gain schedule); by default the set the scenario asks to certify. ``pointing``: how far
         and fast an operator may move the reference (by default what the scenario's design
         section states)."""
         self.scenario = scenario
@@ -193,13 +194,16 @@ class Station:
         self.full_scale = tuple(scenario.vehicle.input_full_scale)
         self.prefix = f"/{cfg.name}"
         self._camera_bound_rad = camera_bound_rad(scenario)
+        if certified_links is None:
+            certified_links = (
+                LinkSet.requested(scenario.sc, scenario.design.links),
+                LinkSet.requested(scenario.ca, scenario.design.links),
+            )
         margin = scenario.gcs.loss_margin
-        sc_design = LinkDesign.from_config(scenario.sc, margin)
-        ca_design = LinkDesign.from_config(scenario.ca, margin)
-        if certified_arrival is not None:
-            sc_design = replace(sc_design, arrival=certified_arrival[0])
-            ca_design = replace(ca_design, arrival=certified_arrival[1])
-        self._designs = (sc_design, ca_design)
+        self._designs = (
+            LinkDesign.certified("sc", certified_links[0], scenario.dt_s, margin),
+            LinkDesign.certified("ca", certified_links[1], scenario.dt_s, margin),
+        )
         self.clock = StationClock(
             ClockConfig(
                 dt_ns=round(scenario.dt_s * NS_PER_S),

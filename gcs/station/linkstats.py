@@ -49,7 +49,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 from gcs.model.linkmodel import LinkConfig
-from gcs.model.markov import PartialTransitionMatrix
+from gcs.model.linkset import LinkSet
+from gcs.model.markov import PartialTransitionMatrix, entry_bounds, entry_text
 from gcs.station.receipts import ReceiptCounts
 from gcs.station.snapshot import LinkSnapshot
 
@@ -94,7 +95,9 @@ def wilson_interval(successes: int, n: int, z: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class LinkDesign:
-    """What the gains were certified for on one link."""
+    """What the gains were certified for on one link: delays up to ``tau_max`` with
+    delay-mode transitions in ``modes`` (every entry unknown: any chain), and every arrival
+    from ``arrival`` up to 1 (:class:`gcs.model.linkset.LinkSet`)."""
 
     name: str
     tau_max: int
@@ -105,8 +108,8 @@ class LinkDesign:
 
     @classmethod
     def from_config(cls, config: LinkConfig, loss_margin: float) -> LinkDesign:
-        """The design of a scenario link: its base settings (timeline changes are what the
-        link does, not what was designed)."""
+        """The scenario's own link as the yardstick: its base settings (timeline changes
+        are what the link does, not what was designed)."""
         return cls(
             name=config.name,
             tau_max=config.settings.tau_max,
@@ -115,6 +118,11 @@ class LinkDesign:
             dt_s=config.dt_s,
             loss_margin=loss_margin,
         )
+
+    @classmethod
+    def certified(cls, name: str, links: LinkSet, dt_s: float, loss_margin: float) -> LinkDesign:
+        """A certified link set as the yardstick of one link."""
+        return cls(name, links.tau_max, links.arrival_min, links.chains, dt_s, loss_margin)
 
 
 @dataclass(frozen=True)
@@ -186,12 +194,16 @@ class TransitionTest:
         self._rows: list[list[list[float]]] = []
         for row in modes.entries:
             sides: list[list[float]] = []
-            for j, p in enumerate(row):
-                if p is None:
-                    continue
-                # a designed 0 or 1 would make one observation conclusive: keep it finite
-                p0 = min(max(p, 0.005), 0.995)
-                for p1 in (p0 + shift, p0 - shift):
+            for j, entry in enumerate(row):
+                lo, hi = entry_bounds(entry)
+                # an interval's edges are tested outward: above its top, below its bottom
+                # (an unknown entry, [0, 1], has nothing to test)
+                for p, sign in ((hi, 1.0), (lo, -1.0)):
+                    if (sign > 0 and p >= 1.0) or (sign < 0 and p <= 0.0):
+                        continue
+                    # a designed 0 or 1 would make one observation conclusive: keep it finite
+                    p0 = min(max(p, 0.005), 0.995)
+                    p1 = p0 + sign * shift
                     if 0.0 < p1 < 1.0:
                         sides.append(
                             [float(j), math.log(p1 / p0), math.log((1.0 - p1) / (1.0 - p0)), 0.0]
@@ -646,8 +658,8 @@ class LinkStats:
                 n_i = sum(counts[i])
                 seen = f"{counts[i][j] / n_i:.2f} ({counts[i][j]}/{n_i})" if n_i else "-"
                 violations.append(
-                    f"transition {i}->{j}: {seen} vs designed "
-                    f"{entries[i][j]:.2f} (evidence {evidence:.1f})"
+                    f"transition {i}->{j}: {seen} vs certified "
+                    f"{entry_text(entries[i][j])} (evidence {evidence:.1f})"
                 )
         return Assessment(not violations, tuple(violations))
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 #: Row-major matrix of plain floats (tuples so snapshots stay hashable and immutable).
 FloatMatrix = tuple[tuple[float, ...], ...]
 #: A partly known matrix: ``None`` marks an entry the design leaves unknown ('?').
-PartialMatrix = tuple[tuple[float | None, ...], ...]
+PartialMatrix = tuple[tuple[float | tuple[float, float] | None, ...], ...]
 IntMatrix = tuple[tuple[int, ...], ...]
 
 

@@ -88,10 +88,14 @@ def deg(rad: float | None) -> str:
     return "" if rad is None or not math.isfinite(rad) else f"{math.degrees(rad):+.1f}°"
 
 
-def prob(value: float | None) -> str:
-    """A probability in 3 characters: ``.28``, ``1.0``, ``0`` as ``.00``; None as ``?``."""
+def prob(value: float | tuple[float, float] | None) -> str:
+    """A probability in 3 characters: ``.28``, ``1.0``, ``0`` as ``.00``; None as ``?``; an
+    interval as its middle marked ``~``."""
     if value is None:
         return "  ?"
+    if isinstance(value, tuple):
+        mid = (value[0] + value[1]) / 2
+        return "~" + (f"{mid:.1f}"[1:] if mid < 0.995 else "1.")
     if value >= 0.995:
         return "1.0"
     return f"{value:.2f}"[1:] if value >= 0 else f"{value:.1f}"

@@ -572,7 +572,15 @@ def gain_nodes(data: dict[str, Any]) -> list[tuple[Path_, Any]]:
 
 
 #: Fields a gains file may leave out (they have defaults).
-OPTIONAL_GAIN_FIELDS = {("timings_s",), ("certificate",), ("certified", "note")}
+#: Fields a gains file may leave out (the link sets: files written before them certify the
+#: scenario's own matrices).
+OPTIONAL_GAIN_FIELDS = {
+    ("timings_s",),
+    ("certificate",),
+    ("certified", "note"),
+    ("certified", "sc_chains"),
+    ("certified", "ca_chains"),
+}
 
 
 def gain_field(path: Path_) -> str:

@@ -19,14 +19,14 @@ def test_ftc_flies_the_schedule_one_controller_per_vehicle() -> None:
     assert all(isinstance(c, RemoteController) for c in made.controllers)
     assert all(c.schedule is schedule for c in made.controllers)  # type: ignore[attr-defined]
     certified = schedule.certified
-    assert made.certified_arrival == (certified.sc_arrival, certified.ca_arrival)
+    assert made.certified_links == certified.link_sets(scenario)
 
 
 def test_conventional_needs_no_schedule_and_certifies_nothing() -> None:
     scenario, _ = lqr_schedule(DEVICE)
     made = make_controllers("conventional", scenario, None, 2)
     assert [type(c) for c in made.controllers] == [ConventionalController] * 2
-    assert made.certified_arrival is None
+    assert made.certified_links is None
 
 
 def test_ftc_without_a_schedule_is_a_programming_error() -> None:

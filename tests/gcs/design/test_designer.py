@@ -13,8 +13,10 @@ import pytest
 from gcs.control.gains import GainSchedule
 from gcs.design.designer import design
 from gcs.design.jumpmodel import DesignModel
-from gcs.design.synthesis import Weights, box_vertices, certify, synthesize, unique_rows
-from gcs.model.agechain import build_age_chain
+from gcs.design.robust import certify_links
+from gcs.design.synthesis import Weights, box_vertices, synthesize, unique_rows
+from gcs.model.agechain import build_age_chain, build_polytope_chain
+from gcs.model.markov import any_chain
 from gcs.model.scenario import load_scenario
 from tests.helpers import PROJECT_ROOT
 
@@ -57,11 +59,12 @@ def test_certificate_rejects_gains_that_do_not_stabilise() -> None:
     agg = chain.aggregated()
     rows = [unique_rows([agg[i]]) for i in range(5)]
     vertices = box_vertices((0.85, 0.85), (1.0, 1.0))
+    links = build_polytope_chain(any_chain(s.ca.settings.tau_max + 1), 0.9, 4)
     zero = [np.zeros((2, model.n_z))] * 4
-    assert not certify(model, zero, rows, vertices, Weights()).feasible
+    assert not certify_links(model, zero, links, vertices, Weights()).feasible
     syn = synthesize(model, rows, vertices, Weights())
     assert syn.gains is not None
-    assert certify(model, syn.gains, rows, vertices, Weights()).feasible
+    assert certify_links(model, syn.gains, links, vertices, Weights()).feasible
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -7,6 +7,7 @@ from dataclasses import replace
 from gcs.design.designer import Attempt, DesignReport, nominal_schedule
 from gcs.design.outcome import NOTHING_CERTIFIED, attempt_lines, certified_lines, failure_reason
 from gcs.model.faultbox import requested_box
+from gcs.model.markov import any_chain
 from gcs.model.scenario import load_scenario
 from tests.helpers import PROJECT_ROOT
 
@@ -37,9 +38,19 @@ def test_failure_is_said_with_the_last_attempt() -> None:
 def test_certified_set_against_the_requested_one() -> None:
     scenario = load_scenario(DEVICE)
     schedule = nominal_schedule(scenario)
-    whole = replace(schedule.certified, box=requested_box(scenario))
+    every_chain = any_chain(4).entries
+    whole = replace(
+        schedule.certified,
+        box=requested_box(scenario),
+        sc_chains=every_chain,
+        ca_chains=every_chain,
+    )
     lines = certified_lines(replace(schedule, certified=whole), scenario)
     assert lines[0] == "certified: the whole requested set"
+    assert lines[-3:-1] == [
+        "  S/C: delays 0..3 samples in any Markov pattern, arrival 0.7..1",
+        "  C/A: delays 0..3 samples in any Markov pattern, arrival 0.7..1",
+    ]
     assert lines[1].startswith(
         "  theta in [0.500, 1.000] x [0.500, 1.000], omega in [0.500, 1.000]"
     )
@@ -47,7 +58,12 @@ def test_certified_set_against_the_requested_one() -> None:
     assert "(sectors x1.000)" in lines[2]
     assert lines[3].startswith("  the certified sectors hold for |u| <= ")
     assert lines[-1].startswith("  loop radius at the box vertices: nan")  # no loop check
-    assert len(lines) == 7
+    assert len(lines) == 8
+    # the scenario's own matrices are narrower than every chain: not the whole set
+    narrow = replace(whole, ca_chains=None)
+    lines = certified_lines(replace(schedule, certified=narrow), scenario)
+    assert lines[0] == "certified: NOT the whole requested set, only this part of it"
+    assert "(requested: delays 0..3 samples in any Markov pattern" in lines[-2]
     half = replace(schedule.certified, box=requested_box(scenario, 0.5, 0.0))
     lines = certified_lines(replace(schedule, certified=half), scenario)
     assert lines[0] == "certified: NOT the whole requested set, only this part of it"
