@@ -201,7 +201,7 @@ def design(
                 "Bernoulli-arrival LMI at both ends of the S/C arrival range; loop: exact "
                 "second-moment radius of the full linear loop at the box vertices"
             ),
-            solver="cvxpy/CLARABEL",
+            solver="cvxpy/CLARABEL (synthesis), CLARABEL (certificate)",
             certificate={
                 "synthesis": {
                     "status": syn.status,
@@ -209,7 +209,12 @@ def design(
                     "max_lmi_size": syn.max_lmi_size,
                     "cost_bound": syn.cost_bound,
                 },
-                "analysis": {"status": cert.status, "lmis": cert.n_lmis, "margin": cert.margin},
+                "analysis": {
+                    "status": cert.status,
+                    "lmis": cert.n_lmis,
+                    "lyapunov_matrices": cert.n_matrices,
+                    "margin": cert.margin,
+                },
                 "estimator": {"status": est.status, "arrival": [sc_links.arrival_min, 1.0]},
             },
         )

@@ -20,6 +20,13 @@ A Lyapunov matrix per exact state, not per age: from "hold" the next ages depend
 packets still in flight, and only the exact state knows them. (A certificate with ``P`` by
 age alone cannot exist for an unstable plant: the set allows a deterministic hold step.)
 Coordinates are scaled by the nominal LQR Riccati matrix, as for the synthesis.
+
+The conditions are posed on the lumped chain (:meth:`PolytopeAgeChain.lumped`: 113 exact
+states make 42 classes for delays 0..3), which asks for the same ``P`` across a class and
+is therefore a certificate for the exact chain too, and handed to Clarabel as a conic
+program directly: thousands of 7x7 LMIs cost cvxpy more to compile than Clarabel to solve.
+Whatever the solver says, the matrices it returns are checked against every condition of
+the exact chain in the original coordinates (:func:`holds`) before the set is certified.
 """
 
 from __future__ import annotations
@@ -27,15 +34,24 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
-import cvxpy as cp
+import clarabel
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from gcs.design.jumpmodel import DesignModel
-from gcs.design.synthesis import CertificateResult, Weights, scaling, solve
+from gcs.design.synthesis import CertificateResult, Weights, scaling
 from gcs.model.agechain import PolytopeAgeChain
 
 Matrix = NDArray[np.float64]
+
+#: Clarabel's answers as cvxpy names them, the names the certificate records.
+_STATUS = {
+    "Solved": "optimal",
+    "AlmostSolved": "optimal_inaccurate",
+    "PrimalInfeasible": "infeasible",
+    "AlmostPrimalInfeasible": "infeasible_inaccurate",
+}
 
 
 def certify_links(
@@ -51,33 +67,129 @@ def certify_links(
     center = np.mean(np.stack(theta_vertices), axis=0)
     t_mat = scaling(model, center, weights)
     t_inv = np.linalg.inv(t_mat)
-    ps = [cp.Variable((nz, nz), symmetric=True) for _ in range(chain.size)]
-    constraints = [p >> np.eye(nz) for p in ps]
-    loops = {
-        (a, i): t_inv @ model.closed_loop(a, list(gains), theta) @ t_mat
+    lumped, classes = chain.lumped()
+    svec = _Svec(nz)
+    congruences = [
+        [
+            svec.congruence(t_inv @ model.closed_loop(a, list(gains), theta) @ t_mat)
+            for theta in theta_vertices
+        ]
         for a in range(model.n_modes)
-        for i, theta in enumerate(theta_vertices)
-    }
-    n_lmis = 0
-    bound = -margin * np.eye(nz)
-    for s, rows in enumerate(chain.rows):
-        age = int(chain.ages[s])
-        for i in range(len(theta_vertices)):
-            m = loops[(age, i)]
-            for row in rows:
-                expected = sum(q * ps[j] for j, q in row)
-                lhs = m.T @ expected @ m - ps[s]
-                constraints.append((lhs + lhs.T) / 2 << bound)
-                n_lmis += 1
-    problem = cp.Problem(cp.Minimize(0), constraints)
+    ]
+    program = _Program(svec, lumped.size)
+    for c in range(lumped.size):
+        program.add((), None, 1.0, minus=c)  # P_c >= I
+    for c, laws in enumerate(lumped.rows):
+        for congruence in congruences[int(lumped.ages[c])]:
+            for law in laws:
+                program.add(law, congruence, margin, minus=c)
     start = time.perf_counter()
-    status = solve(problem)
+    status, x = program.solve()
     elapsed = time.perf_counter() - start
-    feasible = status == "optimal"
-    if status == "optimal_inaccurate" and all(p.value is not None for p in ps):
-        found = [t_inv.T @ p.value @ t_inv for p in ps]
-        feasible = holds(model, gains, chain, theta_vertices, found)
-    return CertificateResult(feasible, status, elapsed, n_lmis, margin)
+    feasible = False
+    if status in ("optimal", "optimal_inaccurate"):
+        found = [t_inv.T @ p @ t_inv for p in svec.matrices(x, lumped.size)]
+        feasible = holds(model, gains, chain, theta_vertices, [found[c] for c in classes])
+    return CertificateResult(
+        feasible, status, elapsed, program.n_cones - lumped.size, margin, lumped.size
+    )
+
+
+class _Svec:
+    """Clarabel's packing of a symmetric ``n x n`` matrix: the upper triangle by columns,
+    off-diagonal entries times sqrt(2) (the same order as numpy's lower triangle by rows).
+    The unknowns of a symmetric matrix are its entries in that order, unscaled."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.rows, self.cols = np.tril_indices(n)
+        self.size = len(self.rows)
+        self.weight = np.where(self.rows == self.cols, 1.0, np.sqrt(2.0))
+        self.identity = np.where(self.rows == self.cols, 1.0, 0.0)
+
+    def congruence(self, m: Matrix) -> Matrix:
+        """``G`` with ``svec(M^T X M) = G x`` for the unknowns ``x`` of a symmetric ``X``."""
+        # outer[i, j] = M^T e_i e_j^T M; the unknown (i, j) stands for e_i e_j^T + e_j e_i^T
+        outer = np.einsum("ia,jb->ijab", m, m)
+        i, j = self.rows, self.cols
+        basis = outer[i, j] + np.where((i != j)[:, None, None], outer[j, i], 0.0)
+        packed: Matrix = (basis[:, i, j] * self.weight[None, :]).T
+        return packed
+
+    def matrices(self, x: NDArray[np.float64], count: int) -> list[Matrix]:
+        out = []
+        for c in range(count):
+            p = np.zeros((self.n, self.n))
+            p[self.rows, self.cols] = x[c * self.size : (c + 1) * self.size]
+            p[self.cols, self.rows] = x[c * self.size : (c + 1) * self.size]
+            out.append(p)
+        return out
+
+
+class _Program:
+    """A feasibility problem in one symmetric matrix per class, conditions of the form
+    ``M^T (sum_j q_j P_j) M - P_minus + offset I <= 0`` (``M`` given by its congruence, or
+    none for ``M = I``), as Clarabel's ``A x + s = b``, ``s`` in a product of PSD cones."""
+
+    def __init__(self, svec: _Svec, n_matrices: int) -> None:
+        self.svec = svec
+        self.n_matrices = n_matrices
+        self.n_cones = 0
+        self._rows: list[NDArray[np.int64]] = []
+        self._cols: list[NDArray[np.int64]] = []
+        self._vals: list[NDArray[np.float64]] = []
+        self._b: list[NDArray[np.float64]] = []
+        block = np.arange(svec.size)
+        dense = np.meshgrid(block, block, indexing="ij")
+        self._dense_rows, self._dense_cols = dense[0].ravel(), dense[1].ravel()
+
+    def add(
+        self,
+        law: Sequence[tuple[int, float]],
+        congruence: Matrix | None,
+        offset: float,
+        minus: int | None = None,
+    ) -> None:
+        # s = -(lhs) in svec form = b - A x, A = svec of the linear part, b = -offset svec(I)
+        m = self.svec.size
+        row0 = self.n_cones * m
+        block = np.arange(m)
+        for j, q in law:
+            if congruence is None:
+                self._rows.append(row0 + block)
+                self._cols.append(j * m + block)
+                self._vals.append(q * self.svec.weight)
+            else:
+                self._rows.append(row0 + self._dense_rows)
+                self._cols.append(j * m + self._dense_cols)
+                self._vals.append(q * congruence.ravel())
+        if minus is not None:
+            self._rows.append(row0 + block)
+            self._cols.append(minus * m + block)
+            self._vals.append(-self.svec.weight)
+        self._b.append(-offset * self.svec.identity)
+        self.n_cones += 1
+
+    def solve(self) -> tuple[str, NDArray[np.float64]]:
+        m = self.svec.size
+        n = self.n_matrices * m
+        a = sp.csc_matrix(
+            (np.concatenate(self._vals), (np.concatenate(self._rows), np.concatenate(self._cols))),
+            shape=(self.n_cones * m, n),
+        )
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        solver = clarabel.DefaultSolver(
+            sp.csc_matrix((n, n)),
+            np.zeros(n),
+            a,
+            np.concatenate(self._b),
+            [clarabel.PSDTriangleConeT(self.svec.n)] * self.n_cones,
+            settings,
+        )
+        solution = solver.solve()
+        name = str(solution.status)
+        return _STATUS.get(name, name.lower()), np.asarray(solution.x)
 
 
 def holds(

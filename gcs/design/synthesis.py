@@ -64,6 +64,8 @@ class CertificateResult:
     solve_time_s: float
     n_lmis: int
     margin: float
+    #: how many Lyapunov matrices the conditions were posed in
+    n_matrices: int = 1
 
 
 def box_vertices(lo: Sequence[float], hi: Sequence[float]) -> list[NDArray[np.float64]]:

@@ -176,6 +176,55 @@ class PolytopeAgeChain:
     def size(self) -> int:
         return len(self.states)
 
+    def lumped(self) -> tuple[PolytopeAgeChain, NDArray[np.int64]]:
+        """The chain over classes of states that no condition on ages can tell apart, and the
+        class of each state.
+
+        The coarsest partition of the states by age such that the members of a class have
+        the same successor laws once those are summed over the classes (a forward
+        bisimulation, found by refining the partition by age until it is stable). A
+        Lyapunov matrix per class is a Lyapunov matrix per state that is constant on
+        classes, and its conditions are the same for every member, so a certificate on the
+        lumped chain is one on this chain. Each class keeps its first member's state.
+        """
+        classes = self.ages.copy()
+        while True:
+            keys: dict[tuple[int, tuple[tuple[tuple[int, float], ...], ...]], int] = {}
+            refined = np.array(
+                [
+                    keys.setdefault((int(classes[s]), _class_laws(rows, classes)), len(keys))
+                    for s, rows in enumerate(self.rows)
+                ],
+                dtype=np.int64,
+            )
+            if len(keys) == len(np.unique(classes)):
+                classes = refined
+                break
+            classes = refined
+        first = [int(np.flatnonzero(classes == c)[0]) for c in range(len(keys))]
+        lumped = PolytopeAgeChain(
+            states=tuple(self.states[s] for s in first),
+            ages=self.ages[first],
+            n_ages=self.n_ages,
+            rows=tuple(_class_laws(self.rows[s], classes) for s in first),
+        )
+        return lumped, classes
+
+
+def _class_laws(
+    rows: tuple[tuple[tuple[int, float], ...], ...], classes: NDArray[np.int64]
+) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """The distinct successor laws of one state summed over classes, in a canonical order;
+    probabilities are rounded to 12 digits so that sums in another order still match."""
+    laws = set()
+    for law in rows:
+        summed: dict[int, float] = {}
+        for j, q in law:
+            c = int(classes[j])
+            summed[c] = summed.get(c, 0.0) + q
+        laws.add(tuple(sorted((c, round(q, 12)) for c, q in summed.items())))
+    return tuple(sorted(laws))
+
 
 def build_polytope_chain(
     chains: PartialTransitionMatrix, arrival_min: float, n_ages: int

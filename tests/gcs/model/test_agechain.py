@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.model.actuator import AgeSelector, ApplyMode
-from gcs.model.agechain import build_age_chain
+from gcs.model.agechain import build_age_chain, build_polytope_chain
 from gcs.model.linkmodel import LinkConfig, LinkModel, LinkSettings
-from gcs.model.markov import PartialTransitionMatrix
+from gcs.model.markov import PartialTransitionMatrix, any_chain
 from gcs.model.scenario import load_scenario
 from tests.helpers import PROJECT_ROOT
 
@@ -60,3 +60,42 @@ def test_age_never_jumps_by_more_than_one_upward(arrival: float, p: float, q: fl
     t = chain.transition.tocoo()
     assert np.all(chain.ages[t.col] <= np.minimum(chain.ages[t.row] + 1, 4))
     assert chain.stationary().sum() == pytest.approx(1.0)
+
+
+def test_polytope_chain_of_one_known_link_has_its_exact_rows() -> None:
+    delay = np.array([[0.6, 0.4], [0.3, 0.7]])
+    known = PartialTransitionMatrix(tuple(tuple(float(v) for v in row) for row in delay))
+    exact = build_age_chain(delay, 0.8, 4)
+    polytope = build_polytope_chain(known, 0.8, 4)
+    assert polytope.states == exact.states
+    dense = exact.transition.toarray()
+    for s, laws in enumerate(polytope.rows):
+        # one law at arrival 0.8, and the one at arrival 1 where that differs
+        assert 1 <= len(laws) <= 2
+        assert any(
+            np.allclose([dense[s, j] for j, _ in law], [q for _, q in law])
+            and sum(q for _, q in law) == pytest.approx(1.0)
+            for law in laws
+        )
+
+
+def test_every_chain_within_three_samples_lumps_to_42_classes() -> None:
+    chain = build_polytope_chain(any_chain(4), 0.7, 4)
+    lumped, classes = chain.lumped()
+    assert (chain.size, sum(len(r) for r in chain.rows)) == (113, 904)
+    assert lumped.size == 42
+    for s, laws in enumerate(chain.rows):
+        c = int(classes[s])
+        assert chain.ages[s] == lumped.ages[c]
+        for law in laws:
+            summed: dict[int, float] = {}
+            for j, q in law:
+                summed[int(classes[j])] = summed.get(int(classes[j]), 0.0) + q
+            assert any(
+                dict(other).keys() == summed.keys()
+                and all(dict(other)[k] == pytest.approx(v, abs=1e-12) for k, v in summed.items())
+                for other in lumped.rows[c]
+            )
+        assert sum(q for law in lumped.rows[c] for _, q in law) == pytest.approx(
+            len(lumped.rows[c])
+        )
