@@ -1,10 +1,13 @@
 """``gcs verify SCENARIO --gains G.json [--runs N] [--seed S] [--json]
 [--cluster tcp://HOST:8786 | local]``: check a gain schedule without trusting the synthesis.
 
-Runs the exact mean-square test of the full linear loop (every vertex of the certified
-gain box on every completion of the C/A delay matrix; skipped with ``--no-mss``) and a
-seeded Monte Carlo of the true nonlinear, faulted plant over the random network for the
-designed (``ftc``), the ``conventional`` and the ``ideal`` controller. Prints a table, or
+Runs the exact mean-square test of the full linear loop at the vertices of what was
+certified (every distinct C/A link of the certified set's vertices and the scenario's
+completions, every vertex of the gain box, both ends of the S/C arrival range; skipped with
+``--no-mss``) and a seeded Monte Carlo of the true nonlinear, faulted plant over the
+scenario's network for the designed (``ftc``), the ``conventional`` and the ``ideal``
+controller, then for ``ftc`` on other links of the certified set (perfect, delays i.i.d.
+over the bound, delays always at the bound; skipped with ``--no-link-cases``). Prints a table, or
 one JSON object with ``--json``; progress on stderr unless ``-q``. The work runs on
 ``--workers`` local processes, or on a Dask cluster with ``--cluster`` (docs/cluster.md);
 Ctrl-C stops it and prints what had finished.
@@ -13,13 +16,14 @@ Ctrl-C stops it and prints what had finished.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from gcs.cli.argtypes import positive_float, positive_int
 from gcs.cli.progress import ProgressLog
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
-from gcs.verify.campaign import CampaignStopped, exact_mss, monte_carlo
+from gcs.verify.campaign import LINK_CASES, CampaignStopped, exact_mss, link_case, monte_carlo
 from gcs.verify.executor import CLUSTER_HELP, make_executor
 from gcs.verify.outcome import Verification
 
@@ -35,6 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--cluster", default=None, metavar="ADDRESS", help=CLUSTER_HELP)
     parser.add_argument("--no-mss", action="store_true", help="skip the exact test")
+    parser.add_argument(
+        "--no-link-cases",
+        action="store_true",
+        help="Monte Carlo on the scenario's links only (not on the certified set's others)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
@@ -50,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         log.message(f"running on {executor.describe()}")
         mss = None
         if not args.no_mss:
-            log.message("exact mean-square test: every gain-box vertex x every completion")
+            log.message("exact mean-square test at the vertices of the certified links and box")
             mss = exact_mss(
                 schedule,
                 scenario,
@@ -73,9 +82,29 @@ def run(args: argparse.Namespace) -> int:
         except CampaignStopped as stop:
             controllers, stopped = stop.partial, (stop.done, stop.total)
             log.message(f"stopped: {stop.done} of {stop.total} runs finished")
+        link_cases: dict[str, Any] = {}
+        for case in () if args.no_link_cases or stopped is not None else LINK_CASES:
+            member = link_case(scenario, case, schedule)
+            log.message(f"Monte Carlo, ftc, link case {case}")
+            try:
+                rows = monte_carlo(
+                    schedule,
+                    member,
+                    args.runs,
+                    args.seed,
+                    args.duration,
+                    progress=log.count,
+                    controllers=("ftc",),
+                    executor=executor,
+                )
+            except CampaignStopped as stop:
+                stopped = (stop.done, stop.total)
+                log.message(f"stopped: {stop.done} of {stop.total} runs finished")
+                break
+            link_cases[case] = {"ftc": rows["ftc"]}
     finally:
         executor.close()
-    verification = Verification(mss, controllers, stopped)
+    verification = Verification(mss, controllers, stopped, link_cases)
     if args.json:
         print(verification.to_json())
     else:

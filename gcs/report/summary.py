@@ -77,6 +77,10 @@ def summary_markdown(run: Run, figures: Sequence[str], compare: Sequence[Run]) -
                 f" | {number(s['median'], 'g')} smp | {number(s['max'], 'd')} smp | "
                 f"{fin.get('reordered', '–')} | {fin.get('duplicates', '–')} | {verdict} |"
             )
+        lines += ["", "Certified link sets, against which the figures above are judged:", ""]
+        for link in (v.sc, v.ca):
+            certified = (link.final or {}).get("certified")
+            lines.append(f"- {link.name.upper()}: {certified or 'not in this log'}")
         lines += ["", "Delay histogram (packets per delay in samples):", ""]
         for link in (v.sc, v.ca):
             hist = delay_stats(link)["histogram"]

@@ -339,6 +339,7 @@ class LinkStats:
     def __init__(self, design: LinkDesign, config: LinkStatsConfig | None = None) -> None:
         self.design = design
         self.config = config or LinkStatsConfig()
+        self._certified_text = LinkSet(design.tau_max, design.modes, design.arrival).describe()
         self._n_modes = design.tau_max + 1
         # Stamps kept in memory: the window, the settling horizon and some slack.
         self._keep = self.config.window_samples + 4 * self._n_modes + 64
@@ -693,6 +694,7 @@ class LinkStats:
             transition_counts=tuple(tuple(r) for r in total),
             transition_matrix=matrix,
             designed_arrival=self.design.arrival,
+            certified=self._certified_text,
             designed_matrix=self.design.modes.entries,
             loss_margin=self.design.loss_margin,
             inside_certified_set=assessment.inside,

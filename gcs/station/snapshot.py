@@ -75,7 +75,10 @@ class LinkFigures:
     #: and why not (one short sentence per violated condition).
     inside_certified_set: bool | None
     violations: tuple[str, ...]
-    designed_arrival: float  #: arrival probability the gains were certified for
+    designed_arrival: float  #: lowest arrival probability the gains were certified for
+    #: The certified link set in words ("delays 0..3 samples in any Markov pattern,
+    #: arrival 0.7..1"), what the measured figures are judged against.
+    certified: str
 
 
 @dataclass(frozen=True)

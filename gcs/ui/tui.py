@@ -136,6 +136,17 @@ def _designed_loss(link: LinkSnapshot) -> float:
     return 1.0 - link.designed_arrival
 
 
+def _any_chain(link: LinkSnapshot) -> bool:
+    return all(v is None for row in link.designed_matrix for v in row)
+
+
+def certified_delays(link: LinkSnapshot) -> str:
+    """The certified delays in a network engineer's terms: the bound and the chains allowed
+    within it (the arrival is the loss line's: a link that loses less is inside)."""
+    chains = "in any pattern" if _any_chain(link) else "as the matrix below"
+    return f"certified 0..{link.tau_max} smp ({link.tau_max * link.dt_ms:.0f} ms) {chains}"
+
+
 # --------------------------------------------------------------------------- panels
 
 
@@ -175,10 +186,7 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
     total = sum(hist)
     labels = [str(d) for d in range(len(hist) - 1)] + [f">{link.tau_max}"]
     if wide:
-        lines.append(
-            f"delay now  {_delay_now(link)[4:]}   "
-            f"(design bound {link.tau_max} smp = {link.tau_max * link.dt_ms:.0f} ms)"
-        )
+        lines.append(f"delay now  {_delay_now(link)[4:]}   {certified_delays(link)}")
         ci = link.loss_ci
         ci_text = DASH if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
         lines.append(
@@ -186,7 +194,8 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
             f"window {pct(link.window_loss_rate)} of {link.window_samples}"
         )
         lines.append(
-            f"           designed {pct(_designed_loss(link))} + margin {pct(link.loss_margin)}"
+            f"           allowed {pct(_designed_loss(link))} + margin {pct(link.loss_margin)} "
+            f"(certified arrival {pct(link.designed_arrival, 0)}..100 %)"
         )
         lines.append(
             f"packets    recv {link.received}  expected {link.expected}  "
@@ -200,15 +209,15 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
             lines.append(
                 f" {label:>3} {ms:>6} {bar(count, max(hist) or 1, 30):<30} {count:6d} {share:>5}"
             )
-        lines.append("transitions  measured (row count)   │ designed (? unknown)")
+        lines.append("transitions  measured (row count)   │ certified (? any)")
         lines.extend(_matrix_rows(link, counts=True))
     else:
         lines.append(f"{_delay_now(link)}  reord {link.reordered} dup {link.duplicates}")
         ci = link.loss_ci
         ci_text = "" if ci is None else f" CI {100 * ci[0]:.0f}–{100 * ci[1]:.0f} %"
-        lines.append(f"loss {pct(link.loss_rate)}{ci_text} design {pct(_designed_loss(link), 0)}")
+        lines.append(f"loss {pct(link.loss_rate)}{ci_text} allowed {pct(_designed_loss(link), 0)}")
         lines.append("hist " + " ".join(f"{lab}:{c}" for lab, c in zip(labels, hist, strict=False)))
-        lines.append(" P measured      │ P designed")
+        lines.append(" P measured      │ " + ("any chain" if _any_chain(link) else "P certified"))
         lines.extend(_matrix_rows(link, counts=False))
     verdict = _verdict(link)
     if wide:

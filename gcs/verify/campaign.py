@@ -21,15 +21,15 @@ import numpy as np
 from gcs.control.conventional import ConventionalController
 from gcs.control.gains import GainSchedule
 from gcs.control.remote import RemoteController
-from gcs.model.agechain import build_age_chain
 from gcs.model.faults import FaultModel, FaultState
 from gcs.model.linkmodel import LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
 from gcs.model.scenario import Scenario
 from gcs.verify.batchloop import run_many
 from gcs.verify.executor import Executor, LocalPool
-from gcs.verify.loopcheck import VertexResult, chain_radii, gain_vertices
+from gcs.verify.loopcheck import ChainJob, VertexResult, chain_radii, gain_vertices
 from gcs.verify.simloop import LoopSetup
+from gcs.verify.vertices import vertex_links
 
 CONTROLLERS = ("ftc", "conventional", "ideal")
 Progress = Callable[[str, int, int], None]
@@ -42,39 +42,50 @@ def exact_mss(
     workers: int | None = None,
     executor: Executor | None = None,
 ) -> dict[str, Any]:
-    """Radius over (gain vertex, completion) pairs on the exact age chains; the cases run on
+    """The exact test at the vertices of what was certified: every distinct C/A link of the
+    certified set's vertices (and the scenario's completions), every vertex of the gain
+    box, both ends of the S/C arrival range (:mod:`gcs.verify.vertices`). The chains run on
     ``executor`` when given (e.g. a Dask cluster), else on ``workers`` local processes."""
-    completions = list(scenario.ca.settings.delay_modes.vertices())
-    chains = [
-        build_age_chain(p, scenario.ca.settings.arrival, schedule.n_ages) for p in completions
-    ]
+    sc_links, ca_links = schedule.certified.link_sets(scenario)
+    links = vertex_links(
+        ca_links, schedule.n_ages, scenario.ca.settings.delay_modes, scenario.ca.settings.arrival
+    )
+    vertices = tuple(gain_vertices(schedule.certified.box))
+    arrivals = tuple(sorted({sc_links.arrival_min, 1.0}))
+    total = len(links) * len(vertices) * len(arrivals)
     executor = executor or LocalPool(workers or min(2, os.cpu_count() or 1))
-    shared = (schedule, scenario, chains)
+    shared = (schedule, scenario, [v.chain for v in links], vertices, arrivals)
     results: list[VertexResult] = []
-    for _, batch in executor.run(exact_chain, shared, list(range(len(chains)))):
+    # the largest chains first: they take the longest, and the rest fill in around them
+    order = sorted(range(len(links)), key=lambda i: -links[i].chain.size)
+    for _, batch in executor.run(exact_chain, shared, order):
         results.extend(batch)
         if progress is not None:
-            progress("mss", len(results), len(chains) * len(gain_vertices(schedule.certified.box)))
+            progress("mss", len(results), total)
     worst = max(results, key=lambda r: r.radius)
     return {
         "radius_max": worst.radius,
         "cases": len(results),
         "stable": worst.radius < 1.0,
+        "links": {"sc": sc_links.describe(), "ca": ca_links.describe()},
+        "ca_links_tested": len(links),
         "worst": {
             "actuator_gain": list(worst.actuator_gain),
             "sensor_gain": worst.sensor_gain,
-            "completion": worst.completion,
+            "ca_link": links[worst.completion].label,
+            "sc_arrival": worst.sc_arrival,
         },
-        "chain_states_max": max(c.size for c in chains),
+        "chain_states_max": max(v.chain.size for v in links),
     }
 
 
-def exact_chain(shared: tuple[Any, ...], completion: int) -> list[VertexResult]:
-    """Second-moment radius at every gain vertex on one completion's exact age chain (the
-    vertices in turn, each started from its neighbour's Perron vector)."""
-    schedule, scenario, chains = shared
-    vertices = gain_vertices(schedule.certified.box)
-    return chain_radii((schedule, scenario, vertices, chains[completion], completion, False))
+def exact_chain(shared: tuple[Any, ...], index: int) -> list[VertexResult]:
+    """The exact test's cases on one C/A link's chain: every gain vertex at every S/C
+    arrival, in turn, each started from its neighbour's Perron vector."""
+    schedule, scenario, chains, vertices, arrivals = shared
+    return chain_radii(
+        ChainJob(schedule, scenario, vertices, chains[index], index, False, arrivals)
+    )
 
 
 def _perfect(link: LinkConfig) -> LinkConfig:
@@ -85,6 +96,36 @@ def _perfect(link: LinkConfig) -> LinkConfig:
         blackouts=(),
         initial_mode=0,
     )
+
+
+#: Links of the certified set, besides the scenario's own, on which the Monte Carlo runs
+#: the designed controller: no loss and no delay; delays drawn i.i.d. over 0..tau_max;
+#: every packet delayed by tau_max. Both lossy ones at the lowest certified arrival.
+LINK_CASES = ("perfect", "iid", "at_bound")
+
+
+def link_case(scenario: Scenario, case: str, schedule: GainSchedule) -> Scenario:
+    """``scenario`` with both links replaced by a member of the certified set (no timeline,
+    no blackouts: the set's links, not the scenario's script)."""
+    sc_links, ca_links = schedule.certified.link_sets(scenario)
+    links = []
+    for link, certified in ((scenario.sc, sc_links), (scenario.ca, ca_links)):
+        n = certified.tau_max + 1
+        if case == "perfect":
+            settings = LinkSettings(1.0, PartialTransitionMatrix(((1.0,),)))
+        elif case == "iid":
+            row = tuple([1.0 / n] * n)
+            settings = LinkSettings(certified.arrival_min, PartialTransitionMatrix((row,) * n))
+        elif case == "at_bound":
+            row = tuple(1.0 if j == n - 1 else 0.0 for j in range(n))
+            settings = LinkSettings(certified.arrival_min, PartialTransitionMatrix((row,) * n))
+        else:
+            raise ValueError(f"unknown link case {case!r}")
+        initial = n - 1 if case == "at_bound" else 0
+        links.append(
+            replace(link, settings=settings, timeline=(), blackouts=(), initial_mode=initial)
+        )
+    return replace(scenario, sc=links[0], ca=links[1])
 
 
 def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> LoopSetup:

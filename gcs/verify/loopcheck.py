@@ -6,7 +6,6 @@ import itertools
 import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -24,8 +23,22 @@ from gcs.verify.mss import Radius, moment_radius
 class VertexResult:
     actuator_gain: tuple[float, ...]
     sensor_gain: float
-    completion: int
+    completion: int  #: index of the chain (the C/A link) it ran on
     radius: float
+    sc_arrival: float = 1.0
+
+
+@dataclass(frozen=True)
+class ChainJob:
+    """The cases of one chain: every gain vertex at every S/C arrival, taken in turn."""
+
+    schedule: GainSchedule
+    scenario: Scenario
+    vertices: tuple[tuple[tuple[float, ...], float], ...]
+    chain: AgeChain
+    index: int
+    aggregated: bool
+    sc_arrivals: tuple[float, ...]
 
 
 def gain_vertices(box: NetGainBox) -> list[tuple[tuple[float, ...], float]]:
@@ -81,8 +94,12 @@ def check_vertices(
     Perron vector (a neighbouring loop has a nearby one). With ``workers > 1`` the chains
     are spread over that many forked processes (no early stop).
     """
-    vertices = gain_vertices(box)
-    jobs = [(schedule, scenario, vertices, chains[i], i, aggregated) for i in range(len(chains))]
+    vertices = tuple(gain_vertices(box))
+    arrivals = (scenario.sc.settings.arrival,)
+    jobs = [
+        ChainJob(schedule, scenario, vertices, chains[i], i, aggregated, arrivals)
+        for i in range(len(chains))
+    ]
     total = len(vertices) * len(chains)
     results: list[VertexResult] = []
 
@@ -104,17 +121,16 @@ def check_vertices(
     return results
 
 
-def chain_radii(job: tuple[Any, ...], stop_above: float | None = None) -> list[VertexResult]:
-    """Radii at the given gain vertices on one chain: ``(schedule, scenario, vertices,
-    chain, index, aggregated)``."""
-    schedule, scenario, vertices, chain, index, aggregated = job
+def chain_radii(job: ChainJob, stop_above: float | None = None) -> list[VertexResult]:
+    """Radii of one chain's cases, each started from the previous one's Perron vector."""
     out: list[VertexResult] = []
     start = None
-    for act, sen in vertices:
-        loop = closed_loop_at(schedule, scenario, act, sen)
-        r = loop_radius(loop, chain, scenario.sc.settings.arrival, aggregated, start)
-        start = r.vector
-        out.append(VertexResult(act, sen, index, r.value))
-        if stop_above is not None and r.value >= stop_above:
-            break
+    for arrival in job.sc_arrivals:
+        for act, sen in job.vertices:
+            loop = closed_loop_at(job.schedule, job.scenario, act, sen)
+            r = loop_radius(loop, job.chain, arrival, job.aggregated, start)
+            start = r.vector
+            out.append(VertexResult(act, sen, job.index, r.value, arrival))
+            if stop_above is not None and r.value >= stop_above:
+                return out
     return out

@@ -4,7 +4,7 @@ rows per controller, as one JSON object or as a table."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.units import number
@@ -19,12 +19,16 @@ class Verification:
     controllers: dict[str, Any]
     #: (runs finished, runs asked for) when the Monte Carlo was stopped before the end.
     stopped: tuple[int, int] | None = None
+    #: Per other link of the certified set (perfect, iid, at_bound): its controllers' rows.
+    link_cases: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """One JSON object: ``controllers``, ``mss`` when the exact test ran, ``stopped``
         when the Monte Carlo did not finish."""
         data: dict[str, Any] = {} if self.mss is None else {"mss": self.mss}
         data["controllers"] = self.controllers
+        if self.link_cases:
+            data["link_cases"] = self.link_cases
         if self.stopped is not None:
             data["stopped"] = {"runs_done": self.stopped[0], "runs_total": self.stopped[1]}
         return json.dumps(data)
@@ -45,6 +49,12 @@ class Verification:
             rms = number(row["rms"], ".4f", missing="-")
             mu = number(row["max_abs_input"], ".3f", missing="-")
             lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+        for case, rows in self.link_cases.items():
+            for name, row in rows.items():
+                rms = number(row["rms"], ".4f", missing="-")
+                mu = number(row["max_abs_input"], ".3f", missing="-")
+                label = f"{name}@{case}"
+                lines.append(f"{label:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
         if self.stopped is not None:
             done, total = self.stopped
             lines.append(f"stopped: {done} of {total} runs finished; the rows count those only")

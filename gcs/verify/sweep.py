@@ -30,7 +30,7 @@ from gcs.model.overrides import Axis, grid_points, overridden
 from gcs.model.scenario import Scenario
 from gcs.verify.campaign import CONTROLLERS, RunRow, chunks, run_chunk, summarise
 from gcs.verify.executor import Executor
-from gcs.verify.loopcheck import chain_radii, gain_vertices
+from gcs.verify.loopcheck import ChainJob, chain_radii, gain_vertices
 
 Progress = Callable[[str, int, int], None]
 
@@ -104,8 +104,16 @@ def _work(shared: _Shared, item: tuple[Any, ...]) -> Any:
     completion = item[2]
     p = list(scenario.ca.settings.delay_modes.vertices())[completion]
     chain = build_age_chain(p, scenario.ca.settings.arrival, shared.schedule.n_ages)
-    vertices = gain_vertices(shared.schedule.certified.box)
-    job = (shared.schedule, scenario, vertices, chain, completion, not shared.exact_chain)
+    vertices = tuple(gain_vertices(shared.schedule.certified.box))
+    job = ChainJob(
+        shared.schedule,
+        scenario,
+        vertices,
+        chain,
+        completion,
+        not shared.exact_chain,
+        (scenario.sc.settings.arrival,),
+    )
     return [r.radius for r in chain_radii(job)]
 
 

@@ -31,6 +31,10 @@ def test_table_has_a_row_per_controller(gains: str, capsys: pytest.CaptureFixtur
         ["ftc", "1", "0"],
         ["conventional", "1", "0"],
         ["ideal", "1", "0"],
+        # then the designed controller on the certified set's other links
+        ["ftc@perfect", "1", "0"],
+        ["ftc@iid", "1", "0"],
+        ["ftc@at_bound", "1", "0"],
     ]
     assert captured.err == ""  # -q
 
@@ -38,8 +42,10 @@ def test_table_has_a_row_per_controller(gains: str, capsys: pytest.CaptureFixtur
 def test_json_is_one_object(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["controllers"]  # no exact test asked for
+    assert list(out) == ["controllers", "link_cases"]  # no exact test asked for
     assert list(out["controllers"]) == ["ftc", "conventional", "ideal"]
+    assert list(out["link_cases"]) == ["perfect", "iid", "at_bound"]
+    assert all(case["ftc"]["runs"] == 1 for case in out["link_cases"].values())
     assert out["controllers"]["ftc"]["runs"] == 1 and out["controllers"]["ftc"]["rms"] > 0
 
 

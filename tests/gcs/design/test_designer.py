@@ -110,8 +110,12 @@ def test_cli_design_then_verify_json(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["mss"]["radius_max"] < 1.0
-    # 2 x 2 actuator vertices x 2 sensor vertices, one completion (one "?" per row)
-    assert out["mss"]["cases"] == 8
+    # the certified C/A set is every chain on delays 0..1 at arrival 0.9..1: its 4 vertex
+    # laws at both arrivals, 6 distinct once reduced, and the scenario's one completion;
+    # each at 2 x 2 actuator x 2 sensor vertices and both ends of the S/C arrival range
+    assert out["mss"]["ca_links_tested"] == 7
+    assert out["mss"]["cases"] == 7 * 8 * 2
+    assert out["mss"]["links"]["ca"] == "delays 0..1 samples in any Markov pattern, arrival 0.9..1"
     for name in ("ftc", "conventional", "ideal"):
         assert out["controllers"][name]["runs"] == 2
     assert out["controllers"]["ftc"]["diverged"] == 0

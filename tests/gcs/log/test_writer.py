@@ -48,7 +48,8 @@ def link_stats(name: str) -> LinkStatsRecord:
         tau_max=3, delay_now_samples=None, delay_now_ms=None, delay_histogram=(0, 0, 0, 0, 0),
         received=0, duplicates=0, reordered=0, stale=0, unobserved=0, expected=0, lost=0,
         loss_rate=None, window_loss_rate=None, window_samples=0, transition_counts=(),
-        inside_certified_set=None, violations=(), designed_arrival=0.7, link=name,
+        inside_certified_set=None, violations=(), designed_arrival=0.7,
+        certified="delays 0..3 samples in any Markov pattern, arrival 0.7..1", link=name,
         tick_sample=0, loss_ci_low=None, loss_ci_high=None,
     )  # fmt: skip
 

@@ -103,9 +103,9 @@ def test_every_panel_present_with_units(
     assert "measured  +0.290 rad" in text
     assert "RMS" in text and " ms" in text
     assert "INSIDE certified set" in text or "not enough packets" in text
-    # histogram, transition matrix beside the designed one ('?' = unknown entry)
+    # histogram, transition matrix beside the certified one ('?' = any entry)
     assert "hist" in text or "delay histogram" in text
-    assert "P designed" in text or "designed (? unknown)" in text
+    assert "any chain" in text or "certified (? any)" in text
     assert "  ?" in text
     # the device's report and the certified fault box
     assert "ENCODER" in text and "MOTOR" in text
@@ -142,7 +142,8 @@ def test_wide_layout_details(recorded: list[StationSnapshot]) -> None:
     v = recorded[-1].vehicles[0]
     lo, hi = v.sc.loss_ci  # type: ignore[misc]
     assert f"95% CI {100 * lo:.1f}–{100 * hi:.1f} %" in text
-    assert "design bound 3 smp = 30 ms" in text
+    assert "certified 0..3 smp (30 ms) in any pattern" in text
+    assert "(certified arrival 70 %..100 %)" in text
     assert "age 0: u =" in text and "N m" in text
     assert "loop timing and clock" in text
     assert "rate2" in text and "rad/s" in text
