@@ -41,6 +41,7 @@ from typing import Any
 from gcs.control.interface import Controller
 from gcs.log.writer import McapLog
 from gcs.model.linkmodel import LinkModel
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.station.core import Station, StationConfig, Tick
 from gcs.station.timing import TickTiming
@@ -95,6 +96,8 @@ class Setup:
     #: Keep every log record, message sent and datagram delivered; off (long fuzz runs),
     #: only the newest :data:`RECENT_DATAGRAMS` datagrams delivered.
     keep_all: bool = True
+    #: The (S/C, C/A) link sets the gains are certified for; None: what the scenario asks.
+    certified_links: tuple[LinkSet, LinkSet] | None = None
 
 
 @dataclass
@@ -199,7 +202,9 @@ class VirtualLoop:
         self.on_exception = on_exception
         self.dt_ns = round(scenario.dt_s * NS_PER_S)
         config = setup.station or StationConfig(vehicle_ids=VEHICLE_IDS)
-        self.station = Station(scenario, controller, config, now_ns=0)
+        self.station = Station(
+            scenario, controller, config, now_ns=0, certified_links=setup.certified_links
+        )
         self.station_codec = protocol.MavlinkCodec(
             protocol.GCS_SYSTEM_ID,
             protocol.GCS_COMPONENT_ID,

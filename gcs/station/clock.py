@@ -4,7 +4,13 @@ TIMESYNC (:class:`gcs.station.timesync.TimeSync`) measures the round trip and a 
 offset; the sample instants are then placed by the sensor packets' earliest arrivals
 (:class:`gcs.station.timesync.SamplePhase`), because TIMESYNC over a link whose two
 directions delay by different whole samples is off by half their difference (5 ms at
-100 Hz, enough to miscount every delay). Once trusted, every sensor packet is checked
+100 Hz, enough to miscount every delay). The earliest arrivals give the phase within a
+sample exactly, but not how many whole samples late they are: on a link that never
+delivers in the same sample (a constant latency) they are all late. That count is taken
+from TIMESYNC (:data:`LATE_ROUNDING`), whose fastest exchanges are symmetric to within a
+sample on such a link, as on any route that takes as long both ways; it is worked out
+anew from both estimates whenever the offset is asked for, so that it follows the
+earliest arrivals as they improve. Once trusted, every sensor packet is checked
 against the clock (:class:`gcs.station.clockwatch.ClockWatch`): a run of packets that agree
 with each other but not with the clock is a vehicle that restarted or a clock that jumped.
 
@@ -47,6 +53,12 @@ PRESYNC_BUFFER = 1000
 #: sample phase.
 FUTURE_LIMIT_S = 0.5
 PAST_LIMIT_S = 1.0
+
+#: Whole samples the earliest arrivals are late: TIMESYNC minus their phase, in samples,
+#: plus this, rounded down (at least 0). A quarter sample: the fastest exchange on a link
+#: whose S/C direction reaches delay 0 may still be half a sample asymmetric (commands one
+#: sample slower), which must round to 0.
+LATE_ROUNDING = 0.25
 
 #: A sensor packet with its receive time (local ns).
 Received = tuple[StatusReport, int]
@@ -185,7 +197,18 @@ class StationClock:
         if not self.sync.synced:
             return None
         phase = self.phase.offset_ns
-        return phase if phase is not None else self.sync.offset_ns
+        if phase is None:
+            return self.sync.offset_ns
+        return phase + self.late_samples * self.config.dt_ns
+
+    @property
+    def late_samples(self) -> int:
+        """Whole samples the sensor packets' earliest arrivals are late, by TIMESYNC (0
+        before both are measured)."""
+        sync, phase = self.sync.offset_ns, self.phase.offset_ns
+        if sync is None or phase is None:
+            return 0
+        return max(0, math.floor((sync - phase) / self.config.dt_ns + LATE_ROUNDING))
 
     def sample_at(self, local_ns: int) -> int | None:
         """The vehicle sample whose tick is due at or before ``local_ns`` (None before
@@ -261,12 +284,18 @@ class StationClock:
         if self.phase.offset_ns is None:
             return []
         offset = self.sync.offset_ns
+        assert offset is not None  # synced
         self._announced_offset_ns = offset
         placed = self.offset_ns
         rtt = self.sync.last_rtt_ns
+        arrivals = (
+            "earliest arrivals"
+            if self.late_samples == 0
+            else f"earliest arrivals, {self.late_samples} samples late by TIMESYNC"
+        )
         reason = (
             f"clock offset {(placed or 0.0) / 1e6:.3f} ms from the sensor packets' "
-            f"earliest arrivals, TIMESYNC {(offset or 0.0) / 1e6:.3f} ms, round trip "
+            f"{arrivals}, TIMESYNC {offset / 1e6:.3f} ms, round trip "
             f"{(rtt or 0) / 1e6:.2f} ms"
         )
         transition = self._apply(ClockInput.MEASURED, reason)

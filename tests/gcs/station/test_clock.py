@@ -193,3 +193,41 @@ def test_no_clock_change_in_an_ordinary_run(device: Scenario) -> None:
     assert run.notices("clock") == []
     assert [dst for _, _, dst, _ in run.transitions()] == ["SYNCING", "ACTIVE"]
     assert run.station.watch.changes == 0
+
+
+def constant_delay(scenario: Scenario, sc_samples: int, ca_samples: int) -> Scenario:
+    """Both links lossless, every packet ``sc_samples`` / ``ca_samples`` late (a route with
+    a constant latency); the matrices keep the scenario's 4 delay modes."""
+    from gcs.model.linkmodel import LinkSettings
+    from gcs.model.markov import PartialTransitionMatrix
+
+    def settings(d: int) -> LinkSettings:
+        row = tuple(1.0 if j == d else 0.0 for j in range(4))
+        return LinkSettings(1.0, PartialTransitionMatrix((row,) * 4))
+
+    return dataclasses.replace(
+        scenario,
+        sc=dataclasses.replace(scenario.sc, settings=settings(sc_samples), initial_mode=sc_samples),
+        ca=dataclasses.replace(scenario.ca, settings=settings(ca_samples), initial_mode=ca_samples),
+    )
+
+
+@pytest.mark.parametrize("latency", [0, 1, 3])
+def test_a_constant_latency_is_placed_by_timesync(device: Scenario, latency: int) -> None:
+    """Every packet ``latency`` samples late both ways: the earliest arrivals are that many
+    samples late, which TIMESYNC's symmetric exchanges tell; the station counts every S/C
+    delay as ``latency`` and the vehicle applies every command at age ``latency``."""
+    scenario, schedule = lqr_schedule(str(DEVICE))
+    links = constant_delay(dataclasses.replace(scenario, reference=STEADY), latency, latency)
+    from gcs.control.remote import RemoteController
+
+    loop = VirtualLoop(links, RemoteController(schedule), Setup(seed=1))
+    run = loop.run(4.0)
+    assert loop.station.clock.late_samples == latency
+    histogram = run.topic("link/sc")[-1][1]["delay_histogram"]
+    assert histogram[latency] > 200 and sum(histogram) == histogram[latency], histogram
+    closed = state_at(run, "ACTIVE") + 0.5
+    applied = [tr for _, tr in run.truth if tr.time_s > closed]
+    assert applied and all(tr.mode == "fresh" and tr.age == latency for tr in applied), {
+        (tr.mode, tr.age) for tr in applied
+    }
