@@ -308,6 +308,48 @@ def run_loop(
     return LoopRun(gcs_log, link_log, vehicle_log, tuple(results[name] for name, _ in procs))
 
 
+def records(path: str, topic: str) -> list[dict[str, Any]]:
+    """The JSON records of one topic of an MCAP log, in log order."""
+    import json
+
+    from gcs.log.reader import read_log
+
+    return [json.loads(m.data) for m in read_log(path).messages if m.topic == topic]
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A supervisor transition of a ground station's log."""
+
+    at_s: float  #: vehicle time
+    source: str
+    target: str
+    reason: str
+
+
+def supervisor_transitions(
+    gcs_log: str, duration_s: float, dt_s: float
+) -> tuple[list[Transition], float]:
+    """The supervisor's transitions in vehicle time, up to the last sample the ground station
+    ticked for (once the vehicle has ended it hears nothing: not part of the run), and that
+    last sample's time."""
+    import statistics
+
+    from gcs.station.core import StationConfig
+
+    ticks = records(gcs_log, "/v1/timing")
+    guard_s = StationConfig().tick_guard_ms / 1e3
+    # vehicle seconds minus the ground station's clock, from the ticks' due times
+    offset = statistics.median(t["tick_sample"] * dt_s + guard_s - t["due_s"] for t in ticks)
+    last_tick_s = min(duration_s, max(t["tick_sample"] for t in ticks) * dt_s)
+    transitions = [
+        Transition(r["at_s"] + offset, r["source"], r["target"], r["reason"])
+        for r in records(gcs_log, "/v1/supervisor/events")
+        if r["kind"] == "transition"
+    ]
+    return [t for t in transitions if t.at_s <= last_tick_s], last_tick_s
+
+
 def crash_signs(result: ProcessResult) -> list[str]:
     """What says a process did not end cleanly: exit status, a traceback on stderr, errors
     counted in its closing summary line (``handler_errors=N``, ``log_error=...``)."""

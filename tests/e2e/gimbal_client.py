@@ -66,6 +66,14 @@ class GimbalClient:
         seen = sorted({m.get_type() for _, m in self.received})
         raise AssertionError(f"nothing expected came within {timeout_s} s; seen {seen}")
 
+    def seen_or_wait(self, predicate: Any, timeout_s: float) -> Any:
+        """A message received so far that matches, else the next one: for what is sent once,
+        which may have come while the test waited for something else."""
+        for _, msg in self.received:
+            if predicate(msg):
+                return msg
+        return self.wait_for(predicate, timeout_s)
+
     def ack_for(self, command: int, timeout_s: float = 5.0) -> Any:
         return self.wait_for(
             lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, timeout_s

@@ -28,7 +28,6 @@ packet, so the scripted times are vehicle times too).
 
 from __future__ import annotations
 
-import json
 import statistics
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -38,8 +37,15 @@ from typing import Any
 import pytest
 
 from gcs.log.check import check_log
-from gcs.log.reader import read_log
-from tests.helpers import PROJECT_ROOT, LoopRun, crash_signs, run_loop
+from tests.helpers import (
+    PROJECT_ROOT,
+    LoopRun,
+    Transition,
+    crash_signs,
+    records,
+    run_loop,
+    supervisor_transitions,
+)
 
 #: generous: the first test may design the gains (a minute or two) in its setup
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
@@ -140,18 +146,6 @@ def nominal(device_gains: str) -> Nominal:
 # --------------------------------------------------------------------------- one run
 
 
-def records(path: str, topic: str) -> list[dict[str, Any]]:
-    return [json.loads(m.data) for m in read_log(path).messages if m.topic == topic]
-
-
-@dataclass(frozen=True)
-class Transition:
-    at_s: float  #: vehicle time
-    source: str
-    target: str
-    reason: str
-
-
 @dataclass
 class Outcome:
     """What one run did, from its three logs."""
@@ -232,15 +226,6 @@ class Outcome:
         )
 
 
-def vehicle_time_offset(gcs_log: str) -> float:
-    """Vehicle seconds minus the ground station's clock, from its ticks' due times."""
-    from gcs.station.core import StationConfig
-
-    guard_s = StationConfig().tick_guard_ms / 1e3
-    timing = records(gcs_log, "/v1/timing")
-    return statistics.median(t["tick_sample"] * DT_S + guard_s - t["due_s"] for t in timing)
-
-
 def run_case(case: str, tmp_path: Path, gains: str, closed_by_s: float) -> Outcome:
     """Run a case for its scenario's ``duration_s`` of vehicle time.
 
@@ -271,16 +256,7 @@ def _run_case_once(case: str, work: Path, gains: str) -> Outcome:
     result = check_log(run.gcs_log)
     assert result.ok and result.contents.finished, result.problems[:5]
     assert check_log(run.link_log).ok and check_log(run.vehicle_log).ok
-    offset = vehicle_time_offset(run.gcs_log)
-    transitions = [
-        Transition(r["at_s"] + offset, r["source"], r["target"], r["reason"])
-        for r in records(run.gcs_log, "/v1/supervisor/events")
-        if r["kind"] == "transition"
-    ]
-    ticks = records(run.gcs_log, "/v1/timing")
-    last_tick_s = min(duration_s, max(t["tick_sample"] for t in ticks) * DT_S)
-    # once the vehicle has ended, the ground station hears nothing: not part of the case
-    transitions = [t for t in transitions if t.at_s <= last_tick_s]
+    transitions, last_tick_s = supervisor_transitions(run.gcs_log, duration_s, DT_S)
     # the vehicle's record up to the last sample the ground station ticked for
     truth = [s for s in records(run.vehicle_log, "/truth/state") if s["time_s"] <= last_tick_s]
     applied = [

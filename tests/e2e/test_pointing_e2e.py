@@ -159,7 +159,7 @@ def test_a_client_points_with_each_pointing_message(tmp_path: Path, device_gains
                 lambda m: m.get_type() == "GIMBAL_DEVICE_ATTITUDE_STATUS", 15
             )
             assert (attitude.get_srcSystem(), attitude.get_srcComponent()) == (1, 154)
-            client.wait_for(lambda m: m.get_type() == "GIMBAL_DEVICE_INFORMATION", 10)
+            client.seen_or_wait(lambda m: m.get_type() == "GIMBAL_DEVICE_INFORMATION", 10)
             client.send(
                 mav.MAVLink_command_long_message(
                     1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 280, 0, 0, 0, 0, 0, 0
