@@ -7,15 +7,18 @@ completions, every vertex of the gain box, both ends of the S/C arrival range; s
 ``--no-mss``) and a seeded Monte Carlo of the true nonlinear, faulted plant over the
 scenario's network for the designed (``ftc``), the ``conventional`` and the ``ideal``
 controller, then for ``ftc`` on other links of the certified set (perfect, delays i.i.d.
-over the bound, delays always at the bound; skipped with ``--no-link-cases``). Prints a table, or
-one JSON object with ``--json``; progress on stderr unless ``-q``. The work runs on
-``--workers`` local processes, or on a Dask cluster with ``--cluster`` (docs/cluster.md);
-Ctrl-C stops it and prints what had finished.
+over the bound, delays always at the bound; skipped with ``--no-link-cases``). The Monte
+Carlo runs first (seconds), the exact test after it (over a wide link set, far longer).
+Prints a table, or one JSON object with ``--json``; progress on stderr unless ``-q``. The
+work runs on ``--workers`` local processes, or on a Dask cluster with ``--cluster``
+(docs/cluster.md); Ctrl-C stops it and prints what had finished. Exit status 4 when the
+exact test's eigenvalue iteration did not converge on a case (what finished is printed).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from gcs.cli.argtypes import positive_float, positive_int
@@ -25,6 +28,7 @@ from gcs.errors import UsageError
 from gcs.model.scenario import load_scenario
 from gcs.verify.campaign import LINK_CASES, CampaignStopped, exact_mss, link_case, monte_carlo
 from gcs.verify.executor import CLUSTER_HELP, make_executor
+from gcs.verify.mss import RadiusNotConverged
 from gcs.verify.outcome import Verification
 
 
@@ -57,16 +61,6 @@ def run(args: argparse.Namespace) -> int:
     executor = make_executor(args.cluster, args.workers)
     try:
         log.message(f"running on {executor.describe()}")
-        mss = None
-        if not args.no_mss:
-            log.message("exact mean-square test at the vertices of the certified links and box")
-            mss = exact_mss(
-                schedule,
-                scenario,
-                progress=log.count,
-                workers=args.workers,
-                executor=None if args.cluster is None else executor,
-            )
         log.message(f"Monte Carlo: {args.runs} runs x {args.duration:g} s x 3 controllers")
         stopped = None
         try:
@@ -102,6 +96,22 @@ def run(args: argparse.Namespace) -> int:
                 log.message(f"stopped: {stop.done} of {stop.total} runs finished")
                 break
             link_cases[case] = {"ftc": rows["ftc"]}
+        # after the Monte Carlo, which takes seconds: the exact test over a wide link set
+        # can take far longer, and its numbers should not wait for it
+        mss, unfinished = None, None
+        if not args.no_mss and stopped is None:
+            log.message("exact mean-square test at the vertices of the certified links and box")
+            try:
+                mss = exact_mss(
+                    schedule,
+                    scenario,
+                    progress=log.count,
+                    workers=args.workers,
+                    executor=None if args.cluster is None else executor,
+                )
+            except RadiusNotConverged as exc:
+                unfinished = str(exc)
+                log.message(f"exact test not finished: {unfinished}")
     finally:
         executor.close()
     verification = Verification(mss, controllers, stopped, link_cases)
@@ -110,4 +120,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         for line in verification.table_lines():
             print(line)
+    if unfinished is not None:
+        print(f"gcs verify: the exact test did not finish: {unfinished}", file=sys.stderr)
+        return 4
     return 0 if stopped is None else 130

@@ -54,6 +54,10 @@ MAX_APPLICATIONS = 20_000
 COLD_POWER_STEPS = 200
 
 
+class RadiusNotConverged(RuntimeError):
+    """The eigenvalue iteration found no radius within its budget."""
+
+
 @dataclass(frozen=True)
 class Radius:
     """The spectral radius of a second-moment operator, with what produced it."""
@@ -292,4 +296,4 @@ def _perron(
         i = int(np.argmax(np.abs(values)))
         vector = np.real(vectors[:, i])
         return float(np.abs(values[i])), vector if vector.sum() >= 0 else -vector
-    raise RuntimeError(f"the mean-square radius did not converge ({last})")
+    raise RadiusNotConverged(f"the mean-square radius did not converge ({last})")
