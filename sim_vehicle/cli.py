@@ -83,7 +83,12 @@ def vehicle_parser() -> argparse.ArgumentParser:
         help="udpout:HOST:PORT (send to a ground station or link emulator) or "
         "udpin:HOST:PORT (listen; port 0 lets the OS choose)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed (recorded in the log)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the sensors' noise and gyro-bias drift (recorded in the log)",
+    )
     p.add_argument(
         "--duration",
         type=positive_float,

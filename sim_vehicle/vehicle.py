@@ -46,6 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.model.actuator import AgeSelector, ApplyMode
 from gcs.model.physics import GimbalPhysics
 from gcs.model.scenario import Scenario
+from gcs.model.sensors import SensorErrorModel
 from gcs.wire import protocol
 from sim_vehicle.onboard import OnboardLoop, Setpoint
 
@@ -127,6 +128,8 @@ class VehicleCore:
     clock_jumps: tuple[ClockJump, ...] = ()
     start_sample: int = 0
     receipts: bool = True
+    #: Seed of the sensors' noise and bias drift (``[sensor_errors]`` of the scenario).
+    seed: int = 0
 
     def __post_init__(self) -> None:
         if self.failsafe not in FAILSAFES:
@@ -135,7 +138,14 @@ class VehicleCore:
         self.dt_s = sc.dt_s
         self.full_scale = tuple(sc.vehicle.input_full_scale)
         limit = np.asarray(self.full_scale, dtype=float)
-        self.physics = GimbalPhysics(sc.plant, sc.faults, input_limit=limit, x0=self.x0)
+        errors = sc.errors
+        self.physics = GimbalPhysics(
+            sc.plant,
+            sc.faults,
+            input_limit=limit,
+            x0=self.x0,
+            sensor_errors=SensorErrorModel(errors, sc.dt_s, self.seed) if errors.active else None,
+        )
         self.physics.sample = self.start_sample
         self.timeout_samples = max(1, round(sc.vehicle.command_timeout_s / self.dt_s))
         self.selector = AgeSelector(sc.plant.n_inputs, protocol.N_AGES, self.timeout_samples)

@@ -47,7 +47,7 @@ class VehicleShellConfig:
 
     scenario: Scenario
     connection: ConnectionSpec
-    seed: int = 0  #: recorded in the log
+    seed: int = 0  #: of the sensors' noise and drift; recorded in the log
     duration_s: float | None = None  #: vehicle time to run for (None: until stopped)
     log_path: str | None = None  #: the ground truth's MCAP file
     signing_key: bytes | None = None
@@ -67,7 +67,9 @@ class VehicleShell:
         self.config = config
         self._announce = announce
         scenario = config.scenario
-        self.core = VehicleCore(scenario, failsafe=config.failsafe, clock_jumps=config.clock_jumps)
+        self.core = VehicleCore(
+            scenario, failsafe=config.failsafe, clock_jumps=config.clock_jumps, seed=config.seed
+        )
         key = config.signing_key
         self._signing = None if key is None else SigningConfig(key, VEHICLE_LINK_ID)
         self.codec = protocol.MavlinkCodec(

@@ -22,6 +22,7 @@ from gcs.model.faults import FaultModel
 from gcs.model.linkmodel import LinkConfig, LinkModel
 from gcs.model.physics import GimbalPhysics
 from gcs.model.plant import CAMERA_STATE_INDEX, PlantModel
+from gcs.model.sensors import SensorErrorModel, SensorErrors
 
 #: Offsets inside a sample period (fraction of dt) of the vehicle's send and the GCS tick.
 VEHICLE_SEND_FRACTION = 0.05
@@ -62,6 +63,8 @@ class LoopSetup:
     n_ages: int
     timeout_samples: int
     divergence_bound: float = 10.0
+    #: Noise, gyro bias and drift of the sensors (None: exact measurements).
+    sensor_errors: SensorErrors | None = None
 
 
 def run_loop(
@@ -79,7 +82,14 @@ def run_loop(
     s_sc, s_ca = rng.spawn(2)
     sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
     ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
-    physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0)
+    errors = setup.sensor_errors
+    # a third stream after the links' two: seeded runs without sensor errors keep their draws
+    sensors = (
+        SensorErrorModel(errors, dt, rng.spawn(1)[0])
+        if errors is not None and errors.active
+        else None
+    )
+    physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0, sensors)
     selector = AgeSelector(setup.plant.n_inputs, setup.n_ages, setup.timeout_samples)
     to_gcs: dict[int, list[tuple[str, int, Any]]] = defaultdict(list)
     to_vehicle: dict[int, list[tuple[int, NDArray[np.float64]]]] = defaultdict(list)
