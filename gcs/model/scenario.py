@@ -21,6 +21,7 @@ from gcs.model.faults import FaultEvent, FaultModel, FaultState, Nonlinearity
 from gcs.model.linkmodel import Blackout, GilbertElliott, LinkChange, LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix, TransitionMatrixError, parse_entries
 from gcs.model.plant import CAMERA_STATE_INDEX, PlantModel
+from gcs.model.sensors import SensorErrors
 
 SensorSet = Literal["camera", "full"]
 SENSOR_ROWS: dict[str, tuple[int, ...]] = {"camera": (CAMERA_STATE_INDEX,), "full": (0, 1, 2, 3)}
@@ -100,6 +101,15 @@ class DesignSet:
 
 
 @dataclass(frozen=True)
+class BankSettings:
+    """How ``gcs design --bank`` designs the schedules for sub-boxes of the fault box (None:
+    as ``[design]``). Not part of the gains' fingerprint: the bank file records them."""
+
+    state_weights: tuple[float, ...] | None = None
+    input_weights: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
 class VehicleSettings:
     #: Without a usable command for this long the vehicle goes to its safe state.
     command_timeout_s: float = 0.2
@@ -131,6 +141,16 @@ class Scenario:
     gcs: GcsSettings = field(default_factory=GcsSettings)
     duration_s: float = 20.0
     fingerprint: str = ""
+    #: Noise, gyro bias and drift of the sensors (all zero: the exact model).
+    sensor_errors: SensorErrors | None = None
+    bank: BankSettings = field(default_factory=BankSettings)
+
+    @property
+    def errors(self) -> SensorErrors:
+        """:attr:`sensor_errors`, or the exact sensors when the file has none."""
+        if self.sensor_errors is None:
+            return SensorErrors.exact(self.plant.n_outputs)
+        return self.sensor_errors
 
     @property
     def dt_s(self) -> float:
@@ -425,7 +445,35 @@ _TOP_KEYS = {
     "design",
     "vehicle",
     "gcs",
+    "sensor_errors",
+    "bank",
 }
+
+#: ``[sensor_errors]`` keys, each a pair (axis 1, axis 2), and their ranges: angles read by
+#: encoders, rates by MEMS gyros (see :mod:`gcs.model.sensors`).
+_SENSOR_ERROR_KEYS: dict[str, tuple[float, float]] = {
+    "angle_noise_rad": (0.0, 1.0),
+    "rate_noise_rad_s": (0.0, 1.0),
+    "gyro_bias_rad_s": (-1.0, 1.0),
+    "gyro_drift_rad_s_per_sqrt_s": (0.0, 1.0),
+}
+
+
+def _axis_pair(r: _Reader, data: Mapping[str, Any], key: str) -> tuple[float, float]:
+    if key not in data:
+        return (0.0, 0.0)
+    lo, hi = _SENSOR_ERROR_KEYS[key]
+    first, second = r.vector(data, key, "sensor_errors.", 2, lo=lo, hi=hi)
+    return (first, second)
+
+
+def _sensor_errors(r: _Reader, data: Mapping[str, Any], plant: PlantModel) -> SensorErrors | None:
+    """The ``[sensor_errors]`` table on the channels of the sensor set (None: no table)."""
+    if not data:
+        return None
+    r.keys(data, set(_SENSOR_ERROR_KEYS), "sensor_errors.")
+    angle, rate, bias, drift = (_axis_pair(r, data, key) for key in _SENSOR_ERROR_KEYS)
+    return SensorErrors.for_sensor_rows(plant.sensor_rows, angle, rate, bias, drift)
 
 
 def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
@@ -607,6 +655,17 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         sync_timeout_s=r.number(g, "sync_timeout_s", "gcs.", default=2.0, lo=0.0, lo_open=True),
         loss_margin=r.number(g, "loss_margin", "gcs.", default=0.05, lo=0.0, hi=1.0),
     )
+    sensor_errors = _sensor_errors(r, r.table(data, "sensor_errors", "", required=False), plant)
+    bk = r.table(data, "bank", "", required=False)
+    r.keys(bk, {"state_weights", "input_weights"}, "bank.")
+    bank = BankSettings(
+        state_weights=r.vector(bk, "state_weights", "bank.", plant.n_states + n_in + 1, lo=1e-9)
+        if "state_weights" in bk
+        else None,
+        input_weights=r.vector(bk, "input_weights", "bank.", n_in, lo=1e-9)
+        if "input_weights" in bk
+        else None,
+    )
     fingerprint = hashlib.sha256(
         json.dumps(_design_relevant(data), sort_keys=True).encode()
     ).hexdigest()[:16]
@@ -625,6 +684,8 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         gcs=gcs,
         duration_s=duration_s,
         fingerprint=fingerprint,
+        sensor_errors=sensor_errors,
+        bank=bank,
     )
 
 
