@@ -14,6 +14,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.control.faultstate import ActiveState
+
 Vector = NDArray[np.float64]
 
 
@@ -42,6 +44,8 @@ class ControllerState:
     innovation_rad: float | None = None
     filtered_stamp: int | None = None  #: the fixed-lag filter's stamp (None: no lag)
     echo_known_through: int | None = None  #: newest sample whose applied command is known
+    #: The fault estimate and the schedule in use (active fault tolerance; None: passive).
+    active: ActiveState | None = None
 
 
 class Controller(Protocol):
