@@ -35,9 +35,34 @@ class Verification:
             )
         lines.append(
             f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"
+            "  pointing error per step: mean / p95 over the runs"
         )
         for name, row in self.controllers.items():
             rms = number(row["rms"], ".4f", missing="-")
             mu = number(row["max_abs_input"], ".3f", missing="-")
-            lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+            steps = "  ".join(_step_text(s) for s in row.get("pointing", []))
+            lines.append(
+                f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}  {steps}"
+            )
+        active = self.controllers.get("active", {}).get("faults")
+        if active:
+            for event in active["to_truth_s"]:
+                median = number(event["median_s"], ".2f", missing="never")
+                p95 = number(event["p95_s"], ".2f", missing="never")
+                lines.append(
+                    f"active: faults {event['kind']} at {event['at_s']:g} s: estimate within "
+                    f"0.05 of the truth after {median} s (median), {p95} s (p95), "
+                    f"never in {event['never']} of {event['runs']}"
+                )
+            lines.append(
+                f"active: {active['switches']} schedule switches in "
+                f"{active['runs_switching']} runs ({active['bank_members']} schedules)"
+            )
         return lines
+
+
+def _step_text(step: dict[str, Any]) -> str:
+    err = step.get("error_share")
+    if not err:
+        return f"@{step['at_s']:g}s -"
+    return f"@{step['at_s']:g}s {100 * err['mean']:.1f}/{100 * err['p95']:.1f}%"

@@ -1,0 +1,198 @@
+"""Switching among gain schedules without losing mean-square stability: a dwell time.
+
+Each schedule ``sigma`` of a bank, at each vertex ``v`` of the net gains it must hold for,
+makes the full linear loop a Markov jump system ``xi(k+1) = M[a(k), g(k)] xi(k)`` (state of
+:mod:`gcs.verify.closedloop`: the same vector for every schedule of one model). Its
+second moments per chain state ``Q_s = E[xi xi^T 1{s(k) = s}]`` evolve by the operator
+``T`` of :mod:`gcs.verify.mss`, whose adjoint is
+
+    T*(W)_s = sum_g w_g M[a(s), g]^T (sum_s' P[s, s'] W_s') M[a(s), g].
+
+For one common weight ``W = (W_s)`` (positive definite) take the energy
+``V = sum_s tr(W_s Q_s)``; then ``n`` samples of one loop give ``V(k + n) <= gamma(n) V(k)``
+with
+
+    gamma_{sigma, v}(n) = max_s lambda_max(W_s^{-1/2} (T*^n W)_s W_s^{-1/2})
+
+(duality: ``sum_s tr(W_s (T^n Q)_s) = sum_s tr((T*^n W)_s Q_s)``, and ``Q_s >= 0``). If
+``gamma_{sigma, v}(tau) < 1`` for every schedule and vertex, a loop that changes schedule
+only at multiples of ``tau`` samples, each time choosing from what it knows then, has
+``E V(j tau) <= max gamma^j V(0)``: mean-square stable however it chooses (Costa, Fragoso &
+Marques 2005, ch. 3, for the operator; the dwell-time argument is the usual one for
+switched systems, e.g. Liberzon, *Switching in Systems and Control*, 2003, sec. 3.2, with
+the common weight in place of a common Lyapunov function).
+
+The weight is built from the loops themselves: ``W = sum_loops sum_{j < J} beta^{-j}
+T*^j(I)``, normalised per loop, the finite-horizon Lyapunov matrices that make each loop
+contract within a few samples; ``tau`` is the smallest dwell for which all contract. The
+chain is the lumped age chain (as the designer's loop check), so this is a design-time
+certificate; ``gcs verify`` re-checks it on every vertex completion's lumped chain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.model.agechain import AgeChain
+from gcs.verify.closedloop import ClosedLoop
+
+Matrix = NDArray[np.float64]
+#: Longest dwell time looked for (samples).
+MAX_DWELL = 2000
+#: Horizon of each loop's part of the weight, and the rate its terms are scaled by.
+WEIGHT_HORIZON = 200
+WEIGHT_RATE = 0.995
+
+
+@dataclass(frozen=True)
+class DwellResult:
+    """The dwell time (None: none found up to ``max_samples``) and what it rests on."""
+
+    dwell_samples: int | None
+    gamma_max: float | None  #: the largest contraction over the loops at that dwell
+    loops: int
+    chain: str
+    max_samples: int
+    detail: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "dwell_samples": self.dwell_samples,
+            "gamma_max": self.gamma_max,
+            "loops": self.loops,
+            "chain": self.chain,
+            "detail": self.detail,
+            "method": "common weight from the loops' finite-horizon Lyapunov matrices; "
+            "contraction of the second-moment energy over one dwell (gcs.verify.switching)",
+        }
+
+
+class _Adjoint:
+    """``T*`` of one loop on the lumped chain (see the module docstring)."""
+
+    def __init__(self, loop: ClosedLoop, transition: Matrix, weights: NDArray[np.float64]):
+        self.p = np.asarray(transition, dtype=float)
+        self.n_states = self.p.shape[0]
+        self.scaled = [
+            [np.sqrt(w) * np.asarray(loop.matrices[a][g]) for g, w in enumerate(weights) if w > 0]
+            for a in range(len(loop.matrices))
+        ]
+        self.modes = list(range(self.n_states))
+
+    def __call__(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
+        # w: (n_states, dim, dim)
+        mixed = np.einsum("st,tij->sij", self.p, w)
+        out = np.empty_like(w)
+        for s in range(self.n_states):
+            acc = np.zeros_like(w[s])
+            for m in self.scaled[self.modes[s]]:
+                acc += m.T @ mixed[s] @ m
+            out[s] = acc
+        return out
+
+
+def _lumped(chain: AgeChain) -> Matrix:
+    return np.asarray(chain.aggregated(), dtype=float)
+
+
+def common_weight(adjoints: Sequence[_Adjoint], dim: int) -> NDArray[np.float64]:
+    """``sum_loops sum_{j < J} beta^{-j} T*^j(I)``, each loop's part scaled to unit trace."""
+    n_states = adjoints[0].n_states
+    total = np.zeros((n_states, dim, dim))
+    for adj in adjoints:
+        term = np.tile(np.eye(dim), (n_states, 1, 1))
+        part = term.copy()
+        for _ in range(1, WEIGHT_HORIZON):
+            term = adj(term) / WEIGHT_RATE
+            part += term
+        total += part / np.trace(part, axis1=1, axis2=2).sum()
+    return 0.5 * (total + np.transpose(total, (0, 2, 1)))
+
+
+def _inverse_halves(w: NDArray[np.float64]) -> list[Matrix] | None:
+    out = []
+    for ws in w:
+        vals, vecs = np.linalg.eigh(ws)
+        if np.min(vals) <= 0:
+            return None
+        out.append(vecs @ np.diag(vals**-0.5) @ vecs.T)
+    return out
+
+
+def _gamma(adj: _Adjoint, iterate: NDArray[np.float64], inv_half: list[Matrix]) -> float:
+    return max(
+        float(np.max(np.linalg.eigvalsh(h @ iterate[s] @ h))) for s, h in enumerate(inv_half)
+    )
+
+
+def contraction_at(
+    loops: Sequence[ClosedLoop], chain: AgeChain, sc_arrival: float, samples: int
+) -> float:
+    """The largest ``gamma(samples)`` over ``loops`` on ``chain``'s lumped ages, with the
+    common weight built on that chain (inf: no positive weight)."""
+    transition = _lumped(chain)
+    weights = np.array([1.0 - sc_arrival, sc_arrival])
+    adjoints = [_Adjoint(loop, transition, weights) for loop in loops]
+    w = common_weight(adjoints, loops[0].layout.dim)
+    inv_half = _inverse_halves(w)
+    if inv_half is None:
+        return float("inf")
+    worst = 0.0
+    for adj in adjoints:
+        it = w.copy()
+        for _ in range(samples):
+            it = adj(it)
+        worst = max(worst, _gamma(adj, it, inv_half))
+    return worst
+
+
+def dwell_certificate(
+    loops_by_member: Sequence[Sequence[ClosedLoop]],
+    chain: AgeChain,
+    sc_arrival: float,
+    max_samples: int = MAX_DWELL,
+    chain_name: str = "lumped ages, centre completion",
+) -> DwellResult:
+    """The smallest dwell ``tau`` with every loop's ``gamma(tau) < 1`` (module docstring)."""
+    loops = [loop for member in loops_by_member for loop in member]
+    transition = _lumped(chain)
+    weights = np.array([1.0 - sc_arrival, sc_arrival])
+    adjoints = [_Adjoint(loop, transition, weights) for loop in loops]
+    dim = loops[0].layout.dim
+    w = common_weight(adjoints, dim)
+    # W^{-1/2} per chain state
+    inv_half = []
+    for ws in w:
+        vals, vecs = np.linalg.eigh(ws)
+        if np.min(vals) <= 0:
+            return DwellResult(
+                None, None, len(loops), chain_name, max_samples, "weight not positive"
+            )
+        inv_half.append(vecs @ np.diag(vals**-0.5) @ vecs.T)
+    iterates = [w.copy() for _ in adjoints]
+    gamma_max = np.inf
+    for n in range(1, max_samples + 1):
+        gamma_max = 0.0
+        for i, adj in enumerate(adjoints):
+            iterates[i] = adj(iterates[i])
+            for s in range(adj.n_states):
+                h = inv_half[s]
+                top = float(np.max(np.linalg.eigvalsh(h @ iterates[i][s] @ h)))
+                gamma_max = max(gamma_max, top)
+        if gamma_max < 1.0:
+            return DwellResult(
+                n,
+                gamma_max,
+                len(loops),
+                chain_name,
+                max_samples,
+                f"energy contracts by {gamma_max:.4f} over {n} samples on all {len(loops)} loops",
+            )
+    return DwellResult(
+        None, None, len(loops), chain_name, max_samples, f"gamma {gamma_max:.3f} at the limit"
+    )
