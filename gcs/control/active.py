@@ -81,9 +81,11 @@ def estimator_config(scenario: Scenario, **changes: object) -> FaultEstimatorCon
         lag_samples=scenario.sc.settings.tau_max + ECHO_SAMPLES,
         dt_s=scenario.dt_s,
         noise=noise,
-        omega_prior=((d.omega_min + d.omega_max) / 2, max(0.05, d.omega_max - d.omega_min)),
+        # the box's centre, a standard deviation of half its width: a value anywhere in the
+        # box is within 1 sigma, and one a little outside it is not ruled out
+        omega_prior=((d.omega_min + d.omega_max) / 2, max(0.05, (d.omega_max - d.omega_min) / 2)),
         theta_prior=tuple(
-            ((lo + hi) / 2, max(0.05, hi - lo))
+            ((lo + hi) / 2, max(0.05, (hi - lo) / 2))
             for lo, hi in zip(d.theta_min, d.theta_max, strict=True)
         ),
         bias_walk=max(1e-5, 2 * drift),
@@ -137,6 +139,23 @@ class ScheduleSelector:
         self.switches = 0
         self._epoch_start: int | None = None
 
+    def _intervals(
+        self, estimate: FaultEstimate, sigmas: float
+    ) -> tuple[tuple[tuple[float, float], ...], tuple[float, float] | None]:
+        """The estimate's intervals cut to the whole box: where a member's box ends where the
+        whole box does, the fallback is certified no further than the member, so an
+        estimate at that edge is no reason to prefer it (leaving the whole box is the
+        alarm's business, not the selector's)."""
+        theta, omega = intervals(estimate, sigmas)
+        whole = self.boxes[0]
+        theta = tuple(
+            (max(lo, w_lo), min(hi, w_hi))
+            for (lo, hi), w_lo, w_hi in zip(theta, whole.theta_min, whole.theta_max, strict=True)
+        )
+        if omega is not None:
+            omega = (max(omega[0], whole.omega_min), min(omega[1], whole.omega_max))
+        return theta, omega
+
     def update(self, sample: int, estimate: FaultEstimate | None) -> bool:
         """Decide for ``sample``; True when the schedule changed."""
         if self._epoch_start is None:
@@ -145,14 +164,14 @@ class ScheduleSelector:
         if estimate is None or len(self.boxes) == 1:
             return False
         if self.index != 0:
-            theta, omega = intervals(estimate, self.policy.stay_sigmas)
+            theta, omega = self._intervals(estimate, self.policy.stay_sigmas)
             if not self.boxes[self.index].contains(theta, omega):
                 self._epoch_start = sample
                 return self._switch(0, sample, "estimate left the box: back to the whole box")
         dwell = self.policy.dwell_samples
         if dwell <= 0 or (sample - self._epoch_start) % dwell != 0:
             return False
-        theta, omega = intervals(estimate, self.policy.enter_sigmas)
+        theta, omega = self._intervals(estimate, self.policy.enter_sigmas)
         fits = [i for i, box in enumerate(self.boxes) if box.contains(theta, omega)]
         if not fits:
             return False

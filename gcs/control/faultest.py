@@ -87,10 +87,19 @@ class FaultEstimatorConfig:
     #: Innovation test: window (samples with a measurement) and false-alarm probability.
     change_window: int = 10
     change_probability: float = 1e-6
+    #: After a change is found, the test rests this many samples: what a change does to
+    #: the channels it acts on only through the dynamics (motor 2 moving axis 1) is the
+    #: filter's to absorb, not a second change.
+    change_holdoff: int = 50
     #: A parameter is identified while its standard deviation is below this.
     identified_std: float = 0.03
-    #: Parameters are kept in this range (a projection after each update).
-    parameter_range: tuple[float, float] = (0.05, 1.5)
+    #: Parameters are kept in this range (a projection after each update): an effectiveness
+    #: is at most 1 (healthy).
+    parameter_range: tuple[float, float] = (0.05, 1.0)
+    #: When the innovation test finds a change, each parameter's standard deviation grows to
+    #: at least this (not to the prior: a value that did not change need not be learnt anew,
+    #: and one that cannot be seen at rest would wander over the whole prior).
+    change_std: float = 0.12
 
 
 class FaultEstimator:
@@ -131,16 +140,39 @@ class FaultEstimator:
         self.stamp: int | None = None  #: the stamp of the estimate (None: not started)
         self._started = False
         window = max(1, cfg.change_window)
-        self._nis: deque[tuple[float, int]] = deque(maxlen=window)
-        self._nis_limit = [
-            float(scipy.stats.chi2.isf(cfg.change_probability, df)) if df else math.inf
-            for df in range(self.n_y * window + 1)
-        ]
+        #: Per channel, the last ``window`` squared normalised innovations.
+        self._nis: list[deque[float]] = [deque(maxlen=window) for _ in range(self.n_y)]
+        self._nis_limit = float(scipy.stats.chi2.isf(cfg.change_probability, window))
+        self._suspects = self._channel_parameters()
+        self._resting = 0
         self.changes = 0  #: times the innovation test found the faults changed
         self.last_change: int | None = None  #: stamp of the last such finding
         self.unknown_commands = 0  #: samples predicted with a guessed command
 
     # -- set-up ----------------------------------------------------------------------
+    def _channel_parameters(self) -> list[list[int]]:
+        """Per output channel, the parameters a change of which shows first in it: the
+        effectiveness of the motor that drives its axis (the input whose ``B`` column acts
+        on that axis's rate), and for the camera channel its own sensor's too."""
+        b = np.abs(self.bd)
+        # what a motor drives within the sample, not what reaches the other axis through the
+        # coupling in the same sample (the discrete Bd's fill-in)
+        drives = b > 1e-2 * b.max(axis=0)
+        axis_of = [0 if s < 2 else 1 for s in range(self.n_x)]
+        out = []
+        for i, s in enumerate(self.config.sensor_rows):
+            params = [
+                self.i_theta + j
+                for j in range(self.n_u)
+                if any(drives[r, j] and axis_of[r] == axis_of[s] for r in RATE_STATES)
+            ]
+            if i == self._cam and self.config.estimate_omega:
+                params.append(self.i_omega)
+            if not params:  # a channel no motor acts on alone: any of them
+                params = list(range(self.i_theta, self.i_bias))
+            out.append(params)
+        return out
+
     def _process_noise(self) -> Matrix:
         cfg = self.config
         q = np.zeros(self.n_z)
@@ -182,7 +214,8 @@ class FaultEstimator:
         self.records = AppliedRecord(self.n_u)
         self.stamp = None
         self._started = False
-        self._nis.clear()
+        for window in self._nis:
+            window.clear()
 
     # -- the filter ------------------------------------------------------------------
     def step(self, sample: int) -> None:
@@ -293,26 +326,34 @@ class FaultEstimator:
         lo, hi = self.config.parameter_range
         params = slice(self.i_omega, self.i_bias)
         self.z[params] = np.clip(self.z[params], lo, hi)
-        self._test_innovation(float(innovation @ s_inv @ innovation))
+        self._test_innovation(innovation, s)
 
-    def _test_innovation(self, nis: float) -> None:
-        """Windowed chi-square test: the faults changed when the innovations are too large."""
-        self._nis.append((nis, self.n_y))
-        if len(self._nis) < (self._nis.maxlen or 1):
+    def _test_innovation(self, innovation: Vector, s: Matrix) -> None:
+        """Per channel, a windowed chi-square test of the normalised innovations: a channel
+        whose innovations are too large for the filter's covariance says the faults that act
+        on it changed (:meth:`_channel_parameters`); those parameters' covariance widens."""
+        if self._resting > 0:
+            self._resting -= 1
             return
-        total = sum(v for v, _ in self._nis)
-        dof = sum(d for _, d in self._nis)
-        if total <= self._nis_limit[min(dof, len(self._nis_limit) - 1)]:
+        changed: set[int] = set()
+        for i, window in enumerate(self._nis):
+            window.append(float(innovation[i] ** 2 / s[i, i]))
+            if len(window) == window.maxlen and sum(window) > self._nis_limit:
+                changed.update(self._suspects[i])
+        if not changed:
             return
+        for window in self._nis:
+            window.clear()
+        self._resting = self.config.change_holdoff
         self.changes += 1
         self.last_change = self.stamp
-        self._nis.clear()
-        # forget what was learnt of the parameters: their prior again, uncorrelated
-        params = range(self.i_omega, self.i_bias)
-        for i in params:
+        # forget part of what was learnt of those parameters, and their correlations
+        floor = self.config.change_std**2
+        for i in sorted(changed):
+            var = max(float(self.p[i, i]), min(floor, float(self._prior_var[i])))
             self.p[i, :] = 0.0
             self.p[:, i] = 0.0
-            self.p[i, i] = self._prior_var[i]
+            self.p[i, i] = var
 
     # -- outputs ---------------------------------------------------------------------
     @property

@@ -43,6 +43,16 @@ def truth_at(faults: FaultModel, now_s: float, camera_output: int) -> tuple[floa
     return (state.omega[camera_output], *state.theta)
 
 
+def _settle(times: NDArray[np.float64], bad: NDArray[np.bool_], at_s: float) -> float | None:
+    """Seconds from ``at_s`` to the first time after which ``bad`` is never true again."""
+    idx = np.flatnonzero(bad)
+    if idx.size == 0:
+        return 0.0
+    if idx[-1] + 1 < times.size:
+        return float(times[idx[-1] + 1] - at_s)
+    return None
+
+
 def time_to_truth(
     samples: Sequence[int],
     values: Sequence[Sequence[float]],
@@ -53,54 +63,65 @@ def time_to_truth(
     camera_output: int,
     estimated: Sequence[bool],
     tolerance: float = TOLERANCE,
-) -> list[float | None]:
+) -> list[dict[str, float | None]]:
     """Per event, seconds from it until the estimate (at the tick it was known) is within
-    ``tolerance`` of the truth in every ``estimated`` value, to the next event (None:
-    never)."""
+    ``tolerance`` of the truth and stays there to the next event (None: it does not): for
+    each estimated value (``omega``, ``theta1`` ...) and for ``all`` of them at once."""
     t = np.asarray(samples, dtype=float) * dt_s
     v: NDArray[np.float64] = np.asarray(values, dtype=float).reshape(len(t), -1)
-    mask = np.asarray(estimated, dtype=bool)
-    out: list[float | None] = []
+    names = value_names(v.shape[1])
+    keep = [i for i, e in enumerate(estimated) if e]
+    out: list[dict[str, float | None]] = []
     for i, event in enumerate(events):
         end = events[i + 1].at_s if i + 1 < len(events) else duration_s
         inside = (t >= event.at_s) & (t < end)
         if not np.any(inside):
-            out.append(None)
+            out.append({name: None for name in ("all", *(names[k] for k in keep))})
             continue
         truth = np.asarray(truth_at(faults, event.at_s + 1e-9, camera_output))
-        # the truth of an event holds from its own time on; an earlier event's truth can
-        # differ, which is the point: the estimate must move to the new one
-        err = np.abs(v[inside] - truth)[:, mask]
-        bad = np.flatnonzero(np.any(err > tolerance, axis=1))
+        bad = np.abs(v[inside] - truth) > tolerance
         times = t[inside]
-        if bad.size == 0:
-            out.append(0.0)
-        elif bad[-1] + 1 < times.size:
-            out.append(float(times[bad[-1] + 1] - event.at_s))
-        else:
-            out.append(None)
+        row = {"all": _settle(times, np.any(bad[:, keep], axis=1), event.at_s)}
+        for k in keep:
+            row[names[k]] = _settle(times, bad[:, k], event.at_s)
+        out.append(row)
     return out
 
 
+def value_names(count: int) -> list[str]:
+    """``omega``, ``theta1``, ``theta2`` ... for the columns of an estimate trace."""
+    return ["omega", *(f"theta{j + 1}" for j in range(count - 1))]
+
+
+def _stats(times: Sequence[float | None]) -> dict[str, Any]:
+    found = [x for x in times if x is not None]
+    padded = np.array([x if x is not None else np.inf for x in times], dtype=float)
+    if not times:
+        return {"median_s": None, "p95_s": None, "worst_s": None, "never": 0}
+    return {
+        "median_s": _finite(np.percentile(padded, 50, method="higher")),
+        "p95_s": _finite(np.percentile(padded, 95, method="higher")),
+        "worst_s": _finite(np.max(padded)),
+        "never": len(times) - len(found),
+    }
+
+
 def tracking_summary(
-    events: Sequence[FaultEvent], runs: Sequence[Sequence[float | None]]
+    events: Sequence[FaultEvent], runs: Sequence[Sequence[dict[str, float | None]]]
 ) -> list[dict[str, Any]]:
-    """Per event over the runs: median and 95th percentile of the time to the truth (runs
-    that never got there counted apart, as if at infinity in the percentile)."""
+    """Per event over the runs, for ``all`` values and each: the median and 95th percentile
+    of the time to the truth (a run that never got there counts as infinitely late, and as
+    ``never``)."""
     out = []
     for i, event in enumerate(events):
-        times = [r[i] for r in runs if i < len(r)]
-        found = [x for x in times if x is not None]
-        padded = np.array([x if x is not None else np.inf for x in times], dtype=float)
+        rows = [r[i] for r in runs if i < len(r)]
+        names = list(rows[0]) if rows else []
         out.append(
             {
                 "at_s": event.at_s,
                 "kind": event.kind,
-                "runs": len(times),
-                "never": len(times) - len(found),
-                "median_s": _finite(np.median(padded)) if times else None,
-                "p95_s": _finite(np.percentile(padded, 95)) if times else None,
-                "worst_s": _finite(np.max(padded)) if times else None,
+                "runs": len(rows),
+                **{name: _stats([r.get(name) for r in rows]) for name in names},
             }
         )
     return out

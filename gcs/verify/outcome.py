@@ -47,12 +47,16 @@ class Verification:
         active = self.controllers.get("active", {}).get("faults")
         if active:
             for event in active["to_truth_s"]:
-                median = number(event["median_s"], ".2f", missing="never")
-                p95 = number(event["p95_s"], ".2f", missing="never")
+                parts = []
+                for name, stats in event.items():
+                    if not isinstance(stats, dict):
+                        continue
+                    median = number(stats["median_s"], ".2f", missing="never")
+                    p95 = number(stats["p95_s"], ".2f", missing="never")
+                    parts.append(f"{name} {median}/{p95} s")
                 lines.append(
-                    f"active: faults {event['kind']} at {event['at_s']:g} s: estimate within "
-                    f"0.05 of the truth after {median} s (median), {p95} s (p95), "
-                    f"never in {event['never']} of {event['runs']}"
+                    f"active: faults {event['kind']} at {event['at_s']:g} s, estimate within "
+                    f"0.05 of the truth after (median/p95): " + ", ".join(parts)
                 )
             lines.append(
                 f"active: {active['switches']} schedule switches in "

@@ -124,7 +124,7 @@ def _inverse_halves(w: NDArray[np.float64]) -> list[Matrix] | None:
     return out
 
 
-def _gamma(adj: _Adjoint, iterate: NDArray[np.float64], inv_half: list[Matrix]) -> float:
+def _gamma(iterate: NDArray[np.float64], inv_half: list[Matrix]) -> float:
     return max(
         float(np.max(np.linalg.eigvalsh(h @ iterate[s] @ h))) for s, h in enumerate(inv_half)
     )
@@ -147,7 +147,7 @@ def contraction_at(
         it = w.copy()
         for _ in range(samples):
             it = adj(it)
-        worst = max(worst, _gamma(adj, it, inv_half))
+        worst = max(worst, _gamma(it, inv_half))
     return worst
 
 
