@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import math
 import os
 import selectors
@@ -88,6 +89,11 @@ def vehicle_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         help="seed of the sensors' noise and gyro-bias drift (recorded in the log)",
+    )
+    p.add_argument(
+        "--exact-sensors",
+        action="store_true",
+        help="report the faulted outputs exactly, without the scenario's [sensor_errors]",
     )
     p.add_argument(
         "--duration",
@@ -218,6 +224,8 @@ def _vehicle(args: argparse.Namespace) -> str:
     from sim_vehicle.vehicle_shell import VehicleShell, VehicleShellConfig
 
     scenario = load_scenario(args.scenario)
+    if args.exact_sensors:
+        scenario = dataclasses.replace(scenario, sensor_errors=None)
     spec = parse_connection(args.out, "--out")
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
     jumps = tuple(

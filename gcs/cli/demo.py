@@ -1,12 +1,14 @@
 """``gcs demo``: vehicle, link emulator and ground station on this machine, one command.
 
 ``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]
-[--signing-key-file KEY]``
+[--controller ftc|active] [--exact-sensors] [--signing-key-file KEY]``
 
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies its
    faults, else ``device.toml`` (the paper's faults with the device's full sensor report),
    and says which and why (:mod:`gcs.design.choice`).
 2. Gets its gains: designed the first time (about a minute, progress on stderr) and cached
+   (with ``--controller active`` also the bank of schedules, a few more minutes,
+   :mod:`gcs.design.bankcache`)
    (:mod:`gcs.design.cache`: ``$GCS_CACHE_DIR``, else ``$XDG_CACHE_HOME/gimbal-ftc``, else
    ``~/.cache/gimbal-ftc``); a scenario the design cannot certify is remembered as such.
 3. Starts ``sim-link``, ``sim-vehicle`` and ``gcs run`` on loopback, as separate processes
@@ -30,6 +32,7 @@ from pathlib import Path
 
 from gcs.cli.argtypes import positive_float
 from gcs.cli.progress import ProgressLog
+from gcs.design.bankcache import bank_for
 from gcs.design.cache import gains_for
 from gcs.design.choice import choose
 from gcs.errors import UsageError
@@ -64,6 +67,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="after the run, write gcs report's figures and summary here (needs --log)",
     )
+    parser.add_argument(
+        "--controller",
+        choices=("ftc", "active"),
+        default="ftc",
+        help="ftc: the designed gains (passive); active: with fault estimation, "
+        "accommodation and the bank of schedules",
+    )
+    parser.add_argument(
+        "--exact-sensors",
+        action="store_true",
+        help="the vehicle reports its outputs without the scenario's sensor noise and bias",
+    )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
 
@@ -92,6 +107,11 @@ def run(args: argparse.Namespace) -> int:
 
     choice = choose(args.scenario, designed_gains)
     _say(choice.reason)
+    bank_path = None
+    if args.controller == "active":
+        bank, why = bank_for(choice.scenario, Path(choice.gains_path), progress=progress.message)
+        _say(f"bank of schedules: {why}")
+        bank_path = None if bank is None else str(bank)
     plan = LoopbackPlan(
         scenario_path=choice.scenario.path,
         gains_path=str(choice.gains_path),
@@ -100,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
         headless=args.headless,
         log_path=args.log,
         signing_key_path=key_path,
+        controller=args.controller,
+        bank_path=bank_path,
+        exact_sensors=args.exact_sensors,
     )
     result = run_loopback(plan, say=_say, forward=_forward)
     for line in result.closing_lines:

@@ -1,8 +1,12 @@
 """``gcs run``: the ground station; closes each vehicle's loop over MAVLink/UDP.
 
 ``gcs run --scenario F --gains G.json --master udpin:HOST:PORT [--master ...]
-[--log RUN.mcap] [--headless] [--duration S] [--controller ftc|conventional]
-[--signing-key-file KEY]``
+[--log RUN.mcap] [--headless] [--duration S] [--controller ftc|active|conventional]
+[--bank BANK.json] [--signing-key-file KEY]``
+
+``active`` flies the gains with fault estimation and accommodation, and switches among the
+schedules of ``--bank`` (default: ``GAINS.bank.json`` when it exists; without one, the
+gains alone).
 
 Each ``--master`` is one vehicle (``udpin`` listens, port 0 lets the OS choose; the bound
 address is printed as ``gcs run: v1 master=udpin:HOST:PORT ...``). The run ends on Ctrl-C,
@@ -14,8 +18,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import sys
+from pathlib import Path
 
 from gcs.cli.argtypes import positive_float
+from gcs.control.bank import ScheduleBank, bank_path_for
 from gcs.control.factory import CONTROLLER_KINDS, make_controllers
 from gcs.control.gains import GainSchedule
 from gcs.errors import UsageError
@@ -49,7 +55,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--controller",
         choices=CONTROLLER_KINDS,
         default="ftc",
-        help="ftc: the designed gain schedule; conventional: LQR + observer",
+        help="ftc: the designed gain schedule; active: the same with fault estimation, "
+        "accommodation and the bank of schedules; conventional: LQR + observer",
+    )
+    parser.add_argument(
+        "--bank",
+        default=None,
+        help="schedule bank for --controller active (default: GAINS.bank.json when it exists)",
     )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
 
@@ -59,11 +71,20 @@ def run(args: argparse.Namespace) -> int:
     masters = [parse_master(m) for m in args.master]
     key = None if args.signing_key_file is None else load_key(args.signing_key_file)
     schedule = None
-    if args.controller == "ftc":
+    bank = None
+    if args.controller in ("ftc", "active"):
         if args.gains is None:
-            raise UsageError("--gains: required with --controller ftc (run gcs design)")
+            raise UsageError(
+                f"--gains: required with --controller {args.controller} (run gcs design)"
+            )
         schedule = GainSchedule.load(args.gains, fingerprint=scenario.fingerprint)
-    made = make_controllers(args.controller, scenario, schedule, len(masters))
+    if args.controller == "active" and args.gains is not None and schedule is not None:
+        path = args.bank or bank_path_for(args.gains)
+        if args.bank is not None or Path(path).exists():
+            bank = ScheduleBank.load(path, schedule, scenario.bank)
+    elif args.bank is not None:
+        raise UsageError("--bank: only with --controller active")
+    made = make_controllers(args.controller, scenario, schedule, len(masters), bank)
 
     def announce(line: str) -> None:
         print(line, flush=True)
@@ -79,7 +100,11 @@ def run(args: argparse.Namespace) -> int:
                 display=not args.headless and sys.stdout.isatty(),
                 kind=args.controller,
                 certified_arrival=made.certified_arrival,
-                metadata={"gains": args.gains or "", "signing": "on" if key else "off"},
+                metadata={
+                    "gains": args.gains or "",
+                    "bank": "" if bank is None else str(args.bank or bank_path_for(args.gains)),
+                    "signing": "on" if key else "off",
+                },
                 signing_key=key,
             ),
             announce=announce,

@@ -337,5 +337,6 @@ class ActiveController:
                 theta_used=self._theta_used,
                 omega_used=self._omega_used,
                 certified=self.bank.fallback.box,
+                bank_size=len(self.bank.members),
             ),
         )

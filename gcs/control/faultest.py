@@ -275,6 +275,8 @@ class FaultEstimator:
         self.p[self.n_x :, self.n_x :] = params
         self.stamp = stamp
         self._started = True
+        # a filter just started is far from the truth: that is no change of the faults
+        self._resting = self.config.change_holdoff
 
     def _predict(self, t: int) -> None:
         """From stamp ``t`` to ``t + 1`` with the command applied at ``t``."""

@@ -90,3 +90,4 @@ class ActiveState:
     omega_used: float
     #: The certified box of the whole bank (the fallback's): estimates outside it alarm.
     certified: FaultBox
+    bank_size: int = 1  #: schedules in the bank

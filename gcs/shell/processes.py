@@ -180,6 +180,9 @@ class LoopbackPlan:
     #: The ground station's MCAP log; the vehicle's and the link's are written beside it.
     log_path: str | None = None
     signing_key_path: str | None = None
+    controller: str = "ftc"  #: ``gcs run --controller``
+    bank_path: str | None = None  #: ``gcs run --bank`` (the active controller's schedules)
+    exact_sensors: bool = False  #: ``sim-vehicle --exact-sensors``
 
     def _beside_log(self, what: str) -> str | None:
         if self.log_path is None:
@@ -256,6 +259,7 @@ def run_loopback(
                 str(plan.seed),
                 *vehicle_log,
                 *signing,
+                *(["--exact-sensors"] if plan.exact_sensors else []),
             ],
         )
         children.append(vehicle)
@@ -275,6 +279,9 @@ def run_loopback(
                 f"udpout:127.0.0.1:{b_port}",
                 "--duration",
                 str(plan.duration_s),
+                "--controller",
+                plan.controller,
+                *(["--bank", plan.bank_path] if plan.bank_path else []),
                 *(["--log", plan.log_path] if plan.log_path else []),
                 *(["--headless"] if plan.headless else []),
                 *signing,

@@ -18,6 +18,8 @@ part                            job
 :mod:`gcs.station.receipts`     the vehicle's count of commands received (exact C/A loss)
 the controller                  :class:`gcs.control.interface.Controller`
 :mod:`gcs.station.supervisor`   ACTIVE / DEGRADED / LINK_LOST ..., with reasons
+:mod:`gcs.station.faultwatch`   an active controller's fault estimate outside the certified
+                                box (an alarm, and DEGRADED while it lasts)
 :mod:`gcs.station.tracking`     reference, measured output, RMS error
 :mod:`gcs.station.timing`       processing time and lateness of the ticks
 :mod:`gcs.station.records`      the log's record types
@@ -40,8 +42,9 @@ At the tick for vehicle sample ``s`` (due ``tick_guard_ms`` after the vehicle's 
 2. takes the echoes: each sample's applied command goes to the controller once; first uses
    of command stamps settle into the C/A statistics;
 3. runs the controller step and queues the command stamped ``s + 1``;
-4. every ``stats_every`` samples, tests both links (and the loop's amplitude) against the
-   certified set and feeds the supervisor, and logs the link statistics.
+4. every ``stats_every`` samples, tests both links (and the loop's amplitude, and with an
+   active controller the fault estimate) against the certified set and feeds the
+   supervisor, and logs the link statistics.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.control.faultstate import ActiveState
 from gcs.control.interface import CommandSet, Controller
 from gcs.log.record import LogRecord
 from gcs.model.actuator import ApplyMode
@@ -70,6 +74,7 @@ from gcs.station.clock import (
 )
 from gcs.station.clockwatch import ClockWatch, ClockWatchConfig
 from gcs.station.echoes import EchoLedger
+from gcs.station.faultwatch import FaultWatch
 from gcs.station.links import LinkMonitor
 from gcs.station.linkstats import LinkDesign, LinkStats, LinkStatsConfig
 from gcs.station.receipts import CommandReceipts
@@ -78,11 +83,13 @@ from gcs.station.records import (
     DelayModesRecord,
     EchoRecord,
     EstimatorRecord,
+    FaultEstimateRecord,
     GainInUseRecord,
     GainsRecord,
     LinkStatsRecord,
     LoopTimingRecord,
     ReferenceRecord,
+    ScheduleRecord,
     SensorKind,
     SensorRecord,
     SupervisorEventRecord,
@@ -239,6 +246,10 @@ class Station:
         #: The controller starts again from the measurements at the next tick (after a
         #: silence or a new vehicle clock its estimate is stale).
         self._restart_controller = False
+        self._schedule: int | None = None  #: bank member flown (active controller)
+        #: The alarms of the last fault assessment (:mod:`gcs.station.faultwatch`).
+        self.fault_alarms: tuple[str, ...] = ()
+        self.fault_watch = FaultWatch()
         self._log_state(now_ns)  # the log starts with the state
 
     def _count_anew(self) -> None:
@@ -532,7 +543,10 @@ class Station:
         reference = self.tracking.on_tick(sample)
         command = self.controller.step(sample, reference)
         self._send(command, sample, reference, now_ns)
-        self._log("estimator", now_ns, EstimatorRecord.of(self.controller.state, sample))
+        state = self.controller.state
+        self._log("estimator", now_ns, EstimatorRecord.of(state, sample))
+        if state.active is not None:
+            self._log_active(state.active, sample, now_ns)
         newest_echo = self.ledger.newest
         self._log(
             "delay_modes",
@@ -617,6 +631,20 @@ class Station:
             )
             self._last_gain_modes = gain_modes
 
+    def _log_active(self, active: ActiveState, sample: int, now_ns: int) -> None:
+        """The fault estimate, and the schedule when it changed."""
+        self._log("faults", now_ns, FaultEstimateRecord.of(active, sample))
+        schedule = active.schedule
+        if schedule.index != self._schedule:
+            previous, self._schedule = self._schedule, schedule.index
+            self._log("schedule", now_ns, ScheduleRecord.of(schedule, previous, sample))
+            if previous is not None:
+                self._notice(
+                    now_ns,
+                    "schedule",
+                    f"schedule {schedule.index} ({schedule.box.label()}): {schedule.reason}",
+                )
+
     def _log_tracking(self, sample: int, reference: float, now_ns: int) -> None:
         report, y = self.newest_status, self.newest_measurement
         output = output_stamp = error = None
@@ -662,6 +690,17 @@ class Station:
         if loop is not None:
             # a link inside the set does not make a loop that has left it safe
             inside, reasons = False, (*reasons, f"LOOP: {loop}")
+        before = self.fault_watch.verdict.names
+        faults = self.fault_watch.assess(self.controller.state.active)
+        alarms = faults.reasons
+        if faults.names != before:  # a notice when what is outside changes
+            if alarms:
+                self._notice(now_ns, "fault", "outside the certified box: " + "; ".join(alarms))
+            else:
+                self._notice(now_ns, "fault", "fault estimates back inside the certified box")
+        self.fault_alarms = alarms
+        if alarms:
+            inside, reasons = False, (*reasons, *(f"FAULT: {a}" for a in alarms))
         self._feed(LinkAssessed(now_ns / NS_PER_S, inside, reasons), now_ns)
 
     # ------------------------------------------------------------------ timing

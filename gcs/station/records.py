@@ -52,6 +52,12 @@ topic                        record (schema)            one message per
                              (gcs.TimeSync)             used?)
 ``/V/reference``             ReferenceRecord            tick: reference and tracking error
                              (gcs.Reference)
+``/V/faults``                FaultEstimateRecord        tick (active controller): fault
+                             (gcs.FaultEstimate)        estimate with its standard
+                                                        deviations, gyro biases, the values
+                                                        the accommodation uses, the schedule
+``/V/schedule``              ScheduleRecord             change of the schedule flown (bank
+                             (gcs.Schedule)             member, its fault box, why)
 ``/V/codec``                 CodecRecord                once a second and at the end:
                              (gcs.Codec)                datagrams, garbage, bad CRC, and
                                                         with signing the frames refused
@@ -77,6 +83,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.control.faultstate import ActiveState, ScheduleInUse
 from gcs.control.interface import CommandSet, ControllerState
 from gcs.log.record import LogRecord
 from gcs.log.stats import LOG_STATS_TOPIC, LogStatsRecord
@@ -374,6 +381,77 @@ class ReferenceRecord(LogRecord):
 
 
 @dataclass(frozen=True, slots=True)
+class FaultEstimateRecord(LogRecord):
+    """Fault estimate of the active controller and the schedule in use, at a tick"""
+
+    SCHEMA: ClassVar[str] = "gcs.FaultEstimate"
+    tick_sample: int
+    stamp: int | None  #: the vehicle sample the estimate is for (None: not started)
+    omega: float | None  #: camera-sensor effectiveness
+    omega_std: float | None
+    omega_estimated: bool  #: False with one sensor (then theta holds the loop-gain products)
+    theta: tuple[float, ...]  #: motor effectiveness per input
+    theta_std: tuple[float, ...]
+    gyro_bias_rad_s: tuple[float, ...]
+    gyro_bias_std_rad_s: tuple[float, ...]
+    identified: bool  #: every standard deviation small (the loop moved enough to tell)
+    changes: int  #: changes of the faults found so far
+    theta_used: tuple[float, ...]  #: what the accommodation uses (held in the box)
+    omega_used: float
+    schedule: int  #: bank member flown (0: the whole box)
+
+    @classmethod
+    def of(cls, active: ActiveState, tick_sample: int) -> FaultEstimateRecord:
+        e = active.estimate
+        return cls(
+            tick_sample=tick_sample,
+            stamp=None if e is None else e.stamp,
+            omega=None if e is None else e.omega,
+            omega_std=None if e is None else e.omega_std,
+            omega_estimated=True if e is None else e.omega_estimated,
+            theta=() if e is None else e.theta,
+            theta_std=() if e is None else e.theta_std,
+            gyro_bias_rad_s=() if e is None else e.gyro_bias_rad_s,
+            gyro_bias_std_rad_s=() if e is None else e.gyro_bias_std_rad_s,
+            identified=False if e is None else e.identified,
+            changes=0 if e is None else e.changes,
+            theta_used=active.theta_used,
+            omega_used=active.omega_used,
+            schedule=active.schedule.index,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class ScheduleRecord(LogRecord):
+    """Change of the gain schedule flown (a member of the bank)"""
+
+    SCHEMA: ClassVar[str] = "gcs.Schedule"
+    tick_sample: int
+    schedule: int  #: bank member (0: the whole-box fallback)
+    previous: int | None
+    theta_min: tuple[float, ...]  #: the fault box it is certified for
+    theta_max: tuple[float, ...]
+    omega_min: float
+    omega_max: float
+    reason: str
+    switches: int
+
+    @classmethod
+    def of(cls, s: ScheduleInUse, previous: int | None, tick_sample: int) -> ScheduleRecord:
+        return cls(
+            tick_sample=tick_sample,
+            schedule=s.index,
+            previous=previous,
+            theta_min=s.box.theta_min,
+            theta_max=s.box.theta_max,
+            omega_min=s.box.omega_min,
+            omega_max=s.box.omega_max,
+            reason=s.reason,
+            switches=s.switches,
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class CodecRecord(LogRecord):
     """MAVLink codec counters of one vehicle's link (cumulative)"""
 
@@ -411,6 +489,8 @@ STATION_TOPICS: Mapping[str, type[LogRecord]] = MappingProxyType(
         "timing": LoopTimingRecord,
         "timesync": TimeSyncRecord,
         "reference": ReferenceRecord,
+        "faults": FaultEstimateRecord,
+        "schedule": ScheduleRecord,
         "codec": CodecRecord,
     }
 )

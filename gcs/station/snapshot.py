@@ -35,6 +35,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from gcs.control.faultstate import FaultEstimate, ScheduleInUse
+
 #: Row-major matrix of plain floats (tuples so snapshots stay hashable and immutable).
 FloatMatrix = tuple[tuple[float, ...], ...]
 #: A partly known matrix: ``None`` marks an entry the design leaves unknown ('?').
@@ -147,6 +149,12 @@ class FaultSnapshot:
     theta_range: tuple[tuple[float, float], ...]  #: designed actuator effectiveness per input
     omega_range: tuple[float, float]  #: designed sensor effectiveness
     sensor_set: str  #: "camera" (one sensor) or "full" (both angles and rates)
+    #: The active controller's fault estimate (None: a passive controller, or not yet).
+    estimate: FaultEstimate | None = None
+    schedule: ScheduleInUse | None = None  #: the bank member flown
+    bank_size: int = 0  #: schedules in the bank (0: a passive controller)
+    #: Estimates outside the certified box ("omega 0.42, below the certified 0.5").
+    alarms: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ States
 ``SYNCING``   telemetry arrives; the TIMESYNC clock offset is being measured
 ``ACTIVE``    synchronised, the loop is closed, the link is inside the certified set
 ``DEGRADED``  the loop is closed but the measured link has left the set the gains were
-              certified for (loss, delay or transitions): the operator must see it
+              certified for (loss, delay or transitions), or the loop's amplitude or the
+              estimated faults have: the operator must see it
 ``LINK_LOST`` no telemetry for ``telemetry_timeout_s`` (or no sync in ``sync_timeout_s``)
 
 Inputs are frozen event dataclasses (:class:`Telemetry`, :class:`Synced`,
@@ -163,7 +164,8 @@ def _no_sync(s: Supervisor, _e: Event) -> str:
 
 def _link_reasons(_s: Supervisor, e: Event) -> str:
     reasons = e.reasons if isinstance(e, LinkAssessed) else ()
-    return "link outside certified set: " + ("; ".join(reasons) or "unspecified")
+    # the reasons say what left the set: a link (SC:, CA:), the loop (LOOP:), a fault (FAULT:)
+    return "outside the certified set: " + ("; ".join(reasons) or "unspecified")
 
 
 def _clock_lost_text(_s: Supervisor, e: Event) -> str:
@@ -171,7 +173,7 @@ def _clock_lost_text(_s: Supervisor, e: Event) -> str:
 
 
 def _recovered_text(s: Supervisor, _e: Event) -> str:
-    return f"link inside certified set for {s.config.recover_s:g} s"
+    return f"inside the certified set for {s.config.recover_s:g} s"
 
 
 S = State

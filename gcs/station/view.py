@@ -76,12 +76,17 @@ def fault_snapshot(station: Station) -> FaultSnapshot:
     design = station.scenario.design
     report = station.newest_status
     flags = None if report is None else report.failure_flags
+    active = station.controller.state.active
     return FaultSnapshot(
         failure_flags=flags,
         reported=() if flags is None else flag_names(flags),
         theta_range=tuple(zip(design.theta_min, design.theta_max, strict=True)),
         omega_range=(design.omega_min, design.omega_max),
         sensor_set=station.scenario.sensor_set,
+        estimate=None if active is None else active.estimate,
+        schedule=None if active is None else active.schedule,
+        bank_size=0 if active is None else active.bank_size,
+        alarms=station.fault_alarms,
     )
 
 

@@ -18,6 +18,8 @@ Two layouts: compact (below 150 columns or 46 lines; made for 80x24) and wide (m
 - gimbal: reference, measured camera angle, estimated camera angle, tracking error and RMS,
   applied torques, and a trend of the camera angle (from the older snapshots);
 - faults: what the device reports (``failure_flags``) and what the ground station infers;
+  with the active controller, each fault estimate with its interval beside the certified
+  box, the schedule of the bank flown, and the alarm when an estimate leaves the box;
 - supervisor: state, how long, recent events; and a vehicles list when there are several.
 
 Meaning never rests on colour alone: states and verdicts are words (``INSIDE``,
@@ -49,6 +51,7 @@ from rich.table import Table
 from rich.text import Text
 
 from gcs.station.snapshot import (
+    FaultSnapshot,
     LinkSnapshot,
     StationSnapshot,
     VehicleSnapshot,
@@ -369,7 +372,7 @@ def faults_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     else:
         reported = "no faults"
     flags = "" if f.failure_flags is None else f" (0x{f.failure_flags:02x})"
-    inferred = []
+    inferred = [f"FAULT {a}" for a in f.alarms]
     if not v.controller.estimate_finite:
         inferred.append("estimate DIVERGED")
     if v.gimbal.apply_mode == "safe":
@@ -377,20 +380,26 @@ def faults_panel(v: VehicleSnapshot, wide: bool) -> Panel:
     elif v.gimbal.apply_mode == "hold":
         inferred.append("actuator holding (command late/lost)")
     residual = _residual(v)
-    if residual is not None:
+    if residual is not None and f.estimate is None:
         inferred.append(f"meas−est {residual * 1e3:+.1f} mrad")
     outside = [link.name.upper() for link in (v.sc, v.ca) if link.inside_certified_set is False]
     if outside:
         inferred.append(f"{'/'.join(outside)} outside certified set")
     theta = "×".join(_range(lo, hi) for lo, hi in f.theta_range)
     omega = _range(*f.omega_range)
+    gcs_line = "GCS: " + ("; ".join(inferred) if inferred else "nothing abnormal")
     rows: list[Text | str] = [
         Text(f"device: {reported}{flags}", no_wrap=True, overflow="ellipsis"),
-        Text("GCS: " + ("; ".join(inferred) if inferred else "nothing abnormal"), overflow="fold"),
-        Text(f"certified for θ {theta}", no_wrap=True, overflow="ellipsis"),
-        Text(f"  ω {omega}, {f.sensor_set} sensors", no_wrap=True, overflow="ellipsis"),
+        Text(gcs_line, style="bold" if f.alarms else "", overflow="fold"),
     ]
-    if wide:
+    if f.bank_size:
+        rows += _estimate_rows(f, wide)
+    else:
+        rows += [
+            Text(f"certified for θ {theta}", no_wrap=True, overflow="ellipsis"),
+            Text(f"  ω {omega}, {f.sensor_set} sensors", no_wrap=True, overflow="ellipsis"),
+        ]
+    if wide and not f.bank_size:
         rows.append("")
         rows.append("θ: motor effectiveness (per motor)")
         rows.append("ω: camera-sensor effectiveness")
@@ -402,6 +411,55 @@ def faults_panel(v: VehicleSnapshot, wide: bool) -> Panel:
         box=box.ROUNDED,
         padding=(0, 0 if not wide else 1),
     )
+
+
+def _pm(value: float, std: float, digits: int = 2) -> str:
+    """``0.60±0.02``: the estimate and its two-sigma half-width."""
+    return f"{value:.{digits}f}±{2 * std:.{digits}f}"
+
+
+def _estimate_rows(f: FaultSnapshot, wide: bool) -> list[Text | str]:
+    """The active controller's estimate beside the certified box, and the schedule flown."""
+    e = f.estimate
+    sched = f.schedule
+    where = "" if sched is None else f" K{sched.index}/{f.bank_size}"
+    certified = (
+        f"cert ω {_range(*f.omega_range)} θ "
+        + "×".join(_range(lo, hi) for lo, hi in f.theta_range)
+        + where
+    )
+    if e is None:
+        return [Text("est: waiting for measurements", no_wrap=True), Text(certified, no_wrap=True)]
+    omega = _pm(e.omega, e.omega_std) if e.omega_estimated else "(one sensor)"
+    thetas = " ".join(_pm(t, s) for t, s in zip(e.theta, e.theta_std, strict=True))
+    if not wide:
+        return [
+            Text(f"est ω {omega} θ {thetas}", no_wrap=True, overflow="ellipsis"),
+            Text(certified, no_wrap=True, overflow="ellipsis"),
+        ]
+    rows: list[Text | str] = [
+        Text("estimate ±2σ        certified", no_wrap=True),
+        Text(f"ω  {omega:<16} {_range(*f.omega_range)}", no_wrap=True),
+    ]
+    for i, ((t, s), (lo, hi)) in enumerate(
+        zip(zip(e.theta, e.theta_std, strict=True), f.theta_range, strict=True)
+    ):
+        rows.append(Text(f"θ{i + 1} {_pm(t, s):<16} {_range(lo, hi)}", no_wrap=True))
+    if e.gyro_bias_rad_s:
+        bias = " ".join(f"{b * 1e3:+.1f}" for b in e.gyro_bias_rad_s)
+        rows.append(Text(f"gyro bias {bias} mrad/s", no_wrap=True))
+    known = "identified" if e.identified else "not identified yet (the loop must move)"
+    rows.append(Text(f"{known}; {e.changes} changes found", no_wrap=True, overflow="ellipsis"))
+    if sched is not None:
+        rows.append(
+            Text(
+                f"schedule {sched.index} of {f.bank_size}: {sched.box.label()}",
+                no_wrap=True,
+                overflow="ellipsis",
+            )
+        )
+        rows.append(Text(f"  {sched.reason}", no_wrap=True, overflow="ellipsis"))
+    return rows
 
 
 def _residual(v: VehicleSnapshot) -> float | None:
