@@ -11,7 +11,8 @@ For step ``i`` of the scenario's reference (from ``v_{i-1}`` to ``v_i`` at ``t_i
 * settling time: from ``t_i`` until the angle stays within ``band`` of the step around
   ``v_i`` up to ``T_i`` (None: it does not).
 
-Steps too short for the window, or of zero size, are left out.
+A run that ends first ends the last step (``T_i`` is then the run's end). Steps held too
+short for the window, or of zero size, are left out.
 """
 
 from __future__ import annotations
@@ -58,12 +59,12 @@ def step_windows(
     out = []
     previous = 0.0
     for i, step in enumerate(steps):
-        end = steps[i + 1].at_s if i + 1 < len(steps) else duration_s
+        end = min(steps[i + 1].at_s if i + 1 < len(steps) else duration_s, duration_s)
         if reference.sine is not None and reference.sine.start_s > step.at_s:
             end = min(end, reference.sine.start_s)
         size = step.value_rad - previous
         previous = step.value_rad
-        if size != 0.0 and end - step.at_s >= window_s and end <= duration_s + 1e-9:
+        if size != 0.0 and end - step.at_s >= window_s:
             out.append(StepWindow(step.at_s, end, step.value_rad, size))
     return out
 

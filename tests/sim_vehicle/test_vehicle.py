@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.model.physics import GimbalPhysics
 from gcs.model.scenario import Scenario, load_scenario
+from gcs.model.sensors import SensorErrorModel
 from gcs.wire import protocol
 from sim_vehicle.vehicle import VehicleCore
 from tests.helpers import PROJECT_ROOT
@@ -81,10 +82,16 @@ def test_ticks_must_be_in_order(device: Scenario) -> None:
 
 
 def test_status_matches_physics_measurement(device: Scenario) -> None:
+    """The vehicle reports what the physics measures, sensor noise and gyro bias included:
+    the same seeded model as the Monte Carlo's (the vehicle's --seed)."""
     x0 = np.array([0.02, -0.1, 0.05, 0.3])
-    core = VehicleCore(device, x0=x0)
+    core = VehicleCore(device, x0=x0, seed=11)
     twin = GimbalPhysics(
-        device.plant, device.faults, input_limit=np.asarray(device.vehicle.input_full_scale), x0=x0
+        device.plant,
+        device.faults,
+        input_limit=np.asarray(device.vehicle.input_full_scale),
+        x0=x0,
+        sensor_errors=SensorErrorModel(device.errors, device.dt_s, 11),
     )
     for k in range(20):
         out = core.tick(k)
@@ -94,6 +101,16 @@ def test_status_matches_physics_measurement(device: Scenario) -> None:
         np.testing.assert_allclose(y, twin.measure(), atol=1e-5)
         np.testing.assert_allclose(out.truth.x, twin.x)
         twin.step(np.zeros(2))
+    assert device.errors.active  # the noise and the bias were in it
+
+
+def test_the_vehicles_seed_draws_its_sensor_noise(device: Scenario) -> None:
+    def readings(seed: int) -> list[tuple[float, ...]]:
+        core = VehicleCore(device, seed=seed)
+        return [core.tick(k).truth.y for k in range(10)]
+
+    assert readings(1) == readings(1)
+    assert readings(1) != readings(2)
 
 
 def test_camera_scenario_reports_only_the_camera_channel(paper: Scenario) -> None:

@@ -26,12 +26,15 @@ def test_table_has_a_row_per_controller(gains: str, capsys: pytest.CaptureFixtur
     assert main(["verify", DEVICE, "--gains", gains, *QUICK]) == 0
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
-    assert lines[0].split() == ["controller", "runs", "diverged", "rms", "(rad)", "max", "|u|"]
-    assert [line.split()[:3] for line in lines[1:]] == [
+    assert lines[0].split()[:7] == ["controller", "runs", "diverged", "rms", "(rad)", "max", "|u|"]
+    assert "pointing error per step" in lines[0]
+    assert [line.split()[:3] for line in lines[1:5]] == [
         ["ftc", "1", "0"],
+        ["active", "1", "0"],
         ["conventional", "1", "0"],
         ["ideal", "1", "0"],
     ]
+    assert lines[5].startswith("active: faults appear at 1 s")
     assert captured.err == ""  # -q
 
 
@@ -39,8 +42,46 @@ def test_json_is_one_object(gains: str, capsys: pytest.CaptureFixture[str]) -> N
     assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["controllers"]  # no exact test asked for
-    assert list(out["controllers"]) == ["ftc", "conventional", "ideal"]
+    assert list(out["controllers"]) == ["ftc", "active", "conventional", "ideal"]
     assert out["controllers"]["ftc"]["runs"] == 1 and out["controllers"]["ftc"]["rms"] > 0
+    for row in out["controllers"].values():
+        assert row["pointing"][0]["at_s"] == 1.0  # the one step within 2 s
+    assert "to_truth_s" in out["controllers"]["active"]["faults"]
+
+
+def test_controllers_and_exact_sensors(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["verify", DEVICE, "--gains", gains, *QUICK, "--json", "--controllers", "ftc"]
+    assert main([*argv, "--exact-sensors"]) == 0
+    exact = json.loads(capsys.readouterr().out)["controllers"]
+    assert list(exact) == ["ftc"]
+    assert main(argv) == 0
+    noisy = json.loads(capsys.readouterr().out)["controllers"]
+    assert noisy["ftc"]["rms"] != exact["ftc"]["rms"]  # the scenario's sensor errors
+
+
+def test_an_unknown_controller_is_one_line(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--controllers", "ftc,best"]) == 2
+    assert capsys.readouterr().err == "gcs verify: --controllers: unknown best\n"
+
+
+def test_a_bank_made_for_other_gains_is_one_line(
+    gains: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bank = tmp_path / "other.bank.json"
+    bank.write_text(
+        json.dumps(
+            {
+                "version": 1,
+                "scenario_name": "device",
+                "scenario_fingerprint": "x",
+                "fallback": {},
+                "members": [],
+            }
+        )
+    )
+    assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--bank", str(bank)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"gcs verify: {bank}: scenario_fingerprint:") and err.count("\n") == 1
 
 
 def test_negative_runs_is_one_line(

@@ -33,4 +33,17 @@ def test_ftc_without_a_schedule_is_a_programming_error() -> None:
     scenario, _ = lqr_schedule(DEVICE)
     with pytest.raises(ValueError, match="gain schedule"):
         make_controllers("ftc", scenario, None, 1)
-    assert CONTROLLER_KINDS == ("ftc", "conventional")
+    with pytest.raises(ValueError, match="gain schedule"):
+        make_controllers("active", scenario, None, 1)
+    assert CONTROLLER_KINDS == ("ftc", "active", "conventional")
+
+
+def test_active_flies_the_schedule_alone_without_a_bank() -> None:
+    from gcs.control.active import ActiveController
+
+    scenario, schedule = lqr_schedule(DEVICE)
+    made = make_controllers("active", scenario, schedule, 2)
+    assert all(isinstance(c, ActiveController) for c in made.controllers)
+    assert made.controllers[0] is not made.controllers[1]
+    state = made.controllers[0].state.active
+    assert state is not None and state.bank_size == 1

@@ -304,7 +304,7 @@ PRODUCT_RECORDS = product_record_types()
 
 def test_the_product_has_its_record_types() -> None:
     names = {cls.SCHEMA for cls in PRODUCT_RECORDS}
-    assert len(names) == len(PRODUCT_RECORDS) == 24  # one schema name per type
+    assert len(names) == len(PRODUCT_RECORDS) == 26  # one schema name per type
     assert {"gcs.SensorPacket", "gcs.LinkStats", "gcs.LogStats", "truth.State"} <= names
     assert {"link.Decision", "link.Info", "link.RunStats", "link.DirectionStats"} <= names
 

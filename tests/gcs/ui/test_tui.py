@@ -257,3 +257,39 @@ def test_q_on_a_terminal_requests_quit(
     finally:
         tty_file.close()
         os.close(master)
+
+
+@pytest.fixture(scope="module")
+def active_alarm() -> StationSnapshot:
+    """An active controller's station 1.5 s after the camera sensor fell to 0.4."""
+    from gcs.control.active import ActiveController, design_box
+    from gcs.control.bank import ScheduleBank
+    from tests.helpers import lqr_schedule
+
+    scenario, schedule = lqr_schedule(str(ROOT / "scenarios" / "device-fault-outside.toml"))
+    controller = ActiveController(scenario, ScheduleBank.single(schedule, design_box(scenario)))
+    station = VirtualLoop(scenario, controller, Setup(seed=2)).run(9.5).station
+    return StationSnapshot(
+        now_s=9.5,
+        scenario=scenario.name,
+        rate_hz=scenario.rate_hz,
+        vehicles=(station.snapshot(9_500_000_000),),
+    )
+
+
+@pytest.mark.parametrize(("width", "height"), SIZES)
+def test_faults_panel_shows_the_estimates_beside_the_box_and_the_alarm(
+    active_alarm: StationSnapshot, width: int, height: int
+) -> None:
+    text = screen(active_alarm, width, height)
+    lines = text.splitlines()
+    assert len(lines) == height and all(len(line) <= width for line in lines)
+    # the alarm, with the bound it crossed (it may wrap on the narrow screen)
+    assert "FAULT omega 0.4" in text and "below the" in text and "certified 0.5" in text
+    assert re.search(r"ω +0\.4\d±0\.0\d", text), text
+    if width >= 150:
+        assert "estimate ±2σ" in text and "certified" in text
+        assert "schedule 0 of 1" in text
+        assert re.search(r"gyro bias [+-]\d\.\d [+-]\d\.\d mrad/s", text)
+    else:
+        assert re.search(r"est ω 0\.4\d±0\.0\d θ 1\.\d\d±", text)
