@@ -206,6 +206,42 @@ def fig_states(plt: Any, v: VehicleRun, out: Path, name: str, dpi: int) -> str:
     return _save(plt, fig, out, name, dpi)
 
 
+def fig_faults(plt: Any, v: VehicleRun, out: Path, name: str, dpi: int) -> str:
+    """The active controller's fault estimates with their two-sigma bands, the true faults
+    from the vehicle log when there is one, and the schedule switches."""
+    count = len(v.faults[0][1])
+    names = ["ω (camera sensor)", *(f"θ{i} (motor {i})" for i in range(1, count))]
+    fig, axes = plt.subplots(count, 1, figsize=(9, 2 + 1.6 * count), sharex=True)
+    ts = [t for t, _, _, _ in v.faults]
+    end = ts[-1] if ts else 0.0
+    for i, ax in enumerate(axes):
+        est = [x[i] for _, x, _, _ in v.faults]
+        std = [s[i] for _, _, s, _ in v.faults]
+        ax.fill_between(
+            ts,
+            [e - 2 * s for e, s in zip(est, std, strict=True)],
+            [e + 2 * s for e, s in zip(est, std, strict=True)],
+            color="tab:blue",
+            alpha=0.2,
+            lw=0,
+            label="±2σ",
+        )
+        ax.plot(ts, est, "-", color="tab:blue", lw=1, label="estimate")
+        if v.true_faults:
+            tt = [t for t, _ in v.true_faults] + [end]
+            tv = [x[i] for _, x in v.true_faults]
+            ax.step(tt, [*tv, tv[-1]], where="post", color="tab:green", lw=1.2, label="true")
+        for t, _, _ in v.schedules[1:]:
+            ax.axvline(t, color="tab:purple", lw=0.8, ls=":")
+        ax.set_ylim(0.0, 1.1)
+        ax.set_ylabel(names[i], fontsize=8)
+        ax.legend(loc="lower right", fontsize=7, framealpha=0.9)
+    switches = ", ".join(f"{t:.1f} s → {k}" for t, k, _ in v.schedules[1:]) or "none"
+    axes[0].set_title(f"Fault estimates (schedule switches, dotted: {switches})", fontsize=9)
+    axes[-1].set_xlabel("vehicle time (s)")
+    return _save(plt, fig, out, name, dpi)
+
+
 def fig_supervisor(plt: Any, v: VehicleRun, out: Path, name: str, dpi: int, end_s: float) -> str:
     """The supervisor's state over the ground station's time."""
     fig, ax = plt.subplots(figsize=(9, 2.6))

@@ -9,6 +9,7 @@ from gcs.errors import UsageError
 from gcs.report.figures import (
     fig_compare,
     fig_delay_modes,
+    fig_faults,
     fig_network,
     fig_states,
     fig_supervisor,
@@ -39,6 +40,8 @@ def make_report(
         figures.append(fig_tracking(plt, v, out, f"{prefix}tracking.png", dpi))
         figures.append(fig_states(plt, v, out, f"{prefix}states.png", dpi))
         figures.append(fig_supervisor(plt, v, out, f"{prefix}supervisor.png", dpi, run.span_s))
+        if v.faults:  # an active controller's run
+            figures.append(fig_faults(plt, v, out, f"{prefix}faults.png", dpi))
     if others:
         figures.append(fig_compare(plt, [run, *others], out, dpi))
     summary = out / "summary.md"

@@ -51,6 +51,15 @@ class VehicleRun:
     processing_ms: list[float] = field(default_factory=list)
     skipped: int = 0
     truth: list[tuple[float, tuple[float | None, ...]]] = field(default_factory=list)
+    #: The active controller's fault estimate per tick (``/V/faults``): time of its stamp,
+    #: (omega, theta_1 ..), their standard deviations, the schedule flown.
+    faults: list[tuple[float, tuple[float, ...], tuple[float, ...], int]] = field(
+        default_factory=list
+    )
+    #: (time, schedule, reason) of each change of the schedule flown (``/V/schedule``).
+    schedules: list[tuple[float, int, str]] = field(default_factory=list)
+    #: (time, omega of the camera channel, theta ...) of the true faults, from the vehicle log.
+    true_faults: list[tuple[float, tuple[float, ...]]] = field(default_factory=list)
 
 
 @dataclass
@@ -200,11 +209,30 @@ def _vehicle(
     for _, d in topics.get("timing", []):
         v.processing_ms.append(float(d["processing_ms"]))
         v.skipped += int(d.get("skipped", 0))
+    for _, d in topics.get("faults", []):
+        if d.get("stamp") is None or d.get("omega") is None:
+            continue
+        values = (float(d["omega"]), *(float(t) for t in d["theta"]))
+        stds = (float(d["omega_std"] or 0.0), *(float(t) for t in d["theta_std"]))
+        v.faults.append((d["stamp"] * dt, values, stds, int(d["schedule"])))
+    for _, d in topics.get("schedule", []):
+        v.schedules.append((d["tick_sample"] * dt, int(d["schedule"]), str(d["reason"])))
     return v
+
+
+#: The camera channel's place in the full sensor report (angle 1, rate 1, angle 2, rate 2).
+CAMERA_OUTPUT = 2
 
 
 def _add_truth(v: VehicleRun, contents: LogContents) -> None:
     for m in contents.messages:
+        if m.topic == "/truth/faults":
+            d = _decode(m.data)
+            if d is not None:
+                omega = d["omega"]
+                camera = omega[CAMERA_OUTPUT] if len(omega) > CAMERA_OUTPUT else omega[0]
+                v.true_faults.append((float(d["time_s"]), (camera, *d["theta"])))
+            continue
         if m.topic != "/truth/state":
             continue
         d = _decode(m.data)

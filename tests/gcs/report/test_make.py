@@ -67,3 +67,31 @@ def test_a_directory_that_cannot_be_made_is_one_line(run_log: Path, tmp_path: Pa
     blocker.write_text("")
     with pytest.raises(UsageError, match=r"file/rep: directory: cannot create"):
         make_report(str(run_log), str(blocker / "rep"))
+
+
+def test_an_active_run_gets_its_fault_estimates_with_the_truth(tmp_path: Path) -> None:
+    """The estimates against the true faults of the vehicle's log beside the station's."""
+    from gcs.control.active import ActiveController, design_box
+    from gcs.control.bank import ScheduleBank
+    from gcs.report.run import load_run
+    from sim_vehicle.records import FaultsRecord
+
+    scenario, schedule = lqr_schedule(str(PROJECT_ROOT / "scenarios" / "device-fault-change.toml"))
+    controller = ActiveController(scenario, ScheduleBank.single(schedule, design_box(scenario)))
+    path = tmp_path / "active.mcap"
+    with McapLog(path, metadata={"scenario": scenario.name, "controller": "active"}) as log:
+        run = VirtualLoop(scenario, controller, Setup(seed=3), log=log).run(9.0)
+    with McapLog(tmp_path / "active.vehicle.mcap") as truth:
+        last = None
+        for t_ns, sample in run.truth:
+            key = (sample.theta, sample.omega)
+            if key != last:
+                record = FaultsRecord(sample.sample, sample.time_s, sample.theta, sample.omega)
+                truth.write("/truth/faults", t_ns, record)
+                last = key
+    loaded = next(iter(load_run(str(path)).vehicles.values()))
+    assert len(loaded.faults) > 800 and [k for _, k, _ in loaded.schedules] == [0]
+    assert [x for _, x in loaded.true_faults] == [(0.6, 1.0, 0.7), (0.8, 1.0, 0.5)]
+    _, figures = make_report(str(path), str(tmp_path / "rep"), dpi=40)
+    assert figures == [*FIGURES, "faults.png"]
+    assert (tmp_path / "rep" / "faults.png").read_bytes()[:4] == b"\x89PNG"
