@@ -106,7 +106,7 @@ def topic_table_rows() -> list[tuple[list[str], list[str]]]:
 
 def test_the_topic_table_of_the_docs_names_fields_of_the_records() -> None:
     rows = topic_table_rows()
-    assert len(rows) == 15
+    assert len(rows) == 17
     for topics, fields in rows:
         for topic in topics:
             cls = record_type(topic)
