@@ -42,6 +42,7 @@ from gcs.control.refmodel import ReferenceModel
 from gcs.control.switching import SwitchableController
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
+from gcs.model.sensors import RATE_STATES
 
 Vector = NDArray[np.float64]
 #: Samples before its own whose applied command each echo repeats (as
@@ -67,7 +68,7 @@ def estimator_config(scenario: Scenario, **changes: object) -> FaultEstimatorCon
     d = scenario.design
     rows = plant.sensor_rows
     noise = tuple(
-        max(sigma, NOISE_FLOOR[1] if s in (1, 3) else NOISE_FLOOR[0])
+        max(sigma, NOISE_FLOOR[1] if s in RATE_STATES else NOISE_FLOOR[0])
         for sigma, s in zip(scenario.errors.noise, rows, strict=True)
     )
     drift = max((v for v in scenario.errors.drift), default=0.0)
@@ -239,7 +240,7 @@ class ActiveController:
         self._torque_gain = tuple(float(v) for v in box.actuator_center)
         self._sensor_gain = float(box.sensor_center)
         self._cam = plant.camera_output_index if CAMERA_STATE_INDEX in plant.sensor_rows else None
-        self._rates = [i for i, s in enumerate(plant.sensor_rows) if s in (1, 3)]
+        self._rates = [i for i, s in enumerate(plant.sensor_rows) if s in RATE_STATES]
         self.n_ages = fallback.schedule.n_ages
         self._theta_used, self._omega_used = self._clamped(None)
         self._bias_used = np.zeros(len(self._rates))

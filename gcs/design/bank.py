@@ -107,7 +107,10 @@ def sub_boxes(box: FaultBox, splits: Sequence[tuple[float, float]] = SPLITS) -> 
 
 
 @dataclass(frozen=True)
-class _Chains:
+class AgeRows:
+    """The design model and the age chains' rows the members' LMIs are written on (built
+    once for the bank)."""
+
     model: DesignModel
     rows_center: list[list[np.ndarray]]
     rows_all: list[list[np.ndarray]]
@@ -115,7 +118,7 @@ class _Chains:
     completions: list[AgeChain]
 
 
-def _chains(scenario: Scenario) -> _Chains:
+def age_rows(scenario: Scenario) -> AgeRows:
     ad, bd = scenario.plant.discrete()
     ca = scenario.ca.settings
     completions = [build_age_chain(p, ca.arrival, N_AGES) for p in ca.delay_modes.vertices()]
@@ -125,7 +128,7 @@ def _chains(scenario: Scenario) -> _Chains:
         agg = [c.aggregated() for c in chains]
         return [unique_rows([a[i] for a in agg]) for i in range(N_AGES + 1)]
 
-    return _Chains(
+    return AgeRows(
         DesignModel(ad, bd, scenario.dt_s, N_AGES),
         rows([center]),
         rows(completions),
@@ -151,7 +154,7 @@ def design_member(
     scenario: Scenario,
     fallback: GainSchedule,
     box: FaultBox,
-    chains: _Chains,
+    chains: AgeRows,
     weights: Weights,
     say: Progress,
 ) -> tuple[GainSchedule | None, str]:
@@ -236,7 +239,7 @@ def design_bank(
             "certified box: the gains cannot be the fallback"
         )
         return report
-    chains = _chains(scenario)
+    chains = age_rows(scenario)
     members = [BankMember(whole, fallback)]
     for box in boxes if boxes is not None else sub_boxes(whole):
         schedule, detail = design_member(scenario, fallback, box, chains, weights, say)

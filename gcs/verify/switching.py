@@ -82,7 +82,6 @@ class _Adjoint:
             [np.sqrt(w) * np.asarray(loop.matrices[a][g]) for g, w in enumerate(weights) if w > 0]
             for a in range(len(loop.matrices))
         ]
-        self.modes = list(range(self.n_states))
 
     def __call__(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
         # w: (n_states, dim, dim)
@@ -90,7 +89,7 @@ class _Adjoint:
         out = np.empty_like(w)
         for s in range(self.n_states):
             acc = np.zeros_like(w[s])
-            for m in self.scaled[self.modes[s]]:
+            for m in self.scaled[s]:  # lumped: the chain's state is the age mode
                 acc += m.T @ mixed[s] @ m
             out[s] = acc
         return out
