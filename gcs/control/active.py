@@ -142,20 +142,23 @@ class ScheduleSelector:
 
     def _intervals(
         self, estimate: FaultEstimate, sigmas: float
-    ) -> tuple[tuple[tuple[float, float], ...], tuple[float, float] | None]:
+    ) -> tuple[tuple[tuple[float, float], ...], tuple[float, float] | None] | None:
         """The estimate's intervals cut to the whole box: where a member's box ends where the
         whole box does, the fallback is certified no further than the member, so an
         estimate at that edge is no reason to prefer it (leaving the whole box is the
-        alarm's business, not the selector's)."""
+        alarm's business, not the selector's). None when an interval lies wholly outside
+        the whole box: then no member is certified for it, and neither is the fallback."""
         theta, omega = intervals(estimate, sigmas)
         whole = self.boxes[0]
-        theta = tuple(
+        cut = tuple(
             (max(lo, w_lo), min(hi, w_hi))
             for (lo, hi), w_lo, w_hi in zip(theta, whole.theta_min, whole.theta_max, strict=True)
         )
         if omega is not None:
             omega = (max(omega[0], whole.omega_min), min(omega[1], whole.omega_max))
-        return theta, omega
+        if any(lo > hi for lo, hi in (*cut, *([omega] if omega is not None else []))):
+            return None
+        return cut, omega
 
     def update(self, sample: int, estimate: FaultEstimate | None) -> bool:
         """Decide for ``sample``; True when the schedule changed."""
@@ -165,15 +168,17 @@ class ScheduleSelector:
         if estimate is None or len(self.boxes) == 1:
             return False
         if self.index != 0:
-            theta, omega = self._intervals(estimate, self.policy.stay_sigmas)
-            if not self.boxes[self.index].contains(theta, omega):
+            stay = self._intervals(estimate, self.policy.stay_sigmas)
+            if stay is None or not self.boxes[self.index].contains(*stay):
                 self._epoch_start = sample
                 return self._switch(0, sample, "estimate left the box: back to the whole box")
         dwell = self.policy.dwell_samples
         if dwell <= 0 or (sample - self._epoch_start) % dwell != 0:
             return False
-        theta, omega = self._intervals(estimate, self.policy.enter_sigmas)
-        fits = [i for i, box in enumerate(self.boxes) if box.contains(theta, omega)]
+        enter = self._intervals(estimate, self.policy.enter_sigmas)
+        if enter is None:
+            return False
+        fits = [i for i, box in enumerate(self.boxes) if box.contains(*enter)]
         if not fits:
             return False
         best = min(fits, key=lambda i: (self.boxes[i].volume, i))

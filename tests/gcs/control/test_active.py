@@ -139,3 +139,15 @@ def test_a_bank_member_with_another_model_cannot_be_flown() -> None:
     c = ActiveController(scenario, bank)
     with pytest.raises(ValueError, match="bd_nominal differs"):
         c.inner.switch_to(other)
+
+
+def test_an_estimate_outside_the_whole_box_flies_no_member() -> None:
+    """omega 0.4 is below every member's box and the whole box's: the fallback stays."""
+    sel = ScheduleSelector((WHOLE, LOW), SelectionPolicy(dwell_samples=10))
+    sel.update(0, None)
+    assert not sel.update(10, estimate(0.4, (1.0, 0.7)))
+    assert sel.index == 0
+    sel.update(20, estimate(0.6, (1.0, 0.7)))
+    assert sel.index == 1
+    assert sel.update(25, estimate(0.4, (1.0, 0.7)))  # left it: back at once
+    assert sel.index == 0
