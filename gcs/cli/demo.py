@@ -1,7 +1,8 @@
 """``gcs demo``: vehicle, link emulator and ground station on this machine, one command.
 
 ``gcs demo [--scenario F] [--duration S] [--headless] [--log PATH] [--seed N] [--report DIR]
-[--controller ftc|active] [--exact-sensors] [--signing-key-file KEY]``
+[--controller ftc|active] [--exact-sensors] [--signing-key-file KEY] [--out ENDPOINT ...]
+[--foxglove [HOST:]PORT]``
 
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies its
    faults, else ``device.toml`` (the paper's faults with the device's full sensor report),
@@ -20,6 +21,8 @@
    station's log is ready for ``gcs log check``, beside ``X.vehicle.mcap`` (the
    simulation's true state) and ``X.link.mcap`` (every decision of the link emulator);
    with ``--report DIR`` too, ``gcs report``'s figures and summary are written to DIR.
+   ``--out`` and ``--foxglove`` are handed to ``gcs run`` (other ground stations point the
+   camera there; Foxglove shows the run live), and so are the keys of its screen.
 
 Exit status: 0 when the ground station ran to the end, 1 when it failed, 2 on bad input,
 130 on Ctrl-C.
@@ -39,7 +42,9 @@ from gcs.errors import UsageError
 from gcs.model.scenario import Scenario
 from gcs.report.figures import pyplot
 from gcs.report.make import make_report
+from gcs.shell.live import LiveAddress
 from gcs.shell.processes import LoopbackPlan, run_loopback
+from gcs.shell.udp import parse_connection
 from gcs.wire.signing import KEY_FILE_HELP, load_key
 
 #: Exit status after Ctrl-C.
@@ -80,6 +85,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the vehicle reports its outputs without the scenario's sensor noise and bias",
     )
     parser.add_argument("--signing-key-file", default=None, metavar="PATH", help=KEY_FILE_HELP)
+    parser.add_argument(
+        "--out",
+        action="append",
+        default=[],
+        help="endpoint for other ground stations, as for gcs run; repeat for several",
+    )
+    parser.add_argument(
+        "--foxglove", default=None, metavar="[HOST:]PORT", help="live view, as for gcs run"
+    )
 
 
 def _say(line: str) -> None:
@@ -100,6 +114,13 @@ def run(args: argparse.Namespace) -> int:
     if args.signing_key_file is not None:
         load_key(args.signing_key_file)
         key_path = str(Path(args.signing_key_file).resolve())
+    station_args: list[str] = []
+    for out in args.out:
+        parse_connection(out, "--out")  # refused now, not after a minute of design
+        station_args += ["--out", out]
+    if args.foxglove is not None:
+        LiveAddress.parse(args.foxglove)
+        station_args += ["--foxglove", args.foxglove]
     progress = ProgressLog()
 
     def designed_gains(scenario: Scenario) -> tuple[Path | None, str]:
@@ -123,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller,
         bank_path=bank_path,
         exact_sensors=args.exact_sensors,
+        station_args=tuple(station_args),
     )
     result = run_loopback(plan, say=_say, forward=_forward)
     for line in result.closing_lines:

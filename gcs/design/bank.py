@@ -10,11 +10,15 @@ narrower box around the model's gain, and a schedule designed for that narrower 
 
 Every member keeps the fallback's model (the same ``Bd`` and ``C`` centres, the estimator
 lag): only its feedback gains and its estimator gain differ, so a switch leaves the loop's
-state as it is. Each is certified as the whole-box design is (:mod:`gcs.design.designer`):
-the synthesis LMI over its box's vertices on the centre completion's age rows, the
-certificate LMI on every vertex completion, the estimator's Bernoulli LMI and the full
-linear loop's second-moment radius at its box's vertices. The dwell time then comes from
-:func:`gcs.verify.switching.dwell_certificate` over every member's vertex loops.
+state as it is. Each is certified as the whole-box design is, by the designer's own steps
+(:func:`gcs.design.designer.certify_box` and :func:`~gcs.design.designer.loop_check`): the
+synthesis LMI over its box's vertices on the centre completion's age rows, the certificate
+LMI over every link of the scenario's certified link set (``[design] links``, the same set
+as the fallback's), the estimator's Bernoulli LMI at both ends of the S/C arrival range and
+the full linear loop's second-moment radius at its box's vertices. Its certified set names
+those links as the fallback's does. The dwell time then comes from
+:func:`gcs.verify.switching.dwell_certificate` over every member's vertex loops, on the
+centre completion's lumped chain at the lowest certified S/C arrival.
 """
 
 from __future__ import annotations
@@ -24,27 +28,24 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from gcs.control.bank import BankMember, ScheduleBank, accommodated_net_box
 from gcs.control.faultstate import FaultBox
-from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
-from gcs.design.designer import LOOP_RADIUS_LIMIT, N_AGES, design_weights
-from gcs.design.jumpmodel import DesignModel
-from gcs.design.synthesis import (
-    Weights,
-    box_vertices,
-    certify,
-    certify_estimator,
-    kalman_gain,
-    synthesize,
-    unique_rows,
+from gcs.control.gains import GainSchedule, matrix_tuple
+from gcs.design.designer import (
+    LOOP_RADIUS_LIMIT,
+    SOLVER,
+    BoxFailure,
+    DesignLinks,
+    certify_box,
+    design_links,
+    design_weights,
+    loop_check,
 )
+from gcs.design.synthesis import Weights
 from gcs.model.accommodated import within
-from gcs.model.agechain import AgeChain, build_age_chain
 from gcs.model.faultbox import NetGainBox
 from gcs.model.scenario import Scenario
-from gcs.verify.loopcheck import check_vertices, closed_loop_at, gain_vertices
+from gcs.verify.loopcheck import closed_loop_at, gain_vertices
 from gcs.verify.switching import DwellResult, dwell_certificate
 
 Progress = Callable[[str], None]
@@ -106,118 +107,48 @@ def sub_boxes(box: FaultBox, splits: Sequence[tuple[float, float]] = SPLITS) -> 
     return out
 
 
-@dataclass(frozen=True)
-class AgeRows:
-    """The design model and the age chains' rows the members' LMIs are written on (built
-    once for the bank)."""
-
-    model: DesignModel
-    rows_center: list[list[np.ndarray]]
-    rows_all: list[list[np.ndarray]]
-    center: AgeChain
-    completions: list[AgeChain]
-
-
-def age_rows(scenario: Scenario) -> AgeRows:
-    ad, bd = scenario.plant.discrete()
-    ca = scenario.ca.settings
-    completions = [build_age_chain(p, ca.arrival, N_AGES) for p in ca.delay_modes.vertices()]
-    center = build_age_chain(ca.delay_modes.uniform_completion(), ca.arrival, N_AGES)
-
-    def rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
-        agg = [c.aggregated() for c in chains]
-        return [unique_rows([a[i] for a in agg]) for i in range(N_AGES + 1)]
-
-    return AgeRows(
-        DesignModel(ad, bd, scenario.dt_s, N_AGES),
-        rows([center]),
-        rows(completions),
-        center,
-        completions,
-    )
-
-
-def member_estimator(scenario: Scenario, c_hat: np.ndarray, box: NetGainBox) -> np.ndarray:
-    """Steady-state Kalman gain for the model ``c_hat``, trusting the camera channel the less
-    the wider the box's sensor gains (the whole-box design's rule)."""
-    ad, _ = scenario.plant.discrete()
-    n_out = c_hat.shape[0]
-    cam = scenario.plant.camera_output_index
-    measurement = [1e-4] * n_out
-    if n_out > 1:
-        rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * box.sensor_center)
-        measurement[cam] = 1e-4 * (1.0 + 400.0 * rel**2)
-    return kalman_gain(ad, c_hat, [1e-6, 1e-4, 1e-6, 1e-4], measurement)
-
-
 def design_member(
     scenario: Scenario,
     fallback: GainSchedule,
     box: FaultBox,
-    chains: AgeRows,
+    links: DesignLinks,
     weights: Weights,
     say: Progress,
 ) -> tuple[GainSchedule | None, str]:
     """A schedule certified for the accommodated loop on ``box`` (module docstring)."""
     started = time.perf_counter()
     net = accommodated_net_box(scenario, fallback, box)
-    vertices = box_vertices(net.actuator_min, net.actuator_max)
-    syn = synthesize(chains.model, chains.rows_center, vertices, weights)
-    if syn.gains is None:
-        return None, f"synthesis: {syn.status}"
-    cert = certify(chains.model, syn.gains, chains.rows_all, vertices, weights)
-    if not cert.feasible:
-        return None, f"certificate: {cert.status}"
-    c_hat = fallback.c
-    l_gain = member_estimator(scenario, c_hat, net)
-    est = certify_estimator(
-        scenario.plant.discrete()[0], c_hat, l_gain, scenario.sc.settings.arrival
-    )
-    if not est.feasible:
-        return None, f"estimator: {est.status}"
-    certified = CertifiedSet(
-        box=net,
-        input_bound=scenario.design.input_bound,
-        output_bound_rad=scenario.design.output_bound_rad,
-        ca_arrival=scenario.ca.settings.arrival,
-        sc_arrival=scenario.sc.settings.arrival,
-        ca_completions=len(chains.completions),
-        note=f"accommodated loop, faults in {box.label()}",
-    )
+    note = f"accommodated loop, faults in {box.label()}"
+    got = certify_box(scenario, links, net, fallback.c, weights, {}, lambda _msg: None, note)
+    if isinstance(got, BoxFailure):
+        return None, f"{got.stage}: {got.status}"
     schedule = replace(
         fallback,
-        gains=tuple(matrix_tuple(k) for k in syn.gains),
-        estimator_gain=matrix_tuple(l_gain),
-        certified=certified,
+        gains=tuple(matrix_tuple(k) for k in got.gains),
+        estimator_gain=matrix_tuple(got.estimator_gain),
+        certified=got.certified,
         formulation=(
             "bank member: the whole-box design's LMIs over the net gains of the accommodated "
             "loop for a sub-box of the faults (gcs.model.accommodated), with the fallback's model"
         ),
-        certificate={
-            "synthesis": {"status": syn.status, "lmis": syn.n_lmis, "cost_bound": syn.cost_bound},
-            "analysis": {"status": cert.status, "lmis": cert.n_lmis, "margin": cert.margin},
-            "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
-        },
+        solver=SOLVER,
+        certificate=got.certificate,
         timings_s={},
     )
-    results = check_vertices(
-        schedule,
-        scenario,
-        net,
-        [chains.center],
-        aggregated=True,
-        warmup=150,
-        window=450,
-        stop_above=LOOP_RADIUS_LIMIT,
-    )
-    worst = max(r.radius for r in results)
+    loop = loop_check(schedule, scenario, links, net)
+    worst = loop["radius_max"]
     if worst >= LOOP_RADIUS_LIMIT:
         return None, f"loop radius {worst:.4f} >= {LOOP_RADIUS_LIMIT}"
-    info = dict(schedule.certificate)
-    info["loop"] = {"radius_max": worst, "vertices": len(results), "chain": "lumped, centre"}
     elapsed = time.perf_counter() - started
     say(f"  {box.label()}: certified, loop radius {worst:.4f} ({elapsed:.1f} s)")
-    return replace(schedule, certificate=info, timings_s={"total": elapsed}), f"radius {worst:.4f}"
+    return (
+        replace(
+            schedule,
+            certificate={**schedule.certificate, "loop": loop},
+            timings_s={"total": elapsed},
+        ),
+        f"radius {worst:.4f}",
+    )
 
 
 def design_bank(
@@ -239,10 +170,10 @@ def design_bank(
             "certified box: the gains cannot be the fallback"
         )
         return report
-    chains = age_rows(scenario)
+    links = design_links(scenario)
     members = [BankMember(whole, fallback)]
     for box in boxes if boxes is not None else sub_boxes(whole):
-        schedule, detail = design_member(scenario, fallback, box, chains, weights, say)
+        schedule, detail = design_member(scenario, fallback, box, links, weights, say)
         report.attempts.append(MemberAttempt(box, schedule is not None, detail))
         if schedule is None:
             say(f"  {box.label()}: not certified ({detail})")
@@ -256,7 +187,7 @@ def design_bank(
         ]
         for m in members
     ]
-    dwell = dwell_certificate(loops, chains.center, scenario.sc.settings.arrival)
+    dwell = dwell_certificate(loops, links.center, links.sc.arrival_min)
     report.dwell = dwell
     if dwell.dwell_samples is None:
         report.problem = f"no dwell time up to {dwell.max_samples} samples: {dwell.detail}"

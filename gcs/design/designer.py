@@ -1,15 +1,22 @@
 """``gcs design``: from a scenario to a certified gain schedule.
 
-1. The net gain box the scenario asks for (:mod:`gcs.model.faultbox`), the partly known C/A
-   delay matrix's vertex completions, and from each the exact age chain of the applied
-   command, lumped to ages (:mod:`gcs.model.agechain`).
-2. Synthesis LMI on the centre completion's age rows over the actuator box vertices;
-   certificate LMI on every completion's rows (:mod:`gcs.design.synthesis`).
-3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI.
+1. The net gain box the scenario asks for (:mod:`gcs.model.faultbox`) and the links it asks
+   to certify (:mod:`gcs.model.linkset`: ``[design] links``, by default every delay chain
+   within each link's bound and every arrival from the link's up to 1).
+2. Synthesis LMI on the age rows of the scenario's centre completion (its exact age chain
+   lumped to ages, :mod:`gcs.model.agechain`) over the actuator box vertices
+   (:mod:`gcs.design.synthesis`); certificate LMI over every link of the set on its exact
+   age chain, with a Lyapunov matrix per exact state (:mod:`gcs.design.robust`).
+3. Estimator: steady-state Kalman gain for the centre sensor gain, with its Bernoulli LMI
+   at both ends of the S/C arrival range.
 4. Loop check: the full closed loop (estimator, commands by age, S/C losses) is mean-square
    stable at every vertex of the gain box, on the lumped chain of the centre completion.
 5. If any step fails, bisect: first on the sectors' scale with the whole fault box, then,
    if even no sector fails, on the fault box's scale; report the largest set that passed.
+
+Steps 2 to 4 for one box are :func:`certify_box` and :func:`loop_check`, on the links and
+chains of :func:`design_links`; the bank's members (:mod:`gcs.design.bank`) are certified
+by the same functions.
 """
 
 from __future__ import annotations
@@ -17,22 +24,24 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
 from gcs.design.jumpmodel import DesignModel
+from gcs.design.robust import certify_links
 from gcs.design.synthesis import (
     Weights,
     box_vertices,
-    certify,
     certify_estimator,
     kalman_gain,
     synthesize,
     unique_rows,
 )
-from gcs.model.agechain import AgeChain, build_age_chain
+from gcs.model.agechain import AgeChain, PolytopeAgeChain, build_age_chain, build_polytope_chain
 from gcs.model.faultbox import NetGainBox, requested_box
+from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.verify.loopcheck import check_vertices
 
@@ -47,6 +56,7 @@ BISECTION_STEPS = 5
 LOOP_RADIUS_LIMIT = 0.998
 
 Progress = Callable[[str], None]
+SOLVER = "cvxpy/CLARABEL (synthesis), CLARABEL (certificate)"
 
 
 @dataclass(frozen=True)
@@ -86,21 +96,151 @@ def _age_rows(chains: list[AgeChain]) -> list[list[np.ndarray]]:
     return [unique_rows([agg[i] for agg in aggregated]) for i in range(N_AGES + 1)]
 
 
-def _estimator(
-    scenario: Scenario, sensor_gain: float, box: NetGainBox
-) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class DesignLinks:
+    """The links a design certifies and the age chains its LMIs are written on, built once
+    per scenario and shared by every box certified for it (the bisection's, the bank's)."""
+
+    model: DesignModel
+    sc: LinkSet
+    ca: LinkSet
+    #: the scenario's centre completion: its age rows for the synthesis, its lumped chain
+    #: for the loop check
+    center: AgeChain
+    rows_center: list[list[np.ndarray]]
+    #: every C/A link of the set, for the certificate
+    polytope: PolytopeAgeChain
+
+    def certified_set(self, scenario: Scenario, box: NetGainBox, note: str = "") -> CertifiedSet:
+        """What a schedule that passed on ``box`` is certified for."""
+        return CertifiedSet(
+            box=box,
+            input_bound=scenario.design.input_bound,
+            output_bound_rad=scenario.design.output_bound_rad,
+            ca_arrival=self.ca.arrival_min,
+            sc_arrival=self.sc.arrival_min,
+            ca_completions=self.ca.chains.n_vertices(),
+            note=note,
+            sc_chains=self.sc.chains.entries,
+            ca_chains=self.ca.chains.entries,
+        )
+
+
+def design_links(scenario: Scenario) -> DesignLinks:
+    """:class:`DesignLinks` of ``scenario`` (``[design] links``, :mod:`gcs.model.linkset`)."""
+    ad, bd = scenario.plant.discrete()
+    ca = scenario.ca.settings
+    center = build_age_chain(ca.delay_modes.uniform_completion(), ca.arrival, N_AGES)
+    ca_links = LinkSet.requested(scenario.ca, scenario.design.links)
+    return DesignLinks(
+        model=DesignModel(ad, bd, scenario.dt_s, N_AGES),
+        sc=LinkSet.requested(scenario.sc, scenario.design.links),
+        ca=ca_links,
+        center=center,
+        rows_center=_age_rows([center]),
+        polytope=build_polytope_chain(ca_links.chains, ca_links.arrival_min, N_AGES),
+    )
+
+
+def estimator_gain(scenario: Scenario, c_hat: np.ndarray, box: NetGainBox) -> np.ndarray:
+    """Steady-state Kalman gain for the model ``c_hat``."""
     ad, _ = scenario.plant.discrete()
-    c_hat = scenario.plant.c.copy()
-    cam = scenario.plant.camera_output_index
-    c_hat[cam] *= sensor_gain
     n_out = c_hat.shape[0]
+    cam = scenario.plant.camera_output_index
     measurement = [1e-4] * n_out
     if n_out > 1:
         # Trust the camera channel less, the more uncertain its gain is.
-        rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * sensor_gain)
+        rel = (box.sensor_max - box.sensor_min) / max(1e-9, 2 * box.sensor_center)
         measurement[cam] = 1e-4 * (1.0 + 400.0 * rel**2)
     process = [1e-6, 1e-4, 1e-6, 1e-4]
-    return c_hat, kalman_gain(ad, c_hat, process, measurement)
+    return kalman_gain(ad, c_hat, process, measurement)
+
+
+@dataclass(frozen=True)
+class BoxCertificate:
+    """Gains that passed the synthesis, the certificate over the link set and the
+    estimator's LMI on one box, and what each gave."""
+
+    gains: tuple[np.ndarray, ...]
+    estimator_gain: np.ndarray
+    certified: CertifiedSet
+    certificate: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class BoxFailure:
+    stage: str  #: "synthesis", "certificate" or "estimator"
+    status: str
+
+
+def certify_box(
+    scenario: Scenario,
+    links: DesignLinks,
+    box: NetGainBox,
+    c_hat: np.ndarray,
+    weights: Weights,
+    timings: dict[str, float],
+    say: Progress,
+    note: str = "",
+) -> BoxCertificate | BoxFailure:
+    """Steps 2 and 3 of the module docstring for the net gains ``box`` and the estimator's
+    model ``c_hat``; solver times are added to ``timings``."""
+    vertices = box_vertices(box.actuator_min, box.actuator_max)
+    say("  synthesis LMI ...")
+    syn = synthesize(links.model, links.rows_center, vertices, weights)
+    timings["synthesis"] = timings.get("synthesis", 0.0) + syn.solve_time_s
+    if syn.gains is None:
+        say(f"  synthesis: {syn.status} ({syn.solve_time_s:.1f} s)")
+        return BoxFailure("synthesis", syn.status)
+    say(
+        f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
+        f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ..."
+    )
+    cert = certify_links(links.model, syn.gains, links.polytope, vertices, weights)
+    timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
+    if not cert.feasible:
+        say(f"  certificate: {cert.status} ({cert.solve_time_s:.1f} s)")
+        return BoxFailure("certificate", cert.status)
+    l_gain = estimator_gain(scenario, c_hat, box)
+    arrivals = (links.sc.arrival_min, 1.0)
+    est = certify_estimator(links.model.ad, c_hat, l_gain, arrivals)
+    if not est.feasible:
+        return BoxFailure("estimator", est.status)
+    return BoxCertificate(
+        gains=tuple(syn.gains),
+        estimator_gain=l_gain,
+        certified=links.certified_set(scenario, box, note),
+        certificate={
+            "synthesis": {
+                "status": syn.status,
+                "lmis": syn.n_lmis,
+                "max_lmi_size": syn.max_lmi_size,
+                "cost_bound": syn.cost_bound,
+            },
+            "analysis": {
+                "status": cert.status,
+                "lmis": cert.n_lmis,
+                "lyapunov_matrices": cert.n_matrices,
+                "margin": cert.margin,
+            },
+            "estimator": {"status": est.status, "arrival": list(arrivals)},
+        },
+    )
+
+
+def loop_check(
+    schedule: GainSchedule, scenario: Scenario, links: DesignLinks, box: NetGainBox
+) -> dict[str, Any]:
+    """Step 4: the largest radius of the full linear loop at ``box``'s vertices on the
+    centre completion's lumped chain (stops at the first past :data:`LOOP_RADIUS_LIMIT`)."""
+    results = check_vertices(
+        schedule, scenario, box, [links.center], aggregated=True, stop_above=LOOP_RADIUS_LIMIT
+    )
+    return {
+        "radius_max": max(r.radius for r in results),
+        "vertices": len(results),
+        "chain": "lumped ages, centre completion",
+    }
 
 
 def design(
@@ -111,21 +251,16 @@ def design(
     started = time.perf_counter()
     timings: dict[str, float] = {}
     ad, bd = scenario.plant.discrete()
-    model = DesignModel(ad, bd, scenario.dt_s, N_AGES)
     report = DesignReport(schedule=None, requested=requested_box(scenario))
 
     t0 = time.perf_counter()
-    completions = list(scenario.ca.settings.delay_modes.vertices())
-    chains = [build_age_chain(p, scenario.ca.settings.arrival, N_AGES) for p in completions]
-    center_chain = build_age_chain(
-        scenario.ca.settings.delay_modes.uniform_completion(), scenario.ca.settings.arrival, N_AGES
-    )
-    rows_all = _age_rows(chains)
-    rows_center = _age_rows([center_chain])
+    links = design_links(scenario)
     timings["age_chains"] = time.perf_counter() - t0
+    say(f"links to certify: S/C {links.sc.describe()}; C/A {links.ca.describe()}")
     say(
-        f"age chains: {len(chains)} vertex completions of the C/A matrix, "
-        f"{max(c.size for c in chains)} states at most"
+        f"age chains: the scenario's centre completion ({links.center.size} states) for the "
+        f"synthesis; every C/A link of the set ({links.polytope.size} states, "
+        f"{sum(len(r) for r in links.polytope.rows)} successor laws) for the certificate"
     )
 
     lag = estimator_lag(scenario)
@@ -133,44 +268,18 @@ def design(
     def attempt(fault_scale: float, sector_scale: float) -> GainSchedule | None:
         b = requested_box(scenario, fault_scale, sector_scale)
         scale = (fault_scale, sector_scale)
-        vertices = box_vertices(b.actuator_min, b.actuator_max)
         say(
             f"fault box x{fault_scale:.3f}, sectors x{sector_scale:.3f}: actuator net gain in "
             f"{_fmt_box(b.actuator_min, b.actuator_max)}, camera sensor net gain in "
             f"[{b.sensor_min:.3f}, {b.sensor_max:.3f}]"
         )
-        say("  synthesis LMI ...")
-        syn = synthesize(model, rows_center, vertices, weights)
-        timings["synthesis"] = timings.get("synthesis", 0.0) + syn.solve_time_s
-        if syn.gains is None:
-            report.attempts.append(Attempt(scale, False, "synthesis", syn.status))
-            say(f"  synthesis: {syn.status} ({syn.solve_time_s:.1f} s)")
-            return None
-        say(
-            f"  synthesis: {syn.status}, {syn.n_lmis} LMIs up to {syn.max_lmi_size}x"
-            f"{syn.max_lmi_size} ({syn.solve_time_s:.1f} s); certificate LMI ..."
-        )
-        cert = certify(model, syn.gains, rows_all, vertices, weights)
-        timings["certificate"] = timings.get("certificate", 0.0) + cert.solve_time_s
-        if not cert.feasible:
-            report.attempts.append(Attempt(scale, False, "certificate", cert.status))
-            say(f"  certificate: {cert.status} ({cert.solve_time_s:.1f} s)")
-            return None
-        sensor_gain = b.sensor_center
-        c_hat, l_gain = _estimator(scenario, sensor_gain, b)
-        est = certify_estimator(ad, c_hat, l_gain, scenario.sc.settings.arrival)
-        if not est.feasible:
-            report.attempts.append(Attempt(scale, False, "estimator", est.status))
+        c_hat = scenario.plant.c.copy()
+        c_hat[scenario.plant.camera_output_index] *= b.sensor_center
+        got = certify_box(scenario, links, b, c_hat, weights, timings, say)
+        if isinstance(got, BoxFailure):
+            report.attempts.append(Attempt(scale, False, got.stage, got.status))
             return None
         theta_hat = np.array(b.actuator_center)
-        certified = CertifiedSet(
-            box=b,
-            input_bound=scenario.design.input_bound,
-            output_bound_rad=scenario.design.output_bound_rad,
-            ca_arrival=scenario.ca.settings.arrival,
-            sc_arrival=scenario.sc.settings.arrival,
-            ca_completions=len(chains),
-        )
         schedule = GainSchedule(
             scenario_name=scenario.name,
             scenario_fingerprint=scenario.fingerprint,
@@ -180,56 +289,34 @@ def design(
             ad=matrix_tuple(ad),
             bd_nominal=matrix_tuple(bd @ np.diag(theta_hat)),
             c_nominal=matrix_tuple(c_hat),
-            gains=tuple(matrix_tuple(k) for k in syn.gains),
-            estimator_gain=matrix_tuple(l_gain),
-            certified=certified,
+            gains=tuple(matrix_tuple(k) for k in got.gains),
+            estimator_gain=matrix_tuple(got.estimator_gain),
+            certified=got.certified,
             formulation=(
                 "mode-dependent state feedback on the age-of-command Markov jump system "
                 "(z = [x, u_prev, q], ages 0..3 + hold), guaranteed-cost LMI on the centre "
                 "completion, polytopic over the net actuator gain box (sector of g by "
-                "vertices); certificate: analysis LMI over every vertex completion and box "
-                "vertex; estimator: fixed-lag Kalman gain with Bernoulli-arrival LMI; loop: "
-                "exact second-moment radius of the full linear loop at the box vertices"
+                "vertices); certificate: analysis LMI with a Lyapunov matrix per state of the "
+                "exact age chain, at every vertex of the certified links' delay rows and "
+                "arrival range and of the gain box; estimator: fixed-lag Kalman gain with a "
+                "Bernoulli-arrival LMI at both ends of the S/C arrival range; loop: exact "
+                "second-moment radius of the full linear loop at the box vertices"
             ),
-            solver="cvxpy/CLARABEL",
-            certificate={
-                "synthesis": {
-                    "status": syn.status,
-                    "lmis": syn.n_lmis,
-                    "max_lmi_size": syn.max_lmi_size,
-                    "cost_bound": syn.cost_bound,
-                },
-                "analysis": {"status": cert.status, "lmis": cert.n_lmis, "margin": cert.margin},
-                "estimator": {"status": est.status, "arrival": scenario.sc.settings.arrival},
-            },
+            solver=SOLVER,
+            certificate=got.certificate,
         )
         say("  loop check (full linear loop at the box vertices) ...")
         t1 = time.perf_counter()
-        results = check_vertices(
-            schedule,
-            scenario,
-            b,
-            [center_chain],
-            aggregated=True,
-            warmup=150,
-            window=450,
-            stop_above=LOOP_RADIUS_LIMIT,
-        )
+        loop = loop_check(schedule, scenario, links, b)
         timings["loop_check"] = timings.get("loop_check", 0.0) + time.perf_counter() - t1
-        worst = max(r.radius for r in results)
+        worst = loop["radius_max"]
         if worst >= LOOP_RADIUS_LIMIT:
             report.attempts.append(Attempt(scale, False, "loop", f"radius {worst:.4f}"))
             say(f"  loop check: radius {worst:.4f} >= {LOOP_RADIUS_LIMIT} at a vertex")
             return None
         report.attempts.append(Attempt(scale, True, "all", f"loop radius {worst:.4f}"))
         say(f"  passed: loop radius at most {worst:.4f}")
-        cert_info = dict(schedule.certificate)
-        cert_info["loop"] = {
-            "radius_max": worst,
-            "vertices": len(results),
-            "chain": "lumped ages, centre completion",
-        }
-        return _with(schedule, certificate=cert_info)
+        return _with(schedule, certificate={**schedule.certificate, "loop": loop})
 
     best = attempt(1.0, 1.0)
     if best is None:

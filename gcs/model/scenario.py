@@ -98,6 +98,14 @@ class DesignSet:
     #: (None: the synthesis defaults, :class:`gcs.design.synthesis.Weights`).
     state_weights: tuple[float, ...] | None = None
     input_weights: tuple[float, ...] | None = None
+    #: The links the design certifies: ``"any"``, every delay chain within each link's
+    #: bound; ``"scenario"``, the links' own partly known matrices (points, intervals and
+    #: "?" as written). Either way every arrival from the link's up to 1.
+    links: str = "any"
+
+
+#: Values of ``design.links``.
+DESIGN_LINKS = ("any", "scenario")
 
 
 @dataclass(frozen=True)
@@ -594,6 +602,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
             "estimator_lag_samples",
             "state_weights",
             "input_weights",
+            "links",
         },
         pre,
     )
@@ -634,6 +643,7 @@ def parse_scenario(data: Mapping[str, Any], path: str) -> Scenario:
         input_weights=r.vector(d, "input_weights", pre, n_in, lo=1e-9)
         if "input_weights" in d
         else None,
+        links=r.string(d, "links", pre, default="any", choices=DESIGN_LINKS),
     )
 
     v = r.table(data, "vehicle", "", required=False)
@@ -708,12 +718,12 @@ def _design_relevant(data: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; raises :class:`ScenarioError` on any problem."""
+def read_scenario_data(path: str | Path) -> dict[str, Any]:
+    """The TOML document of a scenario file, not yet validated (see :func:`load_scenario`)."""
     p = str(path)
     try:
         with open(p, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ScenarioError(p, "file", "no such file") from None
     except OSError as exc:
@@ -724,4 +734,8 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(p, "toml", f"not UTF-8 text (byte {exc.start})") from None
     except RecursionError:
         raise ScenarioError(p, "toml", "nested too deeply") from None
-    return parse_scenario(data, p)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises :class:`ScenarioError` on any problem."""
+    return parse_scenario(read_scenario_data(path), str(path))

@@ -88,6 +88,27 @@ class SensorErrorModel:
         self.bias = np.asarray(errors.bias, dtype=float).copy()
         self._sample: int | None = None
 
+    def draws(self, n_samples: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The bias and the noise a fresh model adds to samples ``0 .. n_samples - 1``, as
+        arrays ``(n_samples, channels)``: :meth:`corrupt` of sample ``k`` is
+        ``y + bias[k] + noise[k]``, the same draws in the same order (the batched Monte
+        Carlo corrupts all samples of a run at once)."""
+        m = self.bias.size
+        if n_samples <= 0:
+            return np.zeros((0, m)), np.zeros((0, m))
+        if not self._drifts:
+            z = self._rng.standard_normal((n_samples, m))
+            return np.tile(self.bias, (n_samples, 1)), self._noise * z
+        # per sample after the first: the bias's step, then the noise
+        first = self._rng.standard_normal(m)
+        rest = self._rng.standard_normal((n_samples - 1, 2, m))
+        steps = np.vstack([self.bias[None, :], self._drift * rest[:, 0]])
+        bias: NDArray[np.float64] = np.cumsum(steps, axis=0)
+        noise = self._noise * np.vstack([first[None, :], rest[:, 1]])
+        self.bias = bias[-1].copy()
+        self._sample = n_samples - 1
+        return bias, noise
+
     def corrupt(self, y: NDArray[np.float64], sample: int) -> NDArray[np.float64]:
         """The reading of sample ``sample`` for the faulted output ``y`` (samples in order;
         asking twice for one sample gives the same bias, fresh noise)."""

@@ -183,6 +183,8 @@ class LoopbackPlan:
     controller: str = "ftc"  #: ``gcs run --controller``
     bank_path: str | None = None  #: ``gcs run --bank`` (the active controller's schedules)
     exact_sensors: bool = False  #: ``sim-vehicle --exact-sensors``
+    #: More options of ``gcs run`` (``--out``, ``--foxglove``).
+    station_args: tuple[str, ...] = ()
 
     def _beside_log(self, what: str) -> str | None:
         if self.log_path is None:
@@ -284,6 +286,7 @@ def run_loopback(
                 *(["--log", plan.log_path] if plan.log_path else []),
                 *(["--headless"] if plan.headless else []),
                 *signing,
+                *plan.station_args,
             ],
             capture=plan.headless,
         )

@@ -20,7 +20,8 @@ the controller                  :class:`gcs.control.interface.Controller`
 :mod:`gcs.station.supervisor`   ACTIVE / DEGRADED / LINK_LOST ..., with reasons
 :mod:`gcs.station.faultwatch`   an active controller's fault estimate outside the certified
                                 box (an alarm, and DEGRADED while it lasts)
-:mod:`gcs.station.tracking`     reference, measured output, RMS error
+:mod:`gcs.station.reference`    the reference: the script, or an operator's shaped setpoint
+:mod:`gcs.station.tracking`     measured output against the reference, RMS error
 :mod:`gcs.station.timing`       processing time and lateness of the ticks
 :mod:`gcs.station.records`      the log's record types
 :mod:`gcs.station.view`         the operator's snapshot
@@ -51,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -63,6 +64,7 @@ from gcs.control.interface import CommandSet, Controller
 from gcs.log.record import LogRecord
 from gcs.model.actuator import ApplyMode
 from gcs.model.faultbox import camera_bound_rad
+from gcs.model.linkset import LinkSet
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
 from gcs.station.clock import (
@@ -88,6 +90,7 @@ from gcs.station.records import (
     GainsRecord,
     LinkStatsRecord,
     LoopTimingRecord,
+    PointingRecord,
     ReferenceRecord,
     ScheduleRecord,
     SensorKind,
@@ -96,6 +99,7 @@ from gcs.station.records import (
     SupervisorStateRecord,
     TimeSyncRecord,
 )
+from gcs.station.reference import CameraReference, PointingLimits
 from gcs.station.snapshot import VehicleSnapshot
 from gcs.station.supervisor import (
     Clock,
@@ -183,10 +187,13 @@ class Station:
         config: StationConfig | None = None,
         now_ns: int = 0,
         timesync: TimeSyncConfig | None = None,
-        certified_arrival: tuple[float, float] | None = None,
+        certified_links: tuple[LinkSet, LinkSet] | None = None,
+        pointing: PointingLimits | None = None,
     ) -> None:
-        """``certified_arrival`` is (S/C, C/A) arrival the gains were certified for (from the
-        gain schedule); by default the scenario's designed arrivals."""
+        """``certified_links``: the (S/C, C/A) links the gains were certified for (from the
+        gain schedule); by default the set the scenario asks to certify. ``pointing``: how far
+        and fast an operator may move the reference (by default what the scenario's design
+        section states)."""
         self.scenario = scenario
         self.controller = controller
         self.config = cfg = config or StationConfig()
@@ -194,13 +201,16 @@ class Station:
         self.full_scale = tuple(scenario.vehicle.input_full_scale)
         self.prefix = f"/{cfg.name}"
         self._camera_bound_rad = camera_bound_rad(scenario)
+        if certified_links is None:
+            certified_links = (
+                LinkSet.requested(scenario.sc, scenario.design.links),
+                LinkSet.requested(scenario.ca, scenario.design.links),
+            )
         margin = scenario.gcs.loss_margin
-        sc_design = LinkDesign.from_config(scenario.sc, margin)
-        ca_design = LinkDesign.from_config(scenario.ca, margin)
-        if certified_arrival is not None:
-            sc_design = replace(sc_design, arrival=certified_arrival[0])
-            ca_design = replace(ca_design, arrival=certified_arrival[1])
-        self._designs = (sc_design, ca_design)
+        self._designs = (
+            LinkDesign.certified("sc", certified_links[0], scenario.dt_s, margin),
+            LinkDesign.certified("ca", certified_links[1], scenario.dt_s, margin),
+        )
         self.clock = StationClock(
             ClockConfig(
                 dt_ns=round(scenario.dt_s * NS_PER_S),
@@ -238,9 +248,13 @@ class Station:
         self.commands_sent = 0
         self.ignored = 0
         self._rejected: Counter[str] = Counter()
-        self.tracking = TrackingMonitor(
-            lambda sample: scenario.reference.at(sample * scenario.dt_s), cfg.error_window
+        self.reference = CameraReference(
+            scenario.reference.at,
+            scenario.dt_s,
+            pointing or PointingLimits.of(scenario),
+            log=lambda now_ns, d: self._log("pointing", now_ns, PointingRecord.of(d)),
         )
+        self.tracking = TrackingMonitor(self.reference.at, cfg.error_window)
         self.timing = LoopTiming(cfg.timing_window)
         self._tick_counts = (0, 0)
         #: The controller starts again from the measurements at the next tick (after a
@@ -540,6 +554,7 @@ class Station:
             self._take_echo(echo, recv_ns, sample, now_ns)
         self.ledger.prune(sample)
         first_uses = self.links.settle(sample)
+        self.reference.on_tick(sample, now_ns)
         reference = self.tracking.on_tick(sample)
         command = self.controller.step(sample, reference)
         self._send(command, sample, reference, now_ns)

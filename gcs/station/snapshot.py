@@ -40,7 +40,7 @@ from gcs.control.faultstate import FaultEstimate, ScheduleInUse
 #: Row-major matrix of plain floats (tuples so snapshots stay hashable and immutable).
 FloatMatrix = tuple[tuple[float, ...], ...]
 #: A partly known matrix: ``None`` marks an entry the design leaves unknown ('?').
-PartialMatrix = tuple[tuple[float | None, ...], ...]
+PartialMatrix = tuple[tuple[float | tuple[float, float] | None, ...], ...]
 IntMatrix = tuple[tuple[int, ...], ...]
 
 
@@ -77,7 +77,10 @@ class LinkFigures:
     #: and why not (one short sentence per violated condition).
     inside_certified_set: bool | None
     violations: tuple[str, ...]
-    designed_arrival: float  #: arrival probability the gains were certified for
+    designed_arrival: float  #: lowest arrival probability the gains were certified for
+    #: The certified link set in words ("delays 0..3 samples in any Markov pattern,
+    #: arrival 0.7..1"), what the measured figures are judged against.
+    certified: str
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,18 @@ class GimbalSnapshot:
     applied_age: int | None  #: age of the command packet used there (None: none)
     apply_mode: str | None  #: "fresh", "hold" or "safe"
     measured: tuple[float, ...] | None  #: the full sensor vector of the newest packet
+
+
+@dataclass(frozen=True)
+class PointingSnapshot:
+    """Where the reference comes from, the operator's target, and the last decision."""
+
+    source: str  #: ``script``, ``key`` or ``mavlink SYS/COMP``
+    target_rad: float | None  #: the operator's target (None: the script drives)
+    rate_rad_s: float  #: the target's own motion (a rate request)
+    range_rad: float  #: a target may ask for at most this (the certified range)
+    last: str | None  #: the last decision, in words (``refused +0.300 rad: ...``)
+    last_source: str | None  #: who asked for it
 
 
 @dataclass(frozen=True)
@@ -240,6 +255,7 @@ class VehicleSnapshot:
     timesync: TimeSyncSnapshot
     timing: TimingSnapshot
     codec: CodecSnapshot | None = None  #: the link's codec (filled in by the runtime)
+    pointing: PointingSnapshot | None = None
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,10 @@ Meaning never rests on colour alone: states and verdicts are words (``INSIDE``,
 ``OUTSIDE``, ``DIVERGED``), colour only repeats them.
 
 :class:`LiveView` is the shell: a thread that refreshes ``rich.live.Live`` at about 10 Hz
-from a snapshot provider, and a second thread that reads the key ``q`` from a terminal in
-cbreak mode (nothing when stdin is not a terminal). It never touches the control loop: the
+from a snapshot provider, and a second thread that reads the keys from a terminal in
+cbreak mode (nothing when stdin is not a terminal; the terminal's mode is restored on every
+way out): ``q`` quits, and the pointing keys of :mod:`gcs.station.keys` (shown in the
+gimbal panel's bottom line) move the camera's reference. It never touches the control loop: the
 provider hands it immutable snapshots.
 """
 
@@ -50,6 +52,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from gcs.station.keys import HELP as KEYS_HELP
+from gcs.station.keys import Key, keys_in
 from gcs.station.snapshot import (
     FaultSnapshot,
     LinkSnapshot,
@@ -87,10 +91,14 @@ def deg(rad: float | None) -> str:
     return "" if rad is None or not math.isfinite(rad) else f"{math.degrees(rad):+.1f}°"
 
 
-def prob(value: float | None) -> str:
-    """A probability in 3 characters: ``.28``, ``1.0``, ``0`` as ``.00``; None as ``?``."""
+def prob(value: float | tuple[float, float] | None) -> str:
+    """A probability in 3 characters: ``.28``, ``1.0``, ``0`` as ``.00``; None as ``?``; an
+    interval as its middle marked ``~``."""
     if value is None:
         return "  ?"
+    if isinstance(value, tuple):
+        mid = (value[0] + value[1]) / 2
+        return "~" + (f"{mid:.1f}"[1:] if mid < 0.995 else "1.")
     if value >= 0.995:
         return "1.0"
     return f"{value:.2f}"[1:] if value >= 0 else f"{value:.1f}"
@@ -129,6 +137,17 @@ def _verdict(link: LinkSnapshot) -> Text:
 
 def _designed_loss(link: LinkSnapshot) -> float:
     return 1.0 - link.designed_arrival
+
+
+def _any_chain(link: LinkSnapshot) -> bool:
+    return all(v is None for row in link.designed_matrix for v in row)
+
+
+def certified_delays(link: LinkSnapshot) -> str:
+    """The certified delays in a network engineer's terms: the bound and the chains allowed
+    within it (the arrival is the loss line's: a link that loses less is inside)."""
+    chains = "in any pattern" if _any_chain(link) else "as the matrix below"
+    return f"certified 0..{link.tau_max} smp ({link.tau_max * link.dt_ms:.0f} ms) {chains}"
 
 
 # --------------------------------------------------------------------------- panels
@@ -170,10 +189,7 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
     total = sum(hist)
     labels = [str(d) for d in range(len(hist) - 1)] + [f">{link.tau_max}"]
     if wide:
-        lines.append(
-            f"delay now  {_delay_now(link)[4:]}   "
-            f"(design bound {link.tau_max} smp = {link.tau_max * link.dt_ms:.0f} ms)"
-        )
+        lines.append(f"delay now  {_delay_now(link)[4:]}   {certified_delays(link)}")
         ci = link.loss_ci
         ci_text = DASH if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
         lines.append(
@@ -181,7 +197,8 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
             f"window {pct(link.window_loss_rate)} of {link.window_samples}"
         )
         lines.append(
-            f"           designed {pct(_designed_loss(link))} + margin {pct(link.loss_margin)}"
+            f"           allowed {pct(_designed_loss(link))} + margin {pct(link.loss_margin)} "
+            f"(certified arrival {pct(link.designed_arrival, 0)}..100 %)"
         )
         lines.append(
             f"packets    recv {link.received}  expected {link.expected}  "
@@ -195,15 +212,15 @@ def link_panel(link: LinkSnapshot, wide: bool) -> Panel:
             lines.append(
                 f" {label:>3} {ms:>6} {bar(count, max(hist) or 1, 30):<30} {count:6d} {share:>5}"
             )
-        lines.append("transitions  measured (row count)   │ designed (? unknown)")
+        lines.append("transitions  measured (row count)   │ certified (? any)")
         lines.extend(_matrix_rows(link, counts=True))
     else:
         lines.append(f"{_delay_now(link)}  reord {link.reordered} dup {link.duplicates}")
         ci = link.loss_ci
         ci_text = "" if ci is None else f" CI {100 * ci[0]:.0f}–{100 * ci[1]:.0f} %"
-        lines.append(f"loss {pct(link.loss_rate)}{ci_text} design {pct(_designed_loss(link), 0)}")
+        lines.append(f"loss {pct(link.loss_rate)}{ci_text} allowed {pct(_designed_loss(link), 0)}")
         lines.append("hist " + " ".join(f"{lab}:{c}" for lab, c in zip(labels, hist, strict=False)))
-        lines.append(" P measured      │ P designed")
+        lines.append(" P measured      │ " + ("any chain" if _any_chain(link) else "P certified"))
         lines.extend(_matrix_rows(link, counts=False))
     verdict = _verdict(link)
     if wide:
@@ -281,11 +298,36 @@ def _camera_estimate(v: VehicleSnapshot) -> float | None:
     return est[2] if len(est) > 2 else None
 
 
+def _pointing_rows(v: VehicleSnapshot, wide: bool) -> list[Text | str]:
+    """The operator's target and the last pointing decision (refused, clamped: why)."""
+    p = v.pointing
+    if p is None:
+        return []
+    rows: list[Text | str] = []
+    if wide:
+        target = (
+            "script"
+            if p.target_rad is None
+            else f"{p.target_rad:+.3f} rad {deg(p.target_rad)}"
+            + (f" moving {p.rate_rad_s:+.3f} rad/s" if p.rate_rad_s else "")
+        )
+        rows.append(f"target {target}  range ±{p.range_rad:.3f} rad {deg(p.range_rad)[1:]}")
+    if p.last is not None:
+        style = "bold red" if p.last.startswith("refused") else (
+            "yellow" if p.last.startswith("clamped") else ""
+        )  # fmt: skip
+        rows.append(
+            Text(f"{p.last_source}: {p.last}", style=style, no_wrap=True, overflow="ellipsis")
+        )
+    return rows
+
+
 def gimbal_panel(
     v: VehicleSnapshot, history: Sequence[VehicleSnapshot], wide: bool, width: int
 ) -> Panel:
     g = v.gimbal
     est = _camera_estimate(v)
+    pointing = _pointing_rows(v, wide)
     rows: list[Text | str] = [
         f"reference {number(g.reference_rad, '+.3f', 'rad')} {deg(g.reference_rad)}",
         f"measured  {number(g.output_rad, '+.3f', 'rad')} {deg(g.output_rad)}",
@@ -307,14 +349,20 @@ def gimbal_panel(
         if m is not None and len(m) == 4:
             rows.append(f"sensors angle1 {m[0]:+.3f} rad  rate1 {m[1]:+.3f} rad/s")
             rows.append(f"        angle2 {m[2]:+.3f} rad  rate2 {m[3]:+.3f} rad/s")
+        rows += pointing
+    elif len(pointing) == 1:  # the last decision, where the trend was
+        rows += pointing
     else:
         rows.append(
             _trend_line("trend", [h.gimbal.output_rad for h in history], max(6, width - 25))
         )
+    source = "" if v.pointing is None else f" ← {v.pointing.source}"
     return Panel(
         Group(*rows),
-        title="gimbal (camera channel)",
+        title=("gimbal (camera channel)" if wide else "gimbal") + source,
         title_align="left",
+        subtitle=Text(KEYS_HELP, style="dim"),
+        subtitle_align="left",
         box=box.ROUNDED,
         padding=(0, 0 if not wide else 1),
     )
@@ -631,6 +679,10 @@ def render(
         history = [*history[:-1], replace(last, messages=(*last.messages, *refused))]
     if width is None or height is None:
         return _Deferred(history, width, height, selected)
+    from gcs.ui.fleet import FLEET_MIN, fleet_screen  # (it draws its detail with render)
+
+    if len(history[-1].vehicles) >= FLEET_MIN:
+        return fleet_screen(history, width, height, selected)
     return _screen(history, width, height, selected)
 
 
@@ -648,7 +700,7 @@ class _Deferred:
     def __rich_console__(self, console: Console, options: Any) -> Any:
         width = self.width or options.max_width
         height = self.height or options.height or console.height
-        yield _screen(self.history, width, height, self.selected)
+        yield render(self.history, width, height, self.selected)
 
 
 def _screen(
@@ -757,6 +809,8 @@ class LiveView:
     ``provider`` must be cheap and thread-safe (return the newest snapshot the loop
     offered, or None). ``on_quit`` is called once, from the key thread, when ``q`` is
     pressed; the caller stops its loop (``loop.call_soon_threadsafe(stop.set)``).
+    ``on_key`` is called from the key thread with each pointing key
+    (:class:`gcs.station.keys.Key`); the caller hands it to its loop the same way.
 
     Rendering a frame is 4-8 ms of pure Python. With the interpreter's default 5 ms thread
     switch interval the display thread could then hold the GIL for up to 5 ms while a tick
@@ -771,6 +825,7 @@ class LiveView:
         provider: Provider,
         *,
         on_quit: Callable[[], None] | None = None,
+        on_key: Callable[[Key], None] | None = None,
         rate_hz: float = 10.0,
         history: int = 120,
         console: Console | None = None,
@@ -780,6 +835,7 @@ class LiveView:
     ) -> None:
         self.provider = provider
         self.on_quit = on_quit
+        self.on_key = on_key
         self.period_s = 1.0 / rate_hz
         self.console = console or Console()
         self.screen = screen
@@ -871,13 +927,16 @@ class LiveView:
                 ready, _, _ = select.select([fd], [], [], 0.1)
                 if not ready:
                     continue
-                ch = os.read(fd, 1)
-                if not ch:
+                data = os.read(fd, 16)  # an arrow is three bytes at once
+                if not data:
                     return
-                if ch in (b"q", b"Q") and not self.quit_requested.is_set():
+                if (b"q" in data or b"Q" in data) and not self.quit_requested.is_set():
                     self.quit_requested.set()
                     if self.on_quit is not None:
                         self.on_quit()
+                if self.on_key is not None:
+                    for key in keys_in(data):
+                        self.on_key(key)
         except BaseException as exc:
             self.error = exc
         finally:

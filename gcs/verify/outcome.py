@@ -4,7 +4,7 @@ rows per controller, as one JSON object or as a table."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.units import number
@@ -17,11 +17,20 @@ class Verification:
 
     mss: dict[str, Any] | None
     controllers: dict[str, Any]
+    #: (runs finished, runs asked for) when the Monte Carlo was stopped before the end.
+    stopped: tuple[int, int] | None = None
+    #: Per other link of the certified set (perfect, iid, at_bound): its controllers' rows.
+    link_cases: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
-        """One JSON object: ``controllers``, and ``mss`` when the exact test ran."""
+        """One JSON object: ``controllers``, ``mss`` when the exact test ran, ``stopped``
+        when the Monte Carlo did not finish."""
         data: dict[str, Any] = {} if self.mss is None else {"mss": self.mss}
         data["controllers"] = self.controllers
+        if self.link_cases:
+            data["link_cases"] = self.link_cases
+        if self.stopped is not None:
+            data["stopped"] = {"runs_done": self.stopped[0], "runs_total": self.stopped[1]}
         return json.dumps(data)
 
     def table_lines(self) -> list[str]:
@@ -33,6 +42,14 @@ class Verification:
                 f"exact test: radius max {self.mss['radius_max']:.4f} over "
                 f"{self.mss['cases']} cases: {verdict}"
             )
+            bank = self.mss.get("bank")
+            if bank is not None:
+                held = "holds" if bank["holds"] else "does NOT hold"
+                lines.append(
+                    f"bank dwell {bank['dwell_samples']} samples: contraction at most "
+                    f"{bank['gamma_max']:.4f} over {bank['loops']} loops on "
+                    f"{bank['ca_links_tested']} C/A links: {held}"
+                )
         lines.append(
             f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"
             "  pointing error per step: mean / p95 over the runs"
@@ -44,6 +61,15 @@ class Verification:
             lines.append(
                 f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}  {steps}"
             )
+        for case, rows in self.link_cases.items():
+            for name, row in rows.items():
+                rms = number(row["rms"], ".4f", missing="-")
+                mu = number(row["max_abs_input"], ".3f", missing="-")
+                steps = "  ".join(_step_text(s) for s in row.get("pointing", []))
+                label = f"{name}@{case}"
+                lines.append(
+                    f"{label:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}  {steps}"
+                )
         active = self.controllers.get("active", {}).get("faults")
         if active:
             for event in active["to_truth_s"]:
@@ -62,6 +88,9 @@ class Verification:
                 f"active: {active['switches']} schedule switches in "
                 f"{active['runs_switching']} runs ({active['bank_members']} schedules)"
             )
+        if self.stopped is not None:
+            done, total = self.stopped
+            lines.append(f"stopped: {done} of {total} runs finished; the rows count those only")
         return lines
 
 

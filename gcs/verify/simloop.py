@@ -67,6 +67,15 @@ class LoopSetup:
     sensor_errors: SensorErrors | None = None
 
 
+def run_streams(
+    seed: int,
+) -> tuple[np.random.SeedSequence, np.random.SeedSequence, np.random.SeedSequence]:
+    """The seed streams of one run: the S/C link, the C/A link, the sensor errors (a third
+    stream after the links' two: seeded runs without sensor errors keep their draws)."""
+    s_sc, s_ca, s_sensors = np.random.SeedSequence(seed).spawn(3)
+    return s_sc, s_ca, s_sensors
+
+
 def run_loop(
     setup: LoopSetup,
     controller: Controller,
@@ -78,16 +87,12 @@ def run_loop(
     """Run one seeded closed loop for ``duration_s`` and report its tracking error."""
     dt = setup.plant.dt_s
     n_samples = round(duration_s / dt)
-    rng = np.random.SeedSequence(seed)
-    s_sc, s_ca = rng.spawn(2)
+    s_sc, s_ca, s_sensors = run_streams(seed)
     sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
     ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
     errors = setup.sensor_errors
-    # a third stream after the links' two: seeded runs without sensor errors keep their draws
     sensors = (
-        SensorErrorModel(errors, dt, rng.spawn(1)[0])
-        if errors is not None and errors.active
-        else None
+        SensorErrorModel(errors, dt, s_sensors) if errors is not None and errors.active else None
     )
     physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0, sensors)
     selector = AgeSelector(setup.plant.n_inputs, setup.n_ages, setup.timeout_samples)

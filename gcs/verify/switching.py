@@ -24,9 +24,19 @@ the common weight in place of a common Lyapunov function).
 
 The weight is built from the loops themselves: ``W = sum_loops sum_{j < J} beta^{-j}
 T*^j(I)``, normalised per loop, the finite-horizon Lyapunov matrices that make each loop
-contract within a few samples; ``tau`` is the smallest dwell for which all contract. The
-chain is the lumped age chain (as the designer's loop check), so this is a design-time
-certificate; ``gcs verify`` re-checks it on every vertex completion's lumped chain.
+contract within a few samples; ``tau`` is the smallest dwell for which all contract.
+
+Which chains it holds for: exactly the one it is run on, a Markov chain whose state is the
+age mode (:meth:`gcs.model.agechain.AgeChain.aggregated`, the exact age chain lumped to
+ages, as the designer's loop check uses), with the S/C arrival given, i.i.d. The argument
+needs the mode process to be that Markov chain; it is not the design's certificate over the
+whole link set (:mod:`gcs.design.robust`), and since ``gamma`` is a polynomial of degree
+``tau`` in the transition probabilities, holding at some links does not make it hold
+between them. ``gcs design --bank`` runs it on the scenario's centre completion at the
+lowest certified S/C arrival; ``gcs verify`` re-checks it on the lumped chain of every
+distinct vertex link of the certified C/A set (and the scenario's completions) at both ends
+of the S/C arrival range (:func:`gcs.verify.campaign.bank_dwell`): a check at the corners
+of the set, as the exact test is.
 """
 
 from __future__ import annotations
@@ -157,7 +167,8 @@ def dwell_certificate(
     max_samples: int = MAX_DWELL,
     chain_name: str = "lumped ages, centre completion",
 ) -> DwellResult:
-    """The smallest dwell ``tau`` with every loop's ``gamma(tau) < 1`` (module docstring)."""
+    """The smallest dwell ``tau`` with every loop's ``gamma(tau) < 1`` on ``chain`` lumped to
+    ages at ``sc_arrival`` (module docstring: for that chain only)."""
     loops = [loop for member in loops_by_member for loop in member]
     transition = _lumped(chain)
     weights = np.array([1.0 - sc_arrival, sc_arrival])

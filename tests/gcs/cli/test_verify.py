@@ -28,21 +28,27 @@ def test_table_has_a_row_per_controller(gains: str, capsys: pytest.CaptureFixtur
     lines = captured.out.splitlines()
     assert lines[0].split()[:7] == ["controller", "runs", "diverged", "rms", "(rad)", "max", "|u|"]
     assert "pointing error per step" in lines[0]
-    assert [line.split()[:3] for line in lines[1:5]] == [
+    assert [line.split()[:3] for line in lines[1:8]] == [
         ["ftc", "1", "0"],
         ["active", "1", "0"],
         ["conventional", "1", "0"],
         ["ideal", "1", "0"],
+        # then the designed controller on the certified set's other links
+        ["ftc@perfect", "1", "0"],
+        ["ftc@iid", "1", "0"],
+        ["ftc@at_bound", "1", "0"],
     ]
-    assert lines[5].startswith("active: faults appear at 1 s")
+    assert lines[8].startswith("active: faults appear at 1 s")
     assert captured.err == ""  # -q
 
 
 def test_json_is_one_object(gains: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["verify", DEVICE, "--gains", gains, *QUICK, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["controllers"]  # no exact test asked for
+    assert list(out) == ["controllers", "link_cases"]  # no exact test asked for
     assert list(out["controllers"]) == ["ftc", "active", "conventional", "ideal"]
+    assert list(out["link_cases"]) == ["perfect", "iid", "at_bound"]
+    assert all(case["ftc"]["runs"] == 1 for case in out["link_cases"].values())
     assert out["controllers"]["ftc"]["runs"] == 1 and out["controllers"]["ftc"]["rms"] > 0
     for row in out["controllers"].values():
         assert row["pointing"][0]["at_s"] == 1.0  # the one step within 2 s

@@ -37,6 +37,14 @@ def test_a_member_is_certified_with_the_fallbacks_model(tmp_path: Path) -> None:
     member = bank.members[1].schedule
     assert same_model(fallback, member) is None
     assert member.certificate["loop"]["radius_max"] < 0.998
+    # certified over the same link set as the fallback, by the same certificate
+    for name in ("ca_arrival", "sc_arrival", "ca_completions", "sc_chains", "ca_chains"):
+        assert getattr(member.certified, name) == getattr(fallback.certified, name), name
+    assert member.certified.ca_chains is not None
+    analysis = member.certificate["analysis"]
+    assert analysis["status"] == fallback.certificate["analysis"]["status"]
+    assert analysis["lyapunov_matrices"] == fallback.certificate["analysis"]["lyapunov_matrices"]
+    assert member.certificate["estimator"]["arrival"] == [fallback.certified.sc_arrival, 1.0]
     # narrower than the whole box's net gains: the certificate the member rests on
     assert member.certified.box.actuator_max[0] < fallback.certified.box.actuator_max[0]
     assert bank.dwell_samples > 0 and report.dwell is not None

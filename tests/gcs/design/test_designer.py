@@ -13,8 +13,10 @@ import pytest
 from gcs.control.gains import GainSchedule
 from gcs.design.designer import design
 from gcs.design.jumpmodel import DesignModel
-from gcs.design.synthesis import Weights, box_vertices, certify, synthesize, unique_rows
-from gcs.model.agechain import build_age_chain
+from gcs.design.robust import certify_links
+from gcs.design.synthesis import Weights, box_vertices, synthesize, unique_rows
+from gcs.model.agechain import build_age_chain, build_polytope_chain
+from gcs.model.markov import any_chain
 from gcs.model.scenario import load_scenario
 from tests.helpers import PROJECT_ROOT
 
@@ -57,11 +59,12 @@ def test_certificate_rejects_gains_that_do_not_stabilise() -> None:
     agg = chain.aggregated()
     rows = [unique_rows([agg[i]]) for i in range(5)]
     vertices = box_vertices((0.85, 0.85), (1.0, 1.0))
+    links = build_polytope_chain(any_chain(s.ca.settings.tau_max + 1), 0.9, 4)
     zero = [np.zeros((2, model.n_z))] * 4
-    assert not certify(model, zero, rows, vertices, Weights()).feasible
+    assert not certify_links(model, zero, links, vertices, Weights()).feasible
     syn = synthesize(model, rows, vertices, Weights())
     assert syn.gains is not None
-    assert certify(model, syn.gains, rows, vertices, Weights()).feasible
+    assert certify_links(model, syn.gains, links, vertices, Weights()).feasible
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -107,8 +110,12 @@ def test_cli_design_then_verify_json(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["mss"]["radius_max"] < 1.0
-    # 2 x 2 actuator vertices x 2 sensor vertices, one completion (one "?" per row)
-    assert out["mss"]["cases"] == 8
+    # the certified C/A set is every chain on delays 0..1 at arrival 0.9..1: its 4 vertex
+    # laws at both arrivals, 6 distinct once reduced, and the scenario's one completion;
+    # each at 2 x 2 actuator x 2 sensor vertices and both ends of the S/C arrival range
+    assert out["mss"]["ca_links_tested"] == 7
+    assert out["mss"]["cases"] == 7 * 8 * 2
+    assert out["mss"]["links"]["ca"] == "delays 0..1 samples in any Markov pattern, arrival 0.9..1"
     for name in ("ftc", "conventional", "ideal"):
         assert out["controllers"][name]["runs"] == 2
     assert out["controllers"]["ftc"]["diverged"] == 0
