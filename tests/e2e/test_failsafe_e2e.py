@@ -458,11 +458,13 @@ def test_signals_stop_every_process_cleanly(tmp_path: Path, gains: str, sig: int
 
 
 def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
-    """The same loop (designed gains, hold failsafe, virtual clock, same seed) with and
-    without a 2 s blackout at 10 s, once the loop has settled: from 1 s after the return on
-    the camera error differs by less than 5 mrad (the two runs' links draw differently
-    after the blackout: about 3 mrad of that is their own spread); the commanded torque
-    stays within the input bound meanwhile."""
+    """The same loop (designed gains, hold failsafe, virtual clock, same seed, exact
+    sensors) with and without a 2 s blackout at 10 s, once the loop has settled: from 1 s
+    after the return on the camera error differs by less than 5 mrad (the two runs' links
+    draw differently after the blackout: about 3 mrad of that is their own spread; the
+    scenario's sensor noise and gyro bias would add their own, 5-8 mrad over seeds 9-11,
+    to what is a test of the failsafe); the commanded torque stays within the input bound
+    meanwhile."""
     import dataclasses
 
     from gcs.control.gains import GainSchedule
@@ -472,7 +474,9 @@ def test_blackout_leaves_no_lasting_trace(gains: str) -> None:
     from tests.harness import Setup, VirtualLoop
 
     base = dataclasses.replace(
-        load_scenario(DEVICE), reference=Reference(steps=(Step(1.0, 0.1),), smoothing_s=0.3)
+        load_scenario(DEVICE),
+        reference=Reference(steps=(Step(1.0, 0.1),), smoothing_s=0.3),
+        sensor_errors=None,
     )
     bo = (Blackout(10.0, 2.0),)
     gap = dataclasses.replace(

@@ -2,10 +2,12 @@
 each of the four pointing messages, and MAVProxy's ``gimbal`` commands when it is installed.
 
 ``gcs run`` flies the device scenario's designed gains over its lossy, delaying network
-(``sim-link``); the vehicle's sensor is healthy here (its motors keep their faults): the
-station tracks what the sensor reports, so with device.toml's faulted camera sensor the true
-angle settles at 1/(0.6 + 0.7 cos y) of the request, as it does for the scenario's own
-script (docs/pointing.md). Each request is checked on the client's side (its COMMAND_ACK,
+(``sim-link``); the vehicle's sensor is healthy here (its motors keep their faults), and
+exact (``--exact-sensors``: a rate gyro's bias, which the passive gains do not estimate,
+leaves the true angle about 0.01 rad off the request): the station tracks what the sensor
+reports, so with device.toml's faulted camera sensor the true angle settles at
+1/(0.6 + 0.7 cos y) of the request, as it does for the scenario's own script
+(docs/pointing.md). Each request is checked on the client's side (its COMMAND_ACK,
 its STATUSTEXT) and on the vehicle's true camera angle from the vehicle's log: over the last
 second before the next request it lies within 10 % of the angle asked for.
 """
@@ -106,6 +108,7 @@ def pointing_loop(tmp_path: Path, gains: Path, extra: tuple[str, ...] = ()) -> I
             f"udpout:127.0.0.1:{port_of(a)}",
             "--log",
             str(vehicle_log),
+            "--exact-sensors",
         )
         procs.append(vehicle)
         yield Loop(gcs, port_of(out), gcs_log, vehicle_log)

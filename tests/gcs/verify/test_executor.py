@@ -33,6 +33,7 @@ def test_one_process_two_processes_and_a_dask_cluster_agree() -> None:
     assert alone == pool == dask  # every float equal, not just close
     assert {name: row["runs"] for name, row in alone.items()} == {
         "ftc": 6,
+        "active": 6,
         "conventional": 6,
         "ideal": 6,
     }
