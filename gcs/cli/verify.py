@@ -10,11 +10,12 @@ estimation, accommodation and the bank ``G.bank.json`` beside the gains when the
 controllers, the ``conventional`` and the ``ideal`` one, each with the pointing of the true
 camera angle per step, then for ``ftc`` on other links of the certified set (perfect,
 delays i.i.d. over the bound, delays always at the bound; skipped with
-``--no-link-cases``). With a bank it also re-checks the bank's dwell time on those vertex
-links (unless ``--no-mss``). ``--exact-sensors`` leaves out the scenario's sensor noise and
-gyro bias. Prints a table, or one JSON object with ``--json``; progress on stderr unless
-``-q``. The work runs on ``--workers`` local processes, or on a Dask cluster with
-``--cluster`` (docs/cluster.md); Ctrl-C stops it and prints what had finished.
+``--no-link-cases``). With a bank it also re-checks the bank's dwell time on the
+scenario's vertex completions (unless ``--no-mss``). ``--exact-sensors`` leaves out the
+scenario's sensor noise and gyro bias. Prints a table, or one JSON object with ``--json``;
+progress on stderr unless ``-q``. The work runs on ``--workers`` local processes, or on a
+Dask cluster with ``--cluster`` (docs/cluster.md); Ctrl-C stops it and prints what had
+finished.
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             )
             if bank is not None and len(bank.members) > 1:
                 name = Path(bank_path or "").name
-                log.message(f"bank {name}: dwell time at the certified links' vertices")
+                log.message(f"bank {name}: dwell time on the scenario's completions")
                 mss["bank"] = bank_dwell(bank, scenario, progress=log.count, executor=executor)
         log.message(
             f"Monte Carlo: {args.runs} runs x {args.duration:g} s x {len(controllers)} controllers"

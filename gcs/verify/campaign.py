@@ -29,6 +29,7 @@ from gcs.control.bank import ScheduleBank, accommodated_net_box
 from gcs.control.conventional import ConventionalController
 from gcs.control.gains import GainSchedule
 from gcs.control.remote import RemoteController
+from gcs.model.agechain import build_age_chain
 from gcs.model.faults import FaultModel, FaultState
 from gcs.model.linkmodel import LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
@@ -107,22 +108,32 @@ def bank_dwell(
     progress: Progress | None = None,
     executor: Executor | None = None,
 ) -> dict[str, Any]:
-    """The bank's dwell time re-checked where the exact test runs: on the lumped age chain
-    of every distinct C/A link of the certified set's vertices (and the scenario's
-    completions, :mod:`gcs.verify.vertices`), at both ends of the S/C arrival range. Every
-    member's loop at every vertex of its accommodated net gains must contract over one
-    dwell (:func:`gcs.verify.switching.contraction_at`). Like the exact test, a check at the
-    corners of the set, not a proof for every link inside it (the contraction is not convex
-    in the transition probabilities)."""
+    """The bank's dwell time re-checked on the lumped age chain of every vertex completion
+    of the scenario's C/A matrix (the links the emulator draws), at both ends of the
+    certified S/C arrival range: every member's loop at every vertex of its accommodated
+    net gains must contract over one dwell (:func:`gcs.verify.switching.contraction_at`).
+
+    Not at every vertex link of the certified set as the exact test is: on ``device.toml``
+    those are 40 lumped chains, and a case costs about 40 s (72 loops over one dwell). Like
+    the exact test, it is a check at these links, not a proof for the links between them.
+    """
     fallback = bank.fallback.schedule
     loops = [
         closed_loop_at(m.schedule, scenario, act, sen)
         for m in bank.members
         for act, sen in gain_vertices(accommodated_net_box(scenario, fallback, m.box))
     ]
-    sc_links, ca_links = fallback.certified.link_sets(scenario)
+    sc_links, _ = fallback.certified.link_sets(scenario)
     ca = scenario.ca.settings
-    links = lumped_links(vertex_links(ca_links, fallback.n_ages, ca.delay_modes, ca.arrival))
+    links = lumped_links(
+        [
+            VertexLink(
+                f"scenario completion {i}, arrival {ca.arrival:g}",
+                build_age_chain(p, ca.arrival, fallback.n_ages),
+            )
+            for i, p in enumerate(ca.delay_modes.vertices())
+        ]
+    )
     arrivals = sorted({sc_links.arrival_min, 1.0})
     cases = [(i, a) for i in range(len(links)) for a in arrivals]
     executor = executor or LocalPool(min(2, os.cpu_count() or 1))
@@ -141,7 +152,7 @@ def bank_dwell(
         "gamma_max": worst,
         "holds": worst < 1.0,
         "worst": {"ca_link": links[link].label, "sc_arrival": arrival},
-        "chain": "lumped ages of each vertex link of the certified set",
+        "chain": "lumped ages of each vertex completion of the scenario's C/A matrix",
     }
 
 

@@ -34,9 +34,9 @@ whole link set (:mod:`gcs.design.robust`), and since ``gamma`` is a polynomial o
 ``tau`` in the transition probabilities, holding at some links does not make it hold
 between them. ``gcs design --bank`` runs it on the scenario's centre completion at the
 lowest certified S/C arrival; ``gcs verify`` re-checks it on the lumped chain of every
-distinct vertex link of the certified C/A set (and the scenario's completions) at both ends
-of the S/C arrival range (:func:`gcs.verify.campaign.bank_dwell`): a check at the corners
-of the set, as the exact test is.
+vertex completion of the scenario's C/A matrix at both ends of the certified S/C arrival
+range (:func:`gcs.verify.campaign.bank_dwell`). Neither covers every link of the certified
+set: there the dwell time is checked at those chains only.
 """
 
 from __future__ import annotations
