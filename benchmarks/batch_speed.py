@@ -17,7 +17,7 @@ from common import SCENARIOS, load_gains, machine, table
 
 from gcs.model.scenario import load_scenario
 from gcs.verify.batchloop import run_many
-from gcs.verify.campaign import CONTROLLERS, loop_setup, make_controller
+from gcs.verify.campaign import PASSIVE_CONTROLLERS, loop_setup, make_controller
 from gcs.verify.simloop import run_loop
 
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {machine()}")
     seeds = list(range(1, args.runs + 1))
     rows = []
-    for kind in CONTROLLERS:
+    for kind in PASSIVE_CONTROLLERS:
         setup = loop_setup(scenario, schedule.n_ages, kind == "ideal")
 
         def make(kind: str = kind) -> object:

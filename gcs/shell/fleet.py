@@ -34,6 +34,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from gcs.control.bank import ScheduleBank
 from gcs.control.factory import ControllerKind, make_controllers
 from gcs.control.gains import GainSchedule
 from gcs.log.merge import merge_logs
@@ -81,13 +82,14 @@ def _worker(
     scenario: Scenario,
     kind: ControllerKind,
     schedule: GainSchedule | None,
+    bank: ScheduleBank | None,
     options: RuntimeOptions,
     publish: bool,
     out: Any,
 ) -> None:
     import asyncio
 
-    made = make_controllers(kind, scenario, schedule, len(spec.masters))
+    made = make_controllers(kind, scenario, schedule, len(spec.masters), bank)
 
     def announce(line: str) -> None:
         out.put(("announce", spec.index, line))
@@ -125,6 +127,7 @@ class Fleet:
         masters: Sequence[ConnectionSpec],
         options: RuntimeOptions,
         workers: int,
+        bank: ScheduleBank | None = None,
         announce: Callable[[str], None] = print,
     ) -> None:
         self.scenario = scenario
@@ -134,7 +137,7 @@ class Fleet:
         if options.log_path:
             specs = [replace(s, log_path=part_path(options.log_path, s.index)) for s in specs]
         self.specs = specs
-        self._kind, self._schedule = kind, schedule
+        self._kind, self._schedule, self._bank = kind, schedule, bank
         self._stop = False
         self._snapshots: dict[int, StationSnapshot] = {}
         self._latest: StationSnapshot | None = None
@@ -149,7 +152,16 @@ class Fleet:
         procs = [
             ctx.Process(
                 target=_worker,
-                args=(spec, self.scenario, self._kind, self._schedule, self.options, publish, out),
+                args=(
+                    spec,
+                    self.scenario,
+                    self._kind,
+                    self._schedule,
+                    self._bank,
+                    self.options,
+                    publish,
+                    out,
+                ),
                 name=f"gcs-worker-{spec.index}",
             )
             for spec in self.specs
@@ -265,7 +277,9 @@ def run_fleet(
     masters: Sequence[ConnectionSpec],
     options: RuntimeOptions,
     workers: int,
+    bank: ScheduleBank | None = None,
     announce: Callable[[str], None] = print,
 ) -> RunSummary:
-    """Serve every vehicle on ``workers`` processes until stopped; one summary for all."""
-    return Fleet(scenario, kind, schedule, masters, options, workers, announce).run()
+    """Serve every vehicle on ``workers`` processes until stopped; one summary for all
+    (``bank``: the schedules ``active`` controllers switch among)."""
+    return Fleet(scenario, kind, schedule, masters, options, workers, bank, announce).run()

@@ -20,6 +20,10 @@ is bit for bit the same in any grouping, and equal to the one-run loop's to roun
 ``@`` products sum in another order; tests hold the two to 1e-9 relative and the decisions
 exactly).
 
+The sensor errors (noise, gyro bias and its drift) are drawn per run in phase 1, from the
+same stream :func:`run_loop` draws them from; with ``keep_trace`` the camera angle of each
+run is kept, as there.
+
 Batched forms exist for :class:`gcs.control.remote.RemoteController` and
 :class:`gcs.control.conventional.ConventionalController` (:func:`batch_law`); any other
 controller (or a subclass, which may change the law) runs on the one-run loop
@@ -40,6 +44,7 @@ from gcs.control.remote import RemoteController, steady_state
 from gcs.model.faults import Nonlinearity
 from gcs.model.linkmodel import LinkModel
 from gcs.model.plant import CAMERA_STATE_INDEX
+from gcs.model.sensors import SensorErrorModel
 from gcs.verify.simloop import (
     ECHO_HISTORY,
     GCS_TICK_FRACTION,
@@ -48,6 +53,7 @@ from gcs.verify.simloop import (
     LoopSetup,
     RunResult,
     run_loop,
+    run_streams,
 )
 
 Array = NDArray[np.float64]
@@ -145,13 +151,16 @@ def run_many(
     make_controller: Callable[[], Controller],
     duration_s: float,
     seeds: Sequence[int],
+    keep_trace: bool = False,
 ) -> list[RunResult]:
     """One :class:`RunResult` per seed, as :func:`run_loop` gives it: batched when the
     controller has a batched form, else one run at a time."""
     law = batch_law(make_controller())
     if law is None:
-        return [run_loop(setup, make_controller(), duration_s, s) for s in seeds]
-    return run_batch(setup, law, duration_s, seeds)
+        return [
+            run_loop(setup, make_controller(), duration_s, s, keep_trace=keep_trace) for s in seeds
+        ]
+    return run_batch(setup, law, duration_s, seeds, keep_trace)
 
 
 # --------------------------------------------------------------------------- phase 1
@@ -177,7 +186,7 @@ def _fates(setup: LoopSetup, seed: int, n: int) -> tuple[Ints, Ints, Ints]:
     """Arrival samples of each sample's sensor packet, echo, and command (stamped k + 1),
     drawn exactly as :func:`run_loop` draws them (:data:`NEVER`: dropped)."""
     dt = setup.plant.dt_s
-    s_sc, s_ca = np.random.SeedSequence(seed).spawn(2)
+    s_sc, s_ca, _ = run_streams(seed)
     sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
     ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
     k = np.arange(n)
@@ -304,9 +313,13 @@ class _Runs:
 
 
 def run_batch(
-    setup: LoopSetup, law: BatchLaw, duration_s: float, seeds: Sequence[int]
+    setup: LoopSetup,
+    law: BatchLaw,
+    duration_s: float,
+    seeds: Sequence[int],
+    keep_trace: bool = False,
 ) -> list[RunResult]:
-    """What :func:`run_loop` returns for each seed (without traces), all runs at once."""
+    """What :func:`run_loop` returns for each seed, all runs at once."""
     plant = setup.plant
     dt = plant.dt_s
     n = round(duration_s / dt)
@@ -321,6 +334,13 @@ def run_batch(
         name: np.stack([getattr(p, name) for p in plans])
         for name in ("mode", "stamp", "age", "fuse", "src_kind", "src_t", "pending")
     }
+    errors = setup.sensor_errors
+    corrupted = errors is not None and errors.active
+    if errors is not None and corrupted:
+        # the draws run_loop's SensorErrorModel makes, sample by sample, all at once
+        drawn = [SensorErrorModel(errors, dt, run_streams(s)[2]).draws(n) for s in seeds]
+        stacked["sensor_bias"] = np.stack([b for b, _ in drawn])
+        stacked["sensor_noise"] = np.stack([v for _, v in drawn])
     if isinstance(law, RemoteLaw):
         lookback = int(np.max(np.arange(n)[None, :] - stacked["src_t"], initial=0))
         slots = max(lookback, law.lag, n_u) + setup.n_ages + 4
@@ -357,6 +377,8 @@ def run_batch(
     bound = setup.divergence_bound
     results: list[RunResult | None] = [None] * count
     cam = CAMERA_STATE_INDEX
+    cams = np.zeros((count, n)) if keep_trace else None
+    refs = np.zeros(n)
     with np.errstate(all="ignore"):  # a diverging run may overflow before it is dropped
         for k in range(n):
             now = k * dt
@@ -375,6 +397,8 @@ def run_batch(
             x = a["x"]
             y_true = _mv(c, x)
             y = omega * y_true + (_nonlinear(sen_nl, y_true) if sen_nl.active else 0.0)
+            if corrupted:
+                y = y + p["sensor_bias"][:, k] + p["sensor_noise"][:, k]
             rings["u"][k % slots] = u
             rings["y"][k % slots] = y
             if isinstance(law, RemoteLaw):
@@ -382,6 +406,9 @@ def run_batch(
             else:
                 _conventional_step(law, k, r, runs, slots)
             cam_rad = x[:, cam]
+            refs[k] = r
+            if cams is not None:
+                cams[runs.index, k] = cam_rad
             a["err_sq"] += (cam_rad - r) ** 2
             a["max_u"] = np.maximum(a["max_u"], np.abs(u))
             a["max_y"] = np.fmax(a["max_y"], np.abs(cam_rad))
@@ -401,6 +428,7 @@ def run_batch(
                         float(a["max_y"][row]),
                         int(holds[i, k]) / (k + 1),
                         int(safes[i, k]),
+                        *_traces(cams, refs, i, k + 1),
                     )
                 runs.keep(inside)
                 if runs.index.size == 0:
@@ -415,8 +443,21 @@ def run_batch(
             float(a["max_y"][row]),
             int(holds[i, n - 1]) / max(1, n) if n else 0.0,
             int(safes[i, n - 1]) if n else 0,
+            *_traces(cams, refs, i, n),
         )
     return [r for r in results if r is not None]
+
+
+def _traces(
+    cams: Array | None, refs: Array, run: int, samples: int
+) -> tuple[Array | None, Array | None]:
+    """Run ``run``'s camera angle and reference as :func:`run_loop` keeps them (zero after
+    the sample it diverged at); None without traces."""
+    if cams is None:
+        return None, None
+    ref = refs.copy()
+    ref[samples:] = 0.0
+    return cams[run], ref
 
 
 def _remote_step(law: RemoteLaw, k: int, r: float, runs: _Runs, slots: int, rows: Ints) -> None:

@@ -4,8 +4,14 @@
     the exact age chain of every vertex completion of the C/A matrix and at every vertex
     of the certified net gain box (:mod:`gcs.verify.mss`).
 (b) Monte Carlo of the true nonlinear, faulted plant over the random network
-    (:mod:`gcs.verify.simloop`) for three controllers with common random numbers: ``ftc`` (ours),
-    ``conventional`` (:mod:`gcs.control.conventional`), ``ideal`` (ours, no network, no faults).
+    (:mod:`gcs.verify.simloop`) for the controllers with common random numbers: ``ftc`` (ours,
+    passive), ``active`` (ours, with fault estimation and accommodation,
+    :mod:`gcs.control.active`, flying the bank when there is one), ``conventional``
+    (:mod:`gcs.control.conventional`), ``ideal`` (ours, no network, no faults). Each row has
+    the ``pointing`` of the true camera angle per reference step (:mod:`gcs.verify.pointing`);
+    the active one also how fast its fault estimate found the truth after the faults
+    appeared and after each change of the scenario's fault timeline
+    (:mod:`gcs.verify.faulttrack`), and its schedule switches.
 """
 
 from __future__ import annotations
@@ -18,20 +24,28 @@ from typing import Any
 
 import numpy as np
 
+from gcs.control.active import ActiveController, design_box
+from gcs.control.bank import ScheduleBank, accommodated_net_box
 from gcs.control.conventional import ConventionalController
 from gcs.control.gains import GainSchedule
 from gcs.control.remote import RemoteController
+from gcs.model.agechain import build_age_chain
 from gcs.model.faults import FaultModel, FaultState
 from gcs.model.linkmodel import LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
 from gcs.model.scenario import Scenario
 from gcs.verify.batchloop import run_many
 from gcs.verify.executor import Executor, LocalPool
-from gcs.verify.loopcheck import ChainJob, VertexResult, chain_radii, gain_vertices
-from gcs.verify.simloop import LoopSetup
-from gcs.verify.vertices import vertex_links
+from gcs.verify.faulttrack import fault_events, time_to_truth, tracking_summary
+from gcs.verify.loopcheck import ChainJob, VertexResult, chain_radii, closed_loop_at, gain_vertices
+from gcs.verify.pointing import pointing_summary, step_pointing, step_windows
+from gcs.verify.simloop import LoopSetup, RunResult, run_loop
+from gcs.verify.switching import contraction_at
+from gcs.verify.vertices import VertexLink, vertex_links
 
-CONTROLLERS = ("ftc", "conventional", "ideal")
+CONTROLLERS = ("ftc", "active", "conventional", "ideal")
+#: The controllers that fly the gains alone, every one batched (what ``gcs sweep`` runs).
+PASSIVE_CONTROLLERS = ("ftc", "conventional", "ideal")
 Progress = Callable[[str, int, int], None]
 
 
@@ -88,6 +102,80 @@ def exact_chain(shared: tuple[Any, ...], index: int) -> list[VertexResult]:
     )
 
 
+def bank_dwell(
+    bank: ScheduleBank,
+    scenario: Scenario,
+    progress: Progress | None = None,
+    executor: Executor | None = None,
+) -> dict[str, Any]:
+    """The bank's dwell time re-checked on the lumped age chain of every vertex completion
+    of the scenario's C/A matrix (the links the emulator draws), at both ends of the
+    certified S/C arrival range: every member's loop at every vertex of its accommodated
+    net gains must contract over one dwell (:func:`gcs.verify.switching.contraction_at`).
+
+    Not at every vertex link of the certified set as the exact test is: on ``device.toml``
+    those are 40 lumped chains, and a case costs about 40 s (72 loops over one dwell). Like
+    the exact test, it is a check at these links, not a proof for the links between them.
+    """
+    fallback = bank.fallback.schedule
+    loops = [
+        closed_loop_at(m.schedule, scenario, act, sen)
+        for m in bank.members
+        for act, sen in gain_vertices(accommodated_net_box(scenario, fallback, m.box))
+    ]
+    sc_links, _ = fallback.certified.link_sets(scenario)
+    ca = scenario.ca.settings
+    links = lumped_links(
+        [
+            VertexLink(
+                f"scenario completion {i}, arrival {ca.arrival:g}",
+                build_age_chain(p, ca.arrival, fallback.n_ages),
+            )
+            for i, p in enumerate(ca.delay_modes.vertices())
+        ]
+    )
+    arrivals = sorted({sc_links.arrival_min, 1.0})
+    cases = [(i, a) for i in range(len(links)) for a in arrivals]
+    executor = executor or LocalPool(min(2, os.cpu_count() or 1))
+    shared = (loops, [v.chain for v in links], bank.dwell_samples)
+    gammas: list[tuple[float, int, float]] = []
+    for case, gamma in executor.run(dwell_case, shared, cases):
+        gammas.append((gamma, *case))
+        if progress is not None:
+            progress("bank dwell", len(gammas), len(cases))
+    worst, link, arrival = max(gammas)
+    return {
+        "dwell_samples": bank.dwell_samples,
+        "loops": len(loops),
+        "ca_links_tested": len(links),
+        "sc_arrivals": arrivals,
+        "gamma_max": worst,
+        "holds": worst < 1.0,
+        "worst": {"ca_link": links[link].label, "sc_arrival": arrival},
+        "chain": "lumped ages of each vertex completion of the scenario's C/A matrix",
+    }
+
+
+def lumped_links(links: list[VertexLink]) -> list[VertexLink]:
+    """``links`` less those whose chains lumped to ages are the same (the dwell check sees
+    only the lumped chain)."""
+    out: list[VertexLink] = []
+    seen: set[bytes] = set()
+    for v in links:
+        key = np.round(np.asarray(v.chain.aggregated(), dtype=float), 12).tobytes()
+        if key not in seen:
+            seen.add(key)
+            out.append(v)
+    return out
+
+
+def dwell_case(shared: tuple[Any, ...], case: tuple[int, float]) -> float:
+    """The bank's contraction over one dwell on one link's lumped chain at one S/C arrival."""
+    loops, chains, dwell = shared
+    index, arrival = case
+    return contraction_at(loops, chains[index], arrival, dwell)
+
+
 def _perfect(link: LinkConfig) -> LinkConfig:
     return replace(
         link,
@@ -129,9 +217,11 @@ def link_case(scenario: Scenario, case: str, schedule: GainSchedule) -> Scenario
 
 
 def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> LoopSetup:
-    """The virtual-clock loop of ``scenario`` (``ideal``: no faults, perfect links)."""
+    """The virtual-clock loop of ``scenario`` (``ideal``: no faults, perfect links, exact
+    sensors)."""
     faults = scenario.faults
     sc, ca = scenario.sc, scenario.ca
+    errors = None if ideal else scenario.errors
     if ideal:
         n_out = scenario.plant.n_outputs
         faults = FaultModel(
@@ -148,11 +238,14 @@ def loop_setup(scenario: Scenario, n_ages: int = 4, ideal: bool = False) -> Loop
         np.array(scenario.vehicle.input_full_scale),
         n_ages,
         timeout,
+        sensor_errors=errors,
     )
 
 
-#: One run's row: (controller, seed, diverged, RMS, max |u|, max |camera angle|).
-RunRow = tuple[str, int, bool, float | None, float, float]
+#: One run's row: (controller, seed, diverged, RMS, max |u|, max |camera angle|, extras:
+#: ``pointing`` per step when it did not diverge; for ``active``, ``to_truth_s`` and
+#: ``switches``).
+RunRow = tuple[str, int, bool, float | None, float, float, dict[str, Any]]
 #: Runs per piece of work: enough for the batched loop to pay (its step costs about as much
 #: for 100 runs as for 10), few enough that 2 workers share a 200-run campaign evenly.
 CHUNK_RUNS = 50
@@ -177,34 +270,88 @@ class CampaignStopped(Exception):
         self.total = total
 
 
-def make_controller(kind: str, scenario: Scenario, schedule: GainSchedule) -> Any:
-    """A fresh controller of the Monte Carlo's ``kind`` (``ideal`` flies the ftc gains)."""
+def make_controller(
+    kind: str, scenario: Scenario, schedule: GainSchedule, bank: ScheduleBank | None = None
+) -> Any:
+    """A fresh controller of the Monte Carlo's ``kind`` (``ideal`` flies the ftc gains;
+    ``active`` flies ``bank``, None: the gains alone, accommodation without switching)."""
     if kind == "conventional":
         return ConventionalController(scenario.plant, schedule.n_ages)
+    if kind == "active":
+        flown = bank or ScheduleBank.single(schedule, design_box(scenario))
+        return ActiveController(scenario, flown, trace=True)
     return RemoteController(schedule)
 
 
-def run_chunk(shared: tuple[Scenario, GainSchedule], chunk: McChunk) -> list[RunRow]:
-    """The rows of one :class:`McChunk` (batched where the controller has a batched form)."""
-    scenario, schedule = shared
+McShared = tuple[Scenario, GainSchedule, ScheduleBank | None]
+
+
+def run_chunk(shared: McShared, chunk: McChunk) -> list[RunRow]:
+    """The rows of one :class:`McChunk`: batched where the controller has a batched form;
+    the active controller one run at a time, its fault estimate traced."""
+    scenario, schedule, bank = shared
     setup = loop_setup(scenario, schedule.n_ages, chunk.controller == "ideal")
+    windows = step_windows(scenario.reference, chunk.duration_s)
+    rows: list[RunRow] = []
+    if chunk.controller == "active":
+        for seed in chunk.seeds:
+            controller = make_controller("active", scenario, schedule, bank)
+            res = run_loop(setup, controller, chunk.duration_s, seed, keep_trace=True)
+            extra = _pointing(res, scenario, windows)
+            extra.update(_fault_tracking(controller, setup, scenario, chunk.duration_s))
+            rows.append(_row(chunk.controller, seed, res, extra))
+        return rows
     results = run_many(
         setup,
         lambda: make_controller(chunk.controller, scenario, schedule),
         chunk.duration_s,
         chunk.seeds,
+        keep_trace=True,
     )
-    return [
-        (
-            chunk.controller,
-            seed,
-            res.diverged,
-            res.rms_error_rad,
-            float(max(res.max_abs_input)),
-            res.max_abs_output_rad,
-        )
-        for seed, res in zip(chunk.seeds, results, strict=True)
-    ]
+    for seed, res in zip(chunk.seeds, results, strict=True):
+        rows.append(_row(chunk.controller, seed, res, _pointing(res, scenario, windows)))
+    return rows
+
+
+def _row(controller: str, seed: int, res: RunResult, extra: dict[str, Any]) -> RunRow:
+    return (
+        controller,
+        seed,
+        res.diverged,
+        res.rms_error_rad,
+        float(max(res.max_abs_input)),
+        res.max_abs_output_rad,
+        extra,
+    )
+
+
+def _pointing(res: RunResult, scenario: Scenario, windows: Any) -> dict[str, Any]:
+    if res.diverged or res.camera_rad is None:
+        return {}
+    return {"pointing": step_pointing(res.camera_rad, scenario.dt_s, windows)}
+
+
+def _fault_tracking(
+    controller: ActiveController, setup: LoopSetup, scenario: Scenario, duration_s: float
+) -> dict[str, Any]:
+    trace = controller.trace
+    if trace is None:
+        return {}
+    events = fault_events(setup.faults, scenario.reference, duration_s)
+    estimated = (controller.estimator.config.estimate_omega, *([True] * scenario.plant.n_inputs))
+    return {
+        "to_truth_s": time_to_truth(
+            trace.samples,
+            trace.values,
+            scenario.dt_s,
+            setup.faults,
+            events,
+            duration_s,
+            scenario.plant.camera_output_index,
+            estimated,
+        ),
+        "switches": controller.selector.switches,
+    }
 
 
 def chunks(
@@ -218,11 +365,19 @@ def chunks(
     return out
 
 
-def summarise(rows: list[RunRow], controllers: tuple[str, ...]) -> dict[str, Any]:
+def summarise(
+    rows: list[RunRow],
+    controllers: tuple[str, ...],
+    scenario: Scenario,
+    duration_s: float,
+    bank: ScheduleBank | None = None,
+) -> dict[str, Any]:
     """Per controller: runs, diverged, RMS over the runs that did not diverge, largest
-    input and camera angle; taken in seed order, so equal rows give equal numbers however
-    the runs were shared out."""
+    input and camera angle, the pointing per step; for ``active`` how fast the fault
+    estimate found the truth and the switches. Taken in seed order, so equal rows give
+    equal numbers however the runs were shared out."""
     summary: dict[str, Any] = {}
+    windows = step_windows(scenario.reference, duration_s)
     for c in controllers:
         mine = sorted((r for r in rows if r[0] == c), key=lambda r: r[1])
         ok = [r[3] for r in mine if not r[2] and r[3] is not None]
@@ -232,7 +387,20 @@ def summarise(rows: list[RunRow], controllers: tuple[str, ...]) -> dict[str, Any
             "rms": math.sqrt(float(np.mean(np.square(ok)))) if ok else None,
             "max_abs_input": max((r[4] for r in mine if not r[2]), default=None),
             "max_abs_output_rad": max((r[5] for r in mine if not r[2]), default=None),
+            "pointing": pointing_summary(
+                windows, [r[6]["pointing"] for r in mine if "pointing" in r[6]]
+            ),
         }
+        if c == "active":
+            summary[c]["faults"] = {
+                "to_truth_s": tracking_summary(
+                    fault_events(scenario.faults, scenario.reference, duration_s),
+                    [r[6]["to_truth_s"] for r in mine if "to_truth_s" in r[6]],
+                ),
+                "switches": sum(r[6].get("switches", 0) for r in mine),
+                "runs_switching": sum(1 for r in mine if r[6].get("switches", 0) > 0),
+                "bank_members": 1 if bank is None else len(bank.members),
+            }
     return summary
 
 
@@ -245,12 +413,14 @@ def monte_carlo(
     workers: int | None = None,
     progress: Progress | None = None,
     controllers: tuple[str, ...] = CONTROLLERS,
+    bank: ScheduleBank | None = None,
     executor: Executor | None = None,
     chunk_runs: int = CHUNK_RUNS,
 ) -> dict[str, Any]:
     """``runs`` seeded runs per controller; RMS over the runs that did not diverge.
 
-    The runs go out in pieces of ``chunk_runs`` seeds to ``executor`` (default: ``workers``
+    ``active`` flies ``bank`` (None: the gains alone, accommodation without switching). The
+    runs go out in pieces of ``chunk_runs`` seeds to ``executor`` (default: ``workers``
     local processes); results do not depend on where they ran (:func:`summarise`).
 
     Raises
@@ -262,11 +432,15 @@ def monte_carlo(
     executor = executor or LocalPool(workers)
     total = runs * len(controllers)
     rows: list[RunRow] = []
+
+    def summary() -> dict[str, Any]:
+        return summarise(rows, controllers, scenario, duration_s, bank)
+
     try:
-        for _, got in executor.run(run_chunk, (scenario, schedule), pieces):
+        for _, got in executor.run(run_chunk, (scenario, schedule, bank), pieces):
             rows += got
             if progress is not None:
                 progress("monte carlo", len(rows), total)
     except KeyboardInterrupt:
-        raise CampaignStopped(summarise(rows, controllers), len(rows), total) from None
-    return summarise(rows, controllers)
+        raise CampaignStopped(summary(), len(rows), total) from None
+    return summary()

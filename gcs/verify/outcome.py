@@ -42,20 +42,60 @@ class Verification:
                 f"exact test: radius max {self.mss['radius_max']:.4f} over "
                 f"{self.mss['cases']} cases: {verdict}"
             )
+            bank = self.mss.get("bank")
+            if bank is not None:
+                held = "holds" if bank["holds"] else "does NOT hold"
+                lines.append(
+                    f"bank dwell {bank['dwell_samples']} samples: contraction at most "
+                    f"{bank['gamma_max']:.4f} over {bank['loops']} loops on "
+                    f"{bank['ca_links_tested']} C/A links: {held}"
+                )
         lines.append(
             f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"
+            "  pointing error per step: mean / p95 over the runs"
         )
         for name, row in self.controllers.items():
             rms = number(row["rms"], ".4f", missing="-")
             mu = number(row["max_abs_input"], ".3f", missing="-")
-            lines.append(f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+            steps = "  ".join(_step_text(s) for s in row.get("pointing", []))
+            lines.append(
+                f"{name:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}  {steps}"
+            )
         for case, rows in self.link_cases.items():
             for name, row in rows.items():
                 rms = number(row["rms"], ".4f", missing="-")
                 mu = number(row["max_abs_input"], ".3f", missing="-")
+                steps = "  ".join(_step_text(s) for s in row.get("pointing", []))
                 label = f"{name}@{case}"
-                lines.append(f"{label:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}")
+                lines.append(
+                    f"{label:<14}{row['runs']:>6}{row['diverged']:>10}{rms:>12}{mu:>10}  {steps}"
+                )
+        active = self.controllers.get("active", {}).get("faults")
+        if active:
+            for event in active["to_truth_s"]:
+                parts = []
+                for name, stats in event.items():
+                    if not isinstance(stats, dict):
+                        continue
+                    median = number(stats["median_s"], ".2f", missing="never")
+                    p95 = number(stats["p95_s"], ".2f", missing="never")
+                    parts.append(f"{name} {median}/{p95} s")
+                lines.append(
+                    f"active: faults {event['kind']} at {event['at_s']:g} s, estimate within "
+                    f"0.05 of the truth after (median/p95): " + ", ".join(parts)
+                )
+            lines.append(
+                f"active: {active['switches']} schedule switches in "
+                f"{active['runs_switching']} runs ({active['bank_members']} schedules)"
+            )
         if self.stopped is not None:
             done, total = self.stopped
             lines.append(f"stopped: {done} of {total} runs finished; the rows count those only")
         return lines
+
+
+def _step_text(step: dict[str, Any]) -> str:
+    err = step.get("error_share")
+    if not err:
+        return f"@{step['at_s']:g}s -"
+    return f"@{step['at_s']:g}s {100 * err['mean']:.1f}/{100 * err['p95']:.1f}%"

@@ -22,6 +22,7 @@ from gcs.model.faults import FaultModel
 from gcs.model.linkmodel import LinkConfig, LinkModel
 from gcs.model.physics import GimbalPhysics
 from gcs.model.plant import CAMERA_STATE_INDEX, PlantModel
+from gcs.model.sensors import SensorErrorModel, SensorErrors
 
 #: Offsets inside a sample period (fraction of dt) of the vehicle's send and the GCS tick.
 VEHICLE_SEND_FRACTION = 0.05
@@ -62,6 +63,17 @@ class LoopSetup:
     n_ages: int
     timeout_samples: int
     divergence_bound: float = 10.0
+    #: Noise, gyro bias and drift of the sensors (None: exact measurements).
+    sensor_errors: SensorErrors | None = None
+
+
+def run_streams(
+    seed: int,
+) -> tuple[np.random.SeedSequence, np.random.SeedSequence, np.random.SeedSequence]:
+    """The seed streams of one run: the S/C link, the C/A link, the sensor errors (a third
+    stream after the links' two: seeded runs without sensor errors keep their draws)."""
+    s_sc, s_ca, s_sensors = np.random.SeedSequence(seed).spawn(3)
+    return s_sc, s_ca, s_sensors
 
 
 def run_loop(
@@ -75,11 +87,14 @@ def run_loop(
     """Run one seeded closed loop for ``duration_s`` and report its tracking error."""
     dt = setup.plant.dt_s
     n_samples = round(duration_s / dt)
-    rng = np.random.SeedSequence(seed)
-    s_sc, s_ca = rng.spawn(2)
+    s_sc, s_ca, s_sensors = run_streams(seed)
     sc = LinkModel(setup.sc, int(s_sc.generate_state(1)[0]))
     ca = LinkModel(setup.ca, int(s_ca.generate_state(1)[0]))
-    physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0)
+    errors = setup.sensor_errors
+    sensors = (
+        SensorErrorModel(errors, dt, s_sensors) if errors is not None and errors.active else None
+    )
+    physics = GimbalPhysics(setup.plant, setup.faults, setup.input_limit, x0, sensors)
     selector = AgeSelector(setup.plant.n_inputs, setup.n_ages, setup.timeout_samples)
     to_gcs: dict[int, list[tuple[str, int, Any]]] = defaultdict(list)
     to_vehicle: dict[int, list[tuple[int, NDArray[np.float64]]]] = defaultdict(list)

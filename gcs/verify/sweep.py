@@ -28,7 +28,7 @@ from gcs.control.gains import GainSchedule
 from gcs.model.agechain import build_age_chain
 from gcs.model.overrides import Axis, grid_points, overridden
 from gcs.model.scenario import Scenario
-from gcs.verify.campaign import CONTROLLERS, RunRow, chunks, run_chunk, summarise
+from gcs.verify.campaign import PASSIVE_CONTROLLERS, RunRow, chunks, run_chunk, summarise
 from gcs.verify.executor import Executor
 from gcs.verify.loopcheck import ChainJob, chain_radii, gain_vertices
 
@@ -80,7 +80,7 @@ class SweepResult:
                 {"values": dict(p.values), "controllers": dict(p.controllers), "radius": p.radius}
                 for p in self.points
             ],
-            "lowest_held": {c: self.lowest_held(c) for c in CONTROLLERS},
+            "lowest_held": {c: self.lowest_held(c) for c in PASSIVE_CONTROLLERS},
             "stopped": None
             if self.stopped is None
             else {"pieces_done": self.stopped[0], "pieces_total": self.stopped[1]},
@@ -100,7 +100,7 @@ def _work(shared: _Shared, item: tuple[Any, ...]) -> Any:
     kind, point = item[0], item[1]
     scenario = shared.scenarios[point]
     if kind == "mc":
-        return run_chunk((scenario, shared.schedule), item[2])
+        return run_chunk((scenario, shared.schedule, None), item[2])
     completion = item[2]
     p = list(scenario.ca.settings.delay_modes.vertices())[completion]
     chain = build_age_chain(p, scenario.ca.settings.arrival, shared.schedule.n_ages)
@@ -130,7 +130,7 @@ def sweep(
     exact: bool = True,
     exact_chain: bool = False,
     progress: Progress | None = None,
-    controllers: tuple[str, ...] = CONTROLLERS,
+    controllers: tuple[str, ...] = PASSIVE_CONTROLLERS,
 ) -> SweepResult:
     """Every grid point of ``axes`` over the scenario document ``data`` (read from
     ``path``); see the module docstring. Ctrl-C ends it early with what had finished
@@ -166,7 +166,7 @@ def sweep(
     results = tuple(
         PointResult(
             values,
-            summarise(rows[i], controllers),
+            summarise(rows[i], controllers, scenarios[i], duration_s),
             max(radii[i]) if cases and len(radii[i]) == len(cases) else None,
         )
         for i, values in enumerate(points)
