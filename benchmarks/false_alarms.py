@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +32,7 @@ from gcs.control.remote import RemoteController  # noqa: E402
 from gcs.model.scenario import load_scenario  # noqa: E402
 from gcs.verify.campaign import link_case  # noqa: E402
 from tests.harness import Setup, VirtualLoop  # noqa: E402
+from tests.helpers import without_script  # noqa: E402
 
 CASES = ("clean", "designed", "iid", "at_bound")
 
@@ -55,11 +55,7 @@ class Tally:
 
 
 def run_case(scenario: Any, schedule: Any, case: str, seconds: float, seed: int) -> Tally:
-    base = replace(
-        scenario,
-        sc=replace(scenario.sc, timeline=(), blackouts=()),
-        ca=replace(scenario.ca, timeline=(), blackouts=()),
-    )
+    base = without_script(scenario)
     links = (
         base
         if case == "designed"

@@ -10,7 +10,6 @@ the error of a wake-up (that is never early) on zero.
 from __future__ import annotations
 
 import asyncio
-import signal
 import statistics
 import time
 from collections.abc import Callable
@@ -19,6 +18,7 @@ from functools import partial
 
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
+from gcs.shell.signals import stop_on_signals
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
 from sim_vehicle.emulator import DIRECTION_FROM_SIDE, DIRECTIONS, EmulatorCore
 from sim_vehicle.records import (
@@ -83,25 +83,20 @@ class LinkShell:
         """Open both sides, proxy until stopped, then close (see the class docstring)."""
         loop = self._loop = asyncio.get_running_loop()
         self._stop = stop or self._stop
-        if handle_signals:  # before anything is announced: from then on a signal stops cleanly
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, self._stop.set)
-        self._t_start = loop.time()
-        deadline: asyncio.TimerHandle | None = None
-        try:
-            await self.sides["a"].open()
-            await self.sides["b"].open()
-            self._start()
-            if self.config.duration_s is not None:
-                deadline = loop.call_later(self.config.duration_s, self._stop.set)
-            await self._stop.wait()
-        finally:
-            if deadline is not None:
-                deadline.cancel()
-            self.close()
-            if handle_signals:  # after the log is finished: a second signal changes nothing
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+        with stop_on_signals(loop, self._stop, handle_signals):
+            self._t_start = loop.time()
+            deadline: asyncio.TimerHandle | None = None
+            try:
+                await self.sides["a"].open()
+                await self.sides["b"].open()
+                self._start()
+                if self.config.duration_s is not None:
+                    deadline = loop.call_later(self.config.duration_s, self._stop.set)
+                await self._stop.wait()
+            finally:
+                if deadline is not None:
+                    deadline.cancel()
+                self.close()
         return self
 
     def _start(self) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -19,6 +18,7 @@ from typing import Any
 
 from gcs.log.writer import McapLog
 from gcs.model.scenario import Scenario
+from gcs.shell.signals import stop_on_signals
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint
 from gcs.wire import protocol
 from gcs.wire.signing import VEHICLE_LINK_ID, SigningConfig, key_id
@@ -98,18 +98,13 @@ class VehicleShell:
         """Boot, run the samples until stopped, then close (see the class docstring)."""
         loop = self._loop = asyncio.get_running_loop()
         self._stop = stop or self._stop
-        if handle_signals:  # before anything is announced: a signal from then on stops cleanly
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, self._stop.set)
-        try:
-            await self.endpoint.open()
-            self._start(loop)
-            await self._stop.wait()
-        finally:
-            self.close()
-            if handle_signals:  # after the log is finished: a second signal changes nothing
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+        with stop_on_signals(loop, self._stop, handle_signals):
+            try:
+                await self.endpoint.open()
+                self._start(loop)
+                await self._stop.wait()
+            finally:
+                self.close()
         return self
 
     def _start(self, loop: asyncio.AbstractEventLoop) -> None:

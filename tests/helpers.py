@@ -120,6 +120,30 @@ def start_sim_link(scenario: str, a: str, b: str, *extra: str) -> tuple[ManagedP
     return p, m.group(1), m.group(2)
 
 
+def free_udp_port() -> int:
+    """A loopback port the OS chose, for a program that must be told one on its command
+    line (MAVProxy's ``udpin``)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def designed_gains(scenario_path: str | os.PathLike[str]) -> Path:
+    """The scenario's designed gains, cached as ``gcs demo`` caches them (designed the first
+    time on a new machine); fails the test when the design certifies nothing."""
+    import pytest
+
+    from gcs.design.cache import gains_for
+    from gcs.model.scenario import load_scenario
+
+    gains, reason = gains_for(load_scenario(scenario_path))
+    if gains is None:
+        pytest.fail(f"{scenario_path} has no designed gains: {reason}")
+    return gains
+
+
 def port_of(connection: str) -> int:
     """The port of ``udpin:HOST:PORT``."""
     return int(connection.rsplit(":", 1)[1])
@@ -200,6 +224,17 @@ def assert_log_matches_schemas(path: str | os.PathLike[str]) -> int:
     for m in contents.messages:
         validators[m.schema_name].validate(json.loads(m.data))
     return len(contents.messages)
+
+
+def without_script(scenario: Any) -> Any:
+    """``scenario`` with its links' timelines and blackouts removed: the links as designed."""
+    from dataclasses import replace
+
+    return replace(
+        scenario,
+        sc=replace(scenario.sc, timeline=(), blackouts=()),
+        ca=replace(scenario.ca, timeline=(), blackouts=()),
+    )
 
 
 def lqr_schedule(scenario_path: str, lag: int | None = None) -> tuple[Any, Any]:

@@ -43,7 +43,16 @@ ALLOWED: dict[str, set[str]] = {
 }
 #: what the simulated vehicle may use of the ground station: the pure models, the wire,
 #: the shared UDP endpoint and log writer (a real drone replaces it without gcs changing)
-SIM_VEHICLE_ALLOWED = {"model", "wire", "log", "errors", "units", "shell.udp", "cli.argtypes"}
+SIM_VEHICLE_ALLOWED = {
+    "model",
+    "wire",
+    "log",
+    "errors",
+    "units",
+    "shell.udp",
+    "shell.signals",
+    "cli.argtypes",
+}
 
 
 def _imports(path: Path) -> Iterator[tuple[int, str]]:

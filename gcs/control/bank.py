@@ -21,7 +21,7 @@ from typing import Any
 from gcs.control.faultstate import FaultBox
 from gcs.control.gains import GainSchedule
 from gcs.control.switching import same_model
-from gcs.errors import UsageError, short_repr
+from gcs.errors import UsageError, load_json_object, short_repr
 from gcs.model.accommodated import Bounds, accommodated_box
 from gcs.model.faultbox import NetGainBox
 from gcs.model.scenario import BankSettings, Scenario
@@ -131,17 +131,7 @@ class ScheduleBank:
         """Read a bank made with the gains ``fallback`` (refused for any other gains) and,
         when given, the scenario's ``[bank]`` ``settings``."""
         p = str(path)
-        try:
-            data = json.loads(Path(p).read_text())
-        except FileNotFoundError:
-            raise UsageError(f"{p}: file: no such file") from None
-        except OSError as exc:
-            raise UsageError(f"{p}: file: {exc.strerror or exc}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-            raise UsageError(f"{p}: json: {exc}") from None
-        if not isinstance(data, dict):
-            raise UsageError(f"{p}: json: expected an object")
-        bank = cls.from_dict(data, fallback, p)
+        bank = cls.from_dict(load_json_object(p), fallback, p)
         if settings is not None and bank.settings != settings:
             raise UsageError(
                 f"{p}: settings: designed with other [bank] settings than the scenario's; "

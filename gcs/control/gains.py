@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.errors import UsageError, short_repr
+from gcs.errors import UsageError, load_json_object, short_repr
 from gcs.model.faultbox import NetGainBox
 from gcs.model.linkset import LinkSet
 from gcs.model.markov import Entry, PartialTransitionMatrix, TransitionMatrixError
@@ -147,21 +147,7 @@ class GainSchedule:
     def load(cls, path: str | Path, fingerprint: str | None = None) -> GainSchedule:
         """Read a gains file; with ``fingerprint``, refuse gains designed for another scenario."""
         p = str(path)
-        try:
-            data = json.loads(Path(p).read_text())
-        except FileNotFoundError:
-            raise UsageError(f"{p}: file: no such file") from None
-        except OSError as exc:
-            raise UsageError(f"{p}: file: {exc.strerror or exc}") from None
-        except UnicodeDecodeError as exc:
-            raise UsageError(f"{p}: json: not UTF-8 text (byte {exc.start})") from None
-        except json.JSONDecodeError as exc:
-            raise UsageError(f"{p}: json: {exc}") from None
-        except RecursionError:
-            raise UsageError(f"{p}: json: nested too deeply") from None
-        if not isinstance(data, dict):
-            raise UsageError(f"{p}: json: expected an object")
-        schedule = cls.from_dict(data, p)
+        schedule = cls.from_dict(load_json_object(p), p)
         if fingerprint is not None and schedule.scenario_fingerprint != fingerprint:
             raise UsageError(
                 f"{p}: scenario_fingerprint: designed for scenario "

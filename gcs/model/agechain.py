@@ -197,10 +197,10 @@ class PolytopeAgeChain:
                 ],
                 dtype=np.int64,
             )
-            if len(keys) == len(np.unique(classes)):
-                classes = refined
-                break
+            stable = len(keys) == len(np.unique(classes))
             classes = refined
+            if stable:
+                break
         first = [int(np.flatnonzero(classes == c)[0]) for c in range(len(keys))]
         lumped = PolytopeAgeChain(
             states=tuple(self.states[s] for s in first),

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import signal
+import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -27,6 +27,7 @@ from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.shell.clients import ClientLinks
 from gcs.shell.live import LiveAddress, LiveServer, RecordSink, Tee
+from gcs.shell.signals import stop_on_signals
 from gcs.shell.udp import Address, ConnectionSpec, UdpEndpoint, parse_connection
 from gcs.station.core import Station, StationConfig
 from gcs.station.keys import Key, press
@@ -154,17 +155,8 @@ def codec_record(
     codec (``Station.rejected``)."""
     c = codec.counters
     return CodecRecord(
-        signing=codec.signing is not None,
-        datagrams=c.datagrams,
-        messages=c.messages,
-        garbage=c.garbage,
-        bad_crc=c.bad_crc,
-        unknown=c.unknown,
-        other_system=c.other_system,
+        **dataclasses.asdict(codec_snapshot(codec)),
         sent=c.sent,
-        unsigned=c.unsigned,
-        bad_signature=c.bad_signature,
-        replayed=c.replayed,
         rejected=c.rejected,
         station_rejected=dict(station_rejected or {}),
     )
@@ -333,35 +325,30 @@ class StationRuntime:
             self._stop = stop
         loop = asyncio.get_running_loop()
         opts = self.options
-        if opts.handle_signals:  # before anything is announced: a signal stops cleanly
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, self._stop.set)
-        start_ns = time.monotonic_ns()
-        try:
-            await self._open(start_ns)
-            deadline = None
-            if opts.duration_s is not None:
-                deadline = loop.call_later(opts.duration_s, self._stop.set)
-            tasks = [asyncio.create_task(self._log_codecs())]
-            if opts.display:
-                tasks.append(asyncio.create_task(self._show()))
-            if opts.on_snapshot is not None:
-                tasks.append(asyncio.create_task(self._publish(opts.on_snapshot)))
+        with stop_on_signals(loop, self._stop, opts.handle_signals):
+            start_ns = time.monotonic_ns()
             try:
-                await self._stop.wait()
+                await self._open(start_ns)
+                deadline = None
+                if opts.duration_s is not None:
+                    deadline = loop.call_later(opts.duration_s, self._stop.set)
+                tasks = [asyncio.create_task(self._log_codecs())]
+                if opts.display:
+                    tasks.append(asyncio.create_task(self._show()))
+                if opts.on_snapshot is not None:
+                    tasks.append(asyncio.create_task(self._publish(opts.on_snapshot)))
+                try:
+                    await self._stop.wait()
+                finally:
+                    if deadline is not None:
+                        deadline.cancel()
+                    for task in tasks:
+                        task.cancel()
+                    for task in tasks:
+                        with contextlib.suppress(asyncio.CancelledError):
+                            await task
             finally:
-                if deadline is not None:
-                    deadline.cancel()
-                for task in tasks:
-                    task.cancel()
-                for task in tasks:
-                    with contextlib.suppress(asyncio.CancelledError):
-                        await task
-        finally:
-            self._close()
-            if opts.handle_signals:  # after the log is finished: a second signal is moot
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+                self._close()
         return self._summary((time.monotonic_ns() - start_ns) / NS_PER_S)
 
     async def _open(self, start_ns: int) -> None:

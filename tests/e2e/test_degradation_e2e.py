@@ -42,6 +42,7 @@ from tests.helpers import (
     LoopRun,
     Transition,
     crash_signs,
+    designed_gains,
     records,
     run_loop,
     supervisor_transitions,
@@ -84,13 +85,7 @@ def compose(case: str, where: Path) -> str:
 def device_gains() -> str:
     """The demo scenario's designed gains, cached as ``gcs demo`` does (designed the first
     time on a new machine: a minute or two)."""
-    from gcs.design.cache import gains_for
-    from gcs.model.scenario import load_scenario
-
-    gains, reason = gains_for(load_scenario(DEVICE))
-    if gains is None:
-        pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
-    return str(gains)
+    return str(designed_gains(DEVICE))
 
 
 @pytest.fixture(scope="module")

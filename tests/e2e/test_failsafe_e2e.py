@@ -30,6 +30,7 @@ from gcs.units import NS_PER_S
 from tests.helpers import (
     PROJECT_ROOT,
     ManagedProcess,
+    designed_gains,
     port_of,
     start_gcs,
     start_sim_link,
@@ -50,13 +51,7 @@ TRACKING_BAND_RAD = 0.02
 @pytest.fixture(scope="module")
 def gains() -> str:
     """The device scenario's gains, designed once and cached as ``gcs demo`` does."""
-    from gcs.design.cache import gains_for
-    from gcs.model.scenario import load_scenario
-
-    path, reason = gains_for(load_scenario(DEVICE))
-    if path is None:
-        pytest.fail(f"device scenario not designable: {reason}")
-    return str(path)
+    return str(designed_gains(DEVICE))
 
 
 def device_variant(

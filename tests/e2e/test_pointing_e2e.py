@@ -39,6 +39,7 @@ from tests.e2e.gimbal_client import GimbalClient
 from tests.helpers import (
     PROJECT_ROOT,
     ManagedProcess,
+    designed_gains,
     port_of,
     start_gcs,
     start_sim_link,
@@ -57,13 +58,7 @@ NAN = math.nan
 @pytest.fixture(scope="module")
 def device_gains() -> Path:
     """The device scenario's gains, cached as ``gcs demo`` caches them."""
-    from gcs.design.cache import gains_for
-    from gcs.model.scenario import load_scenario
-
-    gains, reason = gains_for(load_scenario(DEVICE))
-    if gains is None:
-        pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
-    return gains
+    return designed_gains(DEVICE)
 
 
 def healthy_sensor(tmp_path: Path) -> Path:

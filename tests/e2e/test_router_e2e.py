@@ -33,6 +33,8 @@ from tests.helpers import (
     ManagedProcess,
     ProcessResult,
     crash_signs,
+    designed_gains,
+    free_udp_port,
     port_of,
     records,
     start_gcs,
@@ -60,13 +62,7 @@ HAVE_MAVPROXY = MAVPROXY is not None and importlib.util.find_spec("MAVProxy") is
 
 @pytest.fixture(scope="module")
 def device_gains() -> str:
-    from gcs.design.cache import gains_for
-    from gcs.model.scenario import load_scenario
-
-    gains, reason = gains_for(load_scenario(DEVICE))
-    if gains is None:
-        pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
-    return str(gains)
+    return str(designed_gains(DEVICE))
 
 
 class Forwarder:
@@ -107,13 +103,6 @@ class Forwarder:
         self._thread.join(5)
         self.vehicle_side.close()
         self.station_side.close()
-
-
-def free_udp_port() -> int:
-    """A port the OS chose (MAVProxy's ``udpin`` needs one on its command line)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextlib.contextmanager

@@ -20,10 +20,12 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import PROJECT_ROOT, designed_gains
+
 #: generous: the fixture may design the gains (a minute or two) first
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = PROJECT_ROOT
 DEVICE = ROOT / "scenarios" / "device.toml"
 TMUX = shutil.which("tmux")
 PANELS = ("S/C link", "C/A link", "gimbal", "controller", "faults", "supervisor")
@@ -62,13 +64,7 @@ class Tmux:
 def device_gains() -> Path:
     """The device scenario's gains, cached as ``gcs demo`` caches them (designed here the
     first time on a new machine), so that the demo starts without designing."""
-    from gcs.design.cache import gains_for
-    from gcs.model.scenario import load_scenario
-
-    gains, reason = gains_for(load_scenario(DEVICE))
-    if gains is None:
-        pytest.fail(f"scenarios/device.toml has no designed gains: {reason}")
-    return gains
+    return designed_gains(DEVICE)
 
 
 @pytest.mark.skipif(TMUX is None, reason="tmux is not installed (apt-get install tmux)")

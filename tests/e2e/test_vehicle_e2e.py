@@ -268,12 +268,6 @@ def test_mavutil_connection_receives_heartbeat_and_status() -> None:
     assert result["statuses"] == sorted(result["statuses"])
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.skipif(
     shutil.which("mavproxy.py") is None
     and not (Path(sys.executable).parent / "mavproxy.py").exists(),

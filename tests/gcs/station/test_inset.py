@@ -15,20 +15,11 @@ import pytest
 from gcs.control.remote import RemoteController
 from gcs.model.linkmodel import LinkChange, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
-from gcs.model.scenario import Scenario
 from gcs.verify.campaign import link_case
 from tests.harness import Setup, VirtualLoop
-from tests.helpers import PROJECT_ROOT, lqr_schedule
+from tests.helpers import PROJECT_ROOT, lqr_schedule, without_script
 
 DEVICE = str(PROJECT_ROOT / "scenarios" / "device.toml")
-
-
-def without_script(scenario: Scenario) -> Scenario:
-    return replace(
-        scenario,
-        sc=replace(scenario.sc, timeline=(), blackouts=()),
-        ca=replace(scenario.ca, timeline=(), blackouts=()),
-    )
 
 
 @pytest.mark.parametrize(
