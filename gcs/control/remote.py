@@ -12,9 +12,15 @@ Each tick ``k`` (sans-IO: the caller passes the vehicle sample index):
 3. For the packet stamped ``k + 1`` it computes one row per age ``a``: the command to apply
    if the packet is used at sample ``k + 1 + a``, with the gain ``K_a`` designed for that age
    mode, acting on the state predicted for that sample under the packet's own plan.
+4. The last row (the oldest age a packet is used at) predicts its sample differently: each
+   command it assumes since ``k - D`` is a blend, :data:`LAST_ROW_MEMORY` of the last row
+   of the packet that would be in use if the link stayed at that age, and the rest what
+   steps 2 and 3 assume. With only the age-0 assumption, a C/A link that stays at the
+   bound is wrong at every sample and the loop diverges (docs/design.md, "Old ages").
 
 The closed loop of exactly this law is what :mod:`gcs.verify.closedloop` builds for the exact
-mean-square test; ``tests/gcs/test_closedloop.py`` checks the two agree sample by sample.
+mean-square test; ``tests/gcs/verify/test_closedloop.py`` checks the two agree sample by
+sample.
 """
 
 from __future__ import annotations
@@ -31,6 +37,12 @@ from gcs.model.plant import CAMERA_STATE_INDEX, camera_row
 Vector = NDArray[np.float64]
 #: The estimator predicts across at most this many samples between two steps.
 MAX_CATCH_UP = 10_000
+#: The weight the last row gives its own earlier rows in what it assumes was applied (step
+#: 4 of the module docstring). On device.toml's gains the full loop's radius at constant
+#: delay 3 is 1.028 with 0 and 0.996 with 0.2; with 0.3 and more the fault box's high-gain
+#: corners lose it again (1.007), and with 1 a last row that is never used grows by itself
+#: (1.005 a sample on a perfect link). docs/design.md, "Old ages", has the table.
+LAST_ROW_MEMORY = 0.2
 
 
 def steady_state(
@@ -54,14 +66,14 @@ def steady_state(
 @dataclass(frozen=True)
 class StepMaps:
     """The linear maps one :meth:`RemoteController.step` applies (built once per schedule):
-    the estimate at ``k`` and the state predicted for ``k + 1`` from the filtered state and
-    the planned commands ``u(k - D) .. u(k)``, and the packet's rows from
-    ``[x(k + 1), u(k), q, r]``. A batched loop applies the same maps to many runs at once."""
+    the estimate at ``k`` from the filtered state and the planned commands
+    ``u(k - D) .. u(k)``, and the packet's rows from
+    ``[x_f(k - D), u(k - D) .. u(k), v(k - D) .. v(k + L), q, r]``, where ``v(t)`` is the
+    last row (``L = n_ages - 1``) of the packet stamped ``t - L``. A batched loop applies the
+    same maps to many runs at once."""
 
     to_now_x: NDArray[np.float64]
     to_now_u: NDArray[np.float64]
-    to_next_x: NDArray[np.float64]
-    to_next_u: NDArray[np.float64]
     rows: NDArray[np.float64]
 
 
@@ -129,8 +141,7 @@ class RemoteController:
 
     # -- the law ------------------------------------------------------------------------
     def _assumed(self, t: int) -> Vector:
-        plan = self._plans.get(t)
-        return plan[0] if plan is not None else np.zeros(self.n_u)
+        return self._row(t, 0)
 
     def _applied(self, t: int, depth: int = 0) -> Vector:
         u = self._applied_u.get(t)
@@ -145,9 +156,7 @@ class RemoteController:
                 return np.asarray(plan[age])
         return self._assumed(t)
 
-    def step(
-        self, sample: int, reference_rad: float, future_reference: list[float] | None = None
-    ) -> CommandSet:
+    def step(self, sample: int, reference_rad: float) -> CommandSet:
         """Compute the packet stamped ``sample + 1``; call once per sample, in order."""
         tau = sample - self.lag
         if self._xf_stamp is None:
@@ -170,74 +179,94 @@ class RemoteController:
                 self._innovation = residual
             self._xf = xp
             self._xf_stamp = t
-        plan = [self._assumed(t) for t in range(tau, sample + 1)]
-        planned = np.concatenate(plan)
+        planned = np.concatenate([self._assumed(t) for t in range(tau, sample + 1)])
+        last = self.n_ages - 1
+        kept = np.concatenate([self._row(t - last, last) for t in range(tau, sample + 1 + last)])
         self._estimate = self._to_now_x @ self._xf + self._to_now_u @ planned
-        x = self._to_next_x @ self._xf + self._to_next_u @ planned
         self._q += self.dt_s * (reference_rad - float(self._estimate[CAMERA_STATE_INDEX]))
         self._reference = reference_rad
-        if future_reference is None:
-            w = np.concatenate([x, plan[-1], [self._q, reference_rad]])
-            rows = (self._rows_map @ w).reshape(self.n_ages, self.n_u)
-        else:
-            rows = self._rows_by_age(x, plan[-1], self._q, future_reference)
+        w = np.concatenate([self._xf, planned, kept, [self._q, reference_rad]])
+        rows = (self._rows_map @ w).reshape(self.n_ages, self.n_u)
         stamp = sample + 1
         self._plans[stamp] = rows
         self._sample = sample
         self._prune(sample)
         return CommandSet(stamp=stamp, u_by_age=rows, gain_modes=tuple(range(self.n_ages)))
 
-    def _rows_by_age(
-        self, z_x: Vector, z_u: Vector, z_q: float, references: list[float]
+    def _row(self, t: int, age: int) -> Vector:
+        """Row ``age`` of the packet stamped ``t`` (zero before the first packet)."""
+        plan = self._plans.get(t)
+        return plan[age] if plan is not None and age < len(plan) else np.zeros(self.n_u)
+
+    def _rows_law(
+        self, xf: Vector, planned: Vector, kept: Vector, q: float, reference_rad: float
     ) -> NDArray[np.float64]:
-        """The packet's rows, each age on the state its plan predicts (module docstring)."""
-        rows = np.zeros((self.n_ages, self.n_u))
-        for a in range(self.n_ages):
-            r = references[a]
-            x_ss, u_ss = r * self._x_ss_per_rad, r * self._u_ss_per_rad
-            dz = np.concatenate([z_x - x_ss, z_u - u_ss, [z_q]])
-            u = u_ss + self.k[a] @ dz
-            rows[a] = u
+        """The packet's rows (steps 3 and 4 of the module docstring), written out: ``xf`` the
+        filtered state at ``tau = k - D``, ``planned`` row 0 of the packets stamped
+        ``tau .. k``, ``kept`` the last row of the packets stamped ``tau - L .. k``, ``q``
+        the integral after this step's advance."""
+        m, lag, last = self.n_u, self.lag, self.n_ages - 1
+        r = reference_rad
+        x_ss, u_ss = r * self._x_ss_per_rad, r * self._u_ss_per_rad
+
+        def command(age: int, x: Vector, u_prev: Vector, q_now: float) -> Vector:
+            dz = np.concatenate([x - x_ss, u_prev - u_ss, [q_now]])
+            return np.asarray(u_ss + self.k[age] @ dz)
+
+        assumed = [planned[i * m : (i + 1) * m] for i in range(lag + 1)]
+        x = xf
+        for u in assumed:
+            x = self.a @ x + self.b @ u
+        rows = np.zeros((self.n_ages, m))
+        z_x, z_u, z_q = x, assumed[-1], q
+        for a in range(last):
+            rows[a] = command(a, z_x, z_u, z_q)
             z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
+            z_x = self.a @ z_x + self.b @ rows[a]
+            z_u = rows[a]
+        # the last row: the same assumptions, blended with its own rows (step 4)
+        others = assumed + [rows[a] for a in range(last)]
+        z_x, z_q = xf, q
+        u = others[0]
+        for i, other in enumerate(others):
+            own = kept[i * m : (i + 1) * m]
+            u = LAST_ROW_MEMORY * own + (1.0 - LAST_ROW_MEMORY) * other
+            if i > lag:  # the integral has advanced to k + 1 already
+                z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
             z_x = self.a @ z_x + self.b @ u
-            z_u = u
+        rows[last] = command(last, z_x, u, z_q)
         return rows
 
     def _precompute(self) -> None:
         """The law's linear maps, built once: the step is then a few products.
 
         Prediction from the filtered stamp ``k - D`` with the planned commands
-        ``u(k - D) .. u(k)``: the state at ``k`` (the estimate) and at ``k + 1``. The rows
-        of a packet with a constant reference: linear in ``[x(k + 1), u(k), q, r]``, found by
-        running :meth:`_rows_by_age` on the basis vectors (it is affine-free: ``x_ss`` and
-        ``u_ss`` are linear in ``r``).
+        ``u(k - D) .. u(k)``: the state at ``k`` (the estimate). The rows: linear in
+        ``[x_f, planned, kept, q, r]`` (:meth:`_rows_law`), found by running it on the basis
+        vectors (it is affine-free: ``x_ss`` and ``u_ss`` are linear in ``r``).
         """
         n, m, lag = self.n_x, self.n_u, self.lag
         powers = [np.eye(n)]
-        for _ in range(lag + 1):
+        for _ in range(lag):
             powers.append(self.a @ powers[-1])
         self._to_now_x = powers[lag]
-        self._to_next_x = powers[lag + 1]
         self._to_now_u = np.zeros((n, (lag + 1) * m))
-        self._to_next_u = np.zeros((n, (lag + 1) * m))
-        for j in range(lag + 1):
-            cols = slice(j * m, (j + 1) * m)
-            if j < lag:
-                self._to_now_u[:, cols] = powers[lag - 1 - j] @ self.b
-            self._to_next_u[:, cols] = powers[lag - j] @ self.b
-        d = n + m + 2
+        for j in range(lag):
+            self._to_now_u[:, j * m : (j + 1) * m] = powers[lag - 1 - j] @ self.b
+        n_planned = (lag + 1) * m
+        n_kept = (lag + self.n_ages) * m
+        d = n + n_planned + n_kept + 2
         self._rows_map = np.zeros((self.n_ages * m, d))
         for i, e in enumerate(np.eye(d)):
-            rows = self._rows_by_age(
-                e[:n], e[n : n + m], float(e[n + m]), [float(e[n + m + 1])] * self.n_ages
+            parts = np.split(e, np.cumsum([n, n_planned, n_kept, 1]))
+            rows = self._rows_law(
+                parts[0], parts[1], parts[2], float(parts[3][0]), float(parts[4][0])
             )
             self._rows_map[:, i] = rows.reshape(-1)
 
     @property
     def step_maps(self) -> StepMaps:
-        return StepMaps(
-            self._to_now_x, self._to_now_u, self._to_next_x, self._to_next_u, self._rows_map
-        )
+        return StepMaps(self._to_now_x, self._to_now_u, self._rows_map)
 
     def reset(self) -> None:
         """Start the estimator again from the next measurements.

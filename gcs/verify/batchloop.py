@@ -77,8 +77,8 @@ class RemoteLaw:
     b: Array
     c: Array
     gain_l: Array
-    predict_x: Array  #: ``[to_now_x; to_next_x]``
-    predict_u: Array  #: ``[to_now_u; to_next_u]``
+    to_now_x: Array
+    to_now_u: Array
     rows: Array
     lag: int
     n_ages: int
@@ -93,8 +93,8 @@ class RemoteLaw:
             controller.b,
             controller.c,
             controller.gain_l,
-            np.vstack([maps.to_now_x, maps.to_next_x]),
-            np.vstack([maps.to_now_u, maps.to_next_u]),
+            maps.to_now_x,
+            maps.to_now_u,
             maps.rows,
             controller.lag,
             controller.n_ages,
@@ -477,18 +477,22 @@ def _remote_step(law: RemoteLaw, k: int, r: float, runs: _Runs, slots: int, rows
         xp = np.where(fuse[:, None], fused, xp)
     a["xf"] = xp
     n_u = law.b.shape[1]
+    zeros = np.zeros((rows.size, n_u))
     planned = np.concatenate(
+        [rings["plans"][t % slots, :, 0] if t >= 1 else zeros for t in range(k - law.lag, k + 1)],
+        axis=1,
+    )
+    last = law.n_ages - 1
+    kept = np.concatenate(
         [
-            rings["plans"][t % slots, :, 0] if t >= 1 else np.zeros((rows.size, n_u))
-            for t in range(k - law.lag, k + 1)
+            rings["plans"][(t - last) % slots, :, last] if t - last >= 1 else zeros
+            for t in range(k - law.lag, k + 1 + last)
         ],
         axis=1,
     )
-    predicted = _mv(law.predict_x, xp) + _mv(law.predict_u, planned)
-    n_x = law.a.shape[0]
-    estimate, x_next = predicted[:, :n_x], predicted[:, n_x:]
+    estimate = _mv(law.to_now_x, xp) + _mv(law.to_now_u, planned)
     a["q"] = q = a["q"] + law.dt_s * (r - estimate[:, CAMERA_STATE_INDEX])
-    w = np.concatenate([x_next, planned[:, -n_u:], q[:, None], np.full((rows.size, 1), r)], axis=1)
+    w = np.concatenate([xp, planned, kept, q[:, None], np.full((rows.size, 1), r)], axis=1)
     rings["plans"][(k + 1) % slots] = _mv(law.rows, w).reshape(rows.size, law.n_ages, n_u)
 
 

@@ -18,6 +18,8 @@ applied commands    u(k-1), ..., u(k-D-1)                              (D+1) m
 filter              estimator's filtered state at stamp k-D-1         n
 integral            the controller's integral of the tracking error   1
 packets             rows of the packets stamped k, k-1, ..., k-P+1    P n_ages m
+older last rows     the last row of the packets stamped k-P, ...,     (D + n_ages - P) m
+                    k-D-n_ages+1
 ==================  ===============================================  =================
 
 with ``P = max(n_ages, D + 1)``. The matrices are built by pushing the identity through
@@ -33,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.control.gains import GainSchedule
+from gcs.control.remote import LAST_ROW_MEMORY
 from gcs.model.plant import CAMERA_STATE_INDEX
 
 Matrix = NDArray[np.float64]
@@ -54,6 +57,11 @@ class Layout:
         return self.n_ages * self.m
 
     @property
+    def n_older(self) -> int:
+        """Packets older than the ``P`` kept whole whose last row the law still reads."""
+        return max(0, self.lag + self.n_ages - self.n_plans)
+
+    @property
     def sizes(self) -> dict[str, int]:
         return {
             "x": (self.lag + 1) * self.n,
@@ -61,6 +69,7 @@ class Layout:
             "xf": self.n,
             "q": 1,
             "plans": self.n_plans * self.plan_size,
+            "older": self.n_older * self.m,
         }
 
     @property
@@ -113,6 +122,12 @@ class ClosedLoop:
         xf = block("xf")
         q = block("q")[0]
         plans = block("plans").reshape(lay.n_plans, na, m, cols)  # plans[j] = packet k - j
+        older = block("older").reshape(lay.n_older, m, cols)  # older[i] = packet k - P - i
+        last = na - 1
+
+        def kept(j: int) -> Matrix:  # the last row of the packet stamped k - j
+            row: Matrix = plans[j, last] if j < lay.n_plans else older[j - lay.n_plans]
+            return row
 
         # The actuator at sample k.
         u_k = plans[age, age] if age < na else uh[0]
@@ -131,12 +146,23 @@ class ClosedLoop:
         q_new = q - self.dt * est[CAMERA_STATE_INDEX]
         z_x, z_u, z_q = xhat, plans[0, 0], q_new
         rows = []
-        for j in range(na):
+        for j in range(last):
             u_j = self.k[j] @ np.vstack([z_x, z_u, z_q[None, :]])
             rows.append(u_j)
             z_q = z_q - self.dt * z_x[CAMERA_STATE_INDEX]
             z_x = self.a_hat @ z_x + self.b_hat @ u_j
             z_u = u_j
+        # the last row: each assumed command blended with the last row in use at a constant
+        # age (t = k - D + i; the packet stamped t - last)
+        others = [plans[t_back, 0] for t_back in range(d, -1, -1)] + rows
+        z_x, z_q = xf_new, q_new
+        u_t = others[0]
+        for i, other in enumerate(others):
+            u_t = LAST_ROW_MEMORY * kept(d + last - i) + (1.0 - LAST_ROW_MEMORY) * other
+            if i > d:
+                z_q = z_q - self.dt * z_x[CAMERA_STATE_INDEX]
+            z_x = self.a_hat @ z_x + self.b_hat @ u_t
+        rows.append(self.k[last] @ np.vstack([z_x, u_t, z_q[None, :]]))
         new_plan = np.stack(rows)  # (na, m, cols)
         x_next = self.ad @ xh[0] + self.bd @ u_k
 
@@ -149,7 +175,10 @@ class ClosedLoop:
         )
         out[off["xf"] : off["xf"] + n] = xf_new
         out[off["q"]] = q_new
-        out[off["plans"] :] = np.concatenate([new_plan[None], plans[: lay.n_plans - 1]]).reshape(
-            -1, cols
-        )
+        out[off["plans"] : off["plans"] + lay.sizes["plans"]] = np.concatenate(
+            [new_plan[None], plans[: lay.n_plans - 1]]
+        ).reshape(-1, cols)
+        if lay.n_older:
+            shifted = np.concatenate([plans[lay.n_plans - 1, last][None], older[:-1]])
+            out[off["older"] :] = shifted.reshape(-1, cols)
         return out
