@@ -29,6 +29,7 @@ power iteration does not converge (its growth rate beats with the cluster's phas
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -142,46 +143,119 @@ def reduced_chains(
     return out
 
 
+def _copy_rows(m: Matrix) -> NDArray[np.bool_]:
+    """The rows of ``m`` with a single nonzero entry (they copy one state entry)."""
+    return np.asarray(np.count_nonzero(m, axis=1) == 1)
+
+
+@dataclass(frozen=True)
+class _Congruence:
+    """``Q -> M Q M^T`` for a matrix most of whose rows copy one state entry (the loop's
+    shift registers and the actuator's choice of a stored row), in a basis that puts the
+    other rows first: the copied entries of the product are entries of ``Q``, and only the
+    ``n_dense`` other rows ``R`` need products, ``R Q`` and ``R Q R^T``. Exact: the same
+    sums as the dense product, with a few times fewer operations on the ground station's
+    loop (17 of 67 rows need them on device.toml)."""
+
+    n_dense: int
+    r: Matrix  #: the first ``n_dense`` rows of M
+    source: NDArray[np.int64]  #: the entry each later row copies
+    scale: NDArray[np.float64]  #: and by how much
+
+    @classmethod
+    def of(cls, m: Matrix, n_dense: int) -> _Congruence:
+        """``m`` in a basis whose rows from ``n_dense`` on each copy one entry."""
+        copies = m[n_dense:]
+        source = np.argmax(copies != 0.0, axis=1)
+        return cls(n_dense, m[:n_dense], source, copies[np.arange(len(copies)), source])
+
+    def add_to(self, out: Matrix, q: Matrix) -> None:
+        """``out += M Q M^T`` for a stack ``q`` of symmetric matrices (states, dim, dim):
+        the copied rows' block with the other rows is the transpose of theirs with them."""
+        nd, src, sc = self.n_dense, self.source, self.scale
+        rq = np.matmul(self.r, q)  # (states, n_dense, dim)
+        out[:, :nd, :nd] += np.matmul(rq, self.r.T)
+        cross = rq[:, :, src] * sc
+        out[:, :nd, nd:] += cross
+        out[:, nd:, :nd] += np.transpose(cross, (0, 2, 1))
+        out[:, nd:, nd:] += q[:, src][:, :, src] * (sc[:, None] * sc[None, :])
+
+
 def second_moment_operator(
     matrices: list[list[Matrix]],
     sub_weights: NDArray[np.float64],
     transition: sp.spmatrix | NDArray[np.float64],
     state_modes: NDArray[np.int64],
 ) -> tuple[Callable[[Vector], Vector], int]:
-    """The second-moment operator of the module docstring as a function on the stacked,
-    flattened moments ``[Q_0, Q_1, ...]``, and its size.
+    """The second-moment operator of the module docstring as a function on the stacked
+    moments ``[Q_0, Q_1, ...]``, each symmetric and packed (its upper triangle, the entries
+    off the diagonal times sqrt(2)), and its size. The radius is attained on symmetric
+    moments (on the cone of positive semidefinite ones: Krein-Rutman), so the operator on
+    them has the same radius as on all matrices, at half the size.
 
-    Each application costs two matrix products per chain state and sub-mode: the states of
-    one mode are stacked and multiplied together, and the transition is one sparse
-    product.
+    Each application costs one congruence per chain state and sub-mode: the states of one
+    mode are stacked and multiplied together (:class:`_Congruence`, in a basis that puts
+    first the rows that copy no single entry in some matrix: the operator's spectrum does
+    not depend on the basis), and the transition is one sparse product.
     """
-    p = sp.csr_matrix(transition)
+    modes = np.asarray(state_modes)
+    # the states of one mode side by side: each mode's moments are then one slice
+    by_state = np.argsort(modes, kind="stable")
+    p = sp.csr_matrix(transition)[by_state][:, by_state]
+    modes = modes[by_state]
     n_states = p.shape[0]
     dim = matrices[0][0].shape[0]
-    modes = np.asarray(state_modes)
     pt = p.T.tocsr()
     weights = np.asarray(sub_weights, dtype=float)
+    copying = np.ones(dim, dtype=bool)
+    for per_mode in matrices:
+        for m in per_mode:
+            copying &= _copy_rows(np.asarray(m, dtype=float))
+    order = np.concatenate([np.flatnonzero(~copying), np.flatnonzero(copying)])
+    n_dense = int(np.count_nonzero(~copying))
     # sqrt(w) M, so that sum_g (sqrt(w) M) Q (sqrt(w) M)^T needs no extra scaling
     scaled = [
-        [np.sqrt(w) * np.asarray(matrices[a][g]) for g, w in enumerate(weights) if w > 0]
+        [
+            _Congruence.of(np.sqrt(w) * np.asarray(matrices[a][g])[np.ix_(order, order)], n_dense)
+            for g, w in enumerate(weights)
+            if w > 0
+        ]
         for a in range(len(matrices))
     ]
-    by_mode = [(a, np.flatnonzero(modes == a)) for a in range(len(matrices))]
-    by_mode = [(a, idx) for a, idx in by_mode if idx.size]
+    bounds = np.searchsorted(modes, np.arange(len(matrices) + 1))
+    by_mode = [
+        (a, slice(int(lo), int(hi)))
+        for a, (lo, hi) in enumerate(itertools.pairwise(bounds))
+        if hi > lo
+    ]
+    upper = np.triu_indices(dim)
+    # packed: the upper triangle, off-diagonal entries times sqrt(2) (an isometry of the
+    # symmetric matrices)
+    factor = np.where(upper[0] == upper[1], 1.0, np.sqrt(2.0))
+    flat_upper = upper[0] * dim + upper[1]
+    flat_lower = upper[1] * dim + upper[0]
 
     def apply(vec: Vector) -> Vector:
-        q = np.asarray(vec, dtype=float).reshape(n_states, dim, dim)
-        out = np.empty_like(q)
-        for a, idx in by_mode:
-            qa = q[idx]
-            acc = np.zeros_like(qa)
-            for mg in scaled[a]:
-                acc += np.matmul(np.matmul(mg, qa), mg.T)
-            out[idx] = acc
-        flat = out.reshape(n_states, dim * dim)
+        packed = np.asarray(vec, dtype=float).reshape(n_states, -1) / factor
+        unpacked = np.empty((n_states, dim * dim))
+        unpacked[:, flat_upper] = packed
+        unpacked[:, flat_lower] = packed
+        q = unpacked.reshape(n_states, dim, dim)
+        out = np.zeros_like(q)
+        for a, states in by_mode:
+            for congruence in scaled[a]:
+                congruence.add_to(out[states], q[states])
+        flat = out.reshape(n_states, dim * dim)[:, flat_upper] * factor
         return np.asarray(pt @ flat).reshape(-1)
 
-    return apply, n_states * dim * dim
+    return apply, n_states * len(factor)
+
+
+def identity_moments(dim: int, n_states: int) -> Vector:
+    """Every chain state's moment the identity, packed as the operator takes it."""
+    upper = np.triu_indices(dim)
+    one = (upper[0] == upper[1]).astype(float)
+    return np.tile(one, n_states)
 
 
 def second_moment_radius(
@@ -256,7 +330,7 @@ def _class_radius(
 
     warm = start is not None and start.shape == (size,)
     if start is None or not warm:
-        v = np.tile(np.eye(dim).reshape(-1), chain.size) / chain.size
+        v = identity_moments(dim, chain.size) / chain.size
         for _ in range(COLD_POWER_STEPS):
             v = counted(v)
             v /= np.linalg.norm(v)

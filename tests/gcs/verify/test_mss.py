@@ -53,6 +53,30 @@ def test_arnoldi_agrees_with_the_dense_operator_to_1e_6(seed: int) -> None:
     assert r.value == pytest.approx(_dense_radius(mats, w, p), rel=1e-6)
 
 
+def _shift_like(rng: np.random.Generator, n: int, copies: int) -> np.ndarray:
+    """A random matrix whose last ``copies`` rows each copy one entry, scaled (the shape of
+    the ground station's loop: shift registers and stored rows)."""
+    m = 0.3 * rng.standard_normal((n, n)) + 0.6 * np.eye(n)
+    for i in range(n - copies, n):
+        m[i] = 0.0
+        m[i, rng.integers(n)] = rng.choice([1.0, -0.7, 0.9])
+    return m
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rows_that_copy_an_entry_give_the_same_operator(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    n, states = 8, 4
+    # the copying rows differ between modes: only those copying in every mode are taken
+    mats = [[_shift_like(rng, n, copies=3 + s % 2) for _ in range(2)] for s in range(states)]
+    p = rng.dirichlet(np.ones(states), size=states)
+    w = np.array([0.3, 0.7])
+    expected = _dense_radius(mats, w, p)
+    assert moment_radius(mats, w, p, np.arange(states)).value == pytest.approx(expected, rel=1e-9)
+    iterative = moment_radius(mats, w, p, np.arange(states), dense_limit=0)
+    assert iterative.value == pytest.approx(expected, rel=1e-6)
+
+
 def test_a_neighbour_s_vector_starts_the_next_case() -> None:
     rng = np.random.default_rng(11)
     n, states = 8, 5
