@@ -18,7 +18,9 @@ as the fallback's), the estimator's Bernoulli LMI at both ends of the S/C arriva
 the full linear loop's second-moment radius at its box's vertices. Its certified set names
 those links as the fallback's does. The dwell time then comes from
 :func:`gcs.verify.switching.dwell_certificate` over every member's vertex loops, on the
-centre completion's lumped chain at the lowest certified S/C arrival.
+lumped chain of every vertex completion of the scenario's C/A matrix at both ends of the
+certified S/C arrival range (:func:`gcs.verify.switching.dwell_cases`, the chains
+``gcs verify`` re-checks it on).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from gcs.model.accommodated import within
 from gcs.model.faultbox import NetGainBox
 from gcs.model.scenario import Scenario
 from gcs.verify.loopcheck import closed_loop_at, gain_vertices
-from gcs.verify.switching import DwellResult, dwell_certificate
+from gcs.verify.switching import DwellResult, dwell_cases, dwell_certificate
 
 Progress = Callable[[str], None]
 #: Each parameter's range is split into these overlapping parts (as shares of the range):
@@ -187,7 +189,7 @@ def design_bank(
         ]
         for m in members
     ]
-    dwell = dwell_certificate(loops, links.center, links.sc.arrival_min)
+    dwell = dwell_certificate(loops, dwell_cases(scenario, fallback))
     report.dwell = dwell
     if dwell.dwell_samples is None:
         report.problem = f"no dwell time up to {dwell.max_samples} samples: {dwell.detail}"

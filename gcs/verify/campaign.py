@@ -29,7 +29,6 @@ from gcs.control.bank import ScheduleBank, accommodated_net_box
 from gcs.control.conventional import ConventionalController
 from gcs.control.gains import GainSchedule
 from gcs.control.remote import RemoteController
-from gcs.model.agechain import build_age_chain
 from gcs.model.faults import FaultModel, FaultState
 from gcs.model.linkmodel import LinkConfig, LinkSettings
 from gcs.model.markov import PartialTransitionMatrix
@@ -40,8 +39,8 @@ from gcs.verify.faulttrack import fault_events, time_to_truth, tracking_summary
 from gcs.verify.loopcheck import ChainJob, VertexResult, chain_radii, closed_loop_at, gain_vertices
 from gcs.verify.pointing import pointing_summary, step_pointing, step_windows
 from gcs.verify.simloop import LoopSetup, RunResult, run_loop
-from gcs.verify.switching import contraction_at
-from gcs.verify.vertices import VertexLink, vertex_links
+from gcs.verify.switching import contraction_at, dwell_cases
+from gcs.verify.vertices import vertex_links
 
 CONTROLLERS = ("ftc", "active", "conventional", "ideal")
 #: The controllers that fly the gains alone, every one batched (what ``gcs sweep`` runs).
@@ -123,57 +122,31 @@ def bank_dwell(
         for m in bank.members
         for act, sen in gain_vertices(accommodated_net_box(scenario, fallback, m.box))
     ]
-    sc_links, _ = fallback.certified.link_sets(scenario)
-    ca = scenario.ca.settings
-    links = lumped_links(
-        [
-            VertexLink(
-                f"scenario completion {i}, arrival {ca.arrival:g}",
-                build_age_chain(p, ca.arrival, fallback.n_ages),
-            )
-            for i, p in enumerate(ca.delay_modes.vertices())
-        ]
-    )
-    arrivals = sorted({sc_links.arrival_min, 1.0})
-    cases = [(i, a) for i in range(len(links)) for a in arrivals]
+    cases = dwell_cases(scenario, fallback)
     executor = executor or LocalPool(min(2, os.cpu_count() or 1))
-    shared = (loops, [v.chain for v in links], bank.dwell_samples)
-    gammas: list[tuple[float, int, float]] = []
-    for case, gamma in executor.run(dwell_case, shared, cases):
-        gammas.append((gamma, *case))
+    shared = (loops, cases, bank.dwell_samples)
+    gammas: list[tuple[float, int]] = []
+    for index, gamma in executor.run(dwell_case, shared, list(range(len(cases)))):
+        gammas.append((gamma, index))
         if progress is not None:
             progress("bank dwell", len(gammas), len(cases))
-    worst, link, arrival = max(gammas)
+    worst, at = max(gammas)
     return {
         "dwell_samples": bank.dwell_samples,
         "loops": len(loops),
-        "ca_links_tested": len(links),
-        "sc_arrivals": arrivals,
+        "cases": [c.name for c in cases],
         "gamma_max": worst,
         "holds": worst < 1.0,
-        "worst": {"ca_link": links[link].label, "sc_arrival": arrival},
+        "worst": cases[at].name,
         "chain": "lumped ages of each vertex completion of the scenario's C/A matrix",
     }
 
 
-def lumped_links(links: list[VertexLink]) -> list[VertexLink]:
-    """``links`` less those whose chains lumped to ages are the same (the dwell check sees
-    only the lumped chain)."""
-    out: list[VertexLink] = []
-    seen: set[bytes] = set()
-    for v in links:
-        key = np.round(np.asarray(v.chain.aggregated(), dtype=float), 12).tobytes()
-        if key not in seen:
-            seen.add(key)
-            out.append(v)
-    return out
-
-
-def dwell_case(shared: tuple[Any, ...], case: tuple[int, float]) -> float:
-    """The bank's contraction over one dwell on one link's lumped chain at one S/C arrival."""
-    loops, chains, dwell = shared
-    index, arrival = case
-    return contraction_at(loops, chains[index], arrival, dwell)
+def dwell_case(shared: tuple[Any, ...], index: int) -> float:
+    """The bank's contraction over one dwell on one case's lumped chain."""
+    loops, cases, dwell = shared
+    case = cases[index]
+    return contraction_at(loops, case.chain, case.sc_arrival, dwell)
 
 
 def _perfect(link: LinkConfig) -> LinkConfig:

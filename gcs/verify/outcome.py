@@ -48,7 +48,7 @@ class Verification:
                 lines.append(
                     f"bank dwell {bank['dwell_samples']} samples: contraction at most "
                     f"{bank['gamma_max']:.4f} over {bank['loops']} loops on "
-                    f"{bank['ca_links_tested']} C/A links: {held}"
+                    f"{len(bank['cases'])} chains (worst: {bank['worst']}): {held}"
                 )
         lines.append(
             f"{'controller':<14}{'runs':>6}{'diverged':>10}{'rms (rad)':>12}{'max |u|':>10}"

@@ -32,11 +32,11 @@ ages, as the designer's loop check uses), with the S/C arrival given, i.i.d. The
 needs the mode process to be that Markov chain; it is not the design's certificate over the
 whole link set (:mod:`gcs.design.robust`), and since ``gamma`` is a polynomial of degree
 ``tau`` in the transition probabilities, holding at some links does not make it hold
-between them. ``gcs design --bank`` runs it on the scenario's centre completion at the
-lowest certified S/C arrival; ``gcs verify`` re-checks it on the lumped chain of every
-vertex completion of the scenario's C/A matrix at both ends of the certified S/C arrival
-range (:func:`gcs.verify.campaign.bank_dwell`). Neither covers every link of the certified
-set: there the dwell time is checked at those chains only.
+between them. ``gcs design --bank`` looks for one dwell that holds on the lumped chain of
+every vertex completion of the scenario's C/A matrix at both ends of the certified S/C
+arrival range, and ``gcs verify`` re-checks it there
+(:func:`gcs.verify.campaign.bank_dwell`). Neither covers every link of the certified set:
+there the dwell time is checked at those chains only.
 """
 
 from __future__ import annotations
@@ -48,12 +48,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.model.agechain import AgeChain
+from gcs.control.gains import GainSchedule
+from gcs.model.agechain import AgeChain, build_age_chain
+from gcs.model.scenario import Scenario
 from gcs.verify.closedloop import ClosedLoop
 
 Matrix = NDArray[np.float64]
 #: Longest dwell time looked for (samples).
 MAX_DWELL = 2000
+#: The dwell search checks the contraction at multiples of this many samples (each check
+#: is an eigenvalue problem per loop and chain state; the dwell found is at most this much
+#: longer than the shortest).
+CHECK_EVERY = 10
 #: Horizon of each loop's part of the weight, and the rate its terms are scaled by.
 WEIGHT_HORIZON = 200
 WEIGHT_RATE = 0.995
@@ -160,49 +166,79 @@ def contraction_at(
     return worst
 
 
+@dataclass(frozen=True)
+class DwellCase:
+    """One chain the dwell time must hold on: a C/A link's age chain (lumped to ages) at
+    one S/C arrival."""
+
+    chain: AgeChain
+    sc_arrival: float
+    name: str
+
+
+def dwell_cases(scenario: Scenario, fallback: GainSchedule) -> list[DwellCase]:
+    """The chains a bank's dwell time must hold on: every vertex completion of the scenario's
+    C/A matrix (distinct once lumped to ages), at both ends of the certified S/C arrival
+    range."""
+    sc_links, _ = fallback.certified.link_sets(scenario)
+    ca = scenario.ca.settings
+    chains: list[tuple[int, AgeChain]] = []
+    seen: set[bytes] = set()
+    for i, p in enumerate(ca.delay_modes.vertices()):
+        chain = build_age_chain(p, ca.arrival, fallback.n_ages)
+        key = np.round(_lumped(chain), 12).tobytes()
+        if key not in seen:
+            seen.add(key)
+            chains.append((i, chain))
+    return [
+        DwellCase(chain, arrival, f"completion {i} at S/C arrival {arrival:g}")
+        for i, chain in chains
+        for arrival in sorted({sc_links.arrival_min, 1.0})
+    ]
+
+
 def dwell_certificate(
     loops_by_member: Sequence[Sequence[ClosedLoop]],
-    chain: AgeChain,
-    sc_arrival: float,
+    cases: Sequence[DwellCase],
     max_samples: int = MAX_DWELL,
-    chain_name: str = "lumped ages, centre completion",
+    check_every: int = CHECK_EVERY,
 ) -> DwellResult:
-    """The smallest dwell ``tau`` with every loop's ``gamma(tau) < 1`` on ``chain`` lumped to
-    ages at ``sc_arrival`` (module docstring: for that chain only)."""
+    """The smallest dwell ``tau`` (a multiple of ``check_every``) with every loop's
+    ``gamma(tau) < 1`` on every case, each with its own common weight (module docstring:
+    for those chains only)."""
     loops = [loop for member in loops_by_member for loop in member]
-    transition = _lumped(chain)
-    weights = np.array([1.0 - sc_arrival, sc_arrival])
-    adjoints = [_Adjoint(loop, transition, weights) for loop in loops]
     dim = loops[0].layout.dim
-    w = common_weight(adjoints, dim)
-    # W^{-1/2} per chain state
-    inv_half = []
-    for ws in w:
-        vals, vecs = np.linalg.eigh(ws)
-        if np.min(vals) <= 0:
+    names = "; ".join(c.name for c in cases)
+    runs = []
+    for case in cases:
+        transition = _lumped(case.chain)
+        weights = np.array([1.0 - case.sc_arrival, case.sc_arrival])
+        adjoints = [_Adjoint(loop, transition, weights) for loop in loops]
+        w = common_weight(adjoints, dim)
+        inv_half = _inverse_halves(w)
+        if inv_half is None:
             return DwellResult(
-                None, None, len(loops), chain_name, max_samples, "weight not positive"
+                None, None, len(loops), names, max_samples, f"weight not positive on {case.name}"
             )
-        inv_half.append(vecs @ np.diag(vals**-0.5) @ vecs.T)
-    iterates = [w.copy() for _ in adjoints]
+        runs.append((adjoints, inv_half, [w.copy() for _ in adjoints]))
     gamma_max = np.inf
     for n in range(1, max_samples + 1):
-        gamma_max = 0.0
-        for i, adj in enumerate(adjoints):
-            iterates[i] = adj(iterates[i])
-            for s in range(adj.n_states):
-                h = inv_half[s]
-                top = float(np.max(np.linalg.eigvalsh(h @ iterates[i][s] @ h)))
-                gamma_max = max(gamma_max, top)
+        for adjoints, _, iterates in runs:
+            for i, adj in enumerate(adjoints):
+                iterates[i] = adj(iterates[i])
+        if n % check_every:
+            continue
+        gamma_max = max(_gamma(it, inv_half) for _, inv_half, iterates in runs for it in iterates)
         if gamma_max < 1.0:
             return DwellResult(
                 n,
                 gamma_max,
                 len(loops),
-                chain_name,
+                names,
                 max_samples,
-                f"energy contracts by {gamma_max:.4f} over {n} samples on all {len(loops)} loops",
+                f"energy contracts by {gamma_max:.4f} over {n} samples on all {len(loops)} "
+                f"loops and {len(cases)} chains",
             )
     return DwellResult(
-        None, None, len(loops), chain_name, max_samples, f"gamma {gamma_max:.3f} at the limit"
+        None, None, len(loops), names, max_samples, f"gamma {gamma_max:.3f} at the limit"
     )
