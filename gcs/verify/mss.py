@@ -350,9 +350,10 @@ def _perron(
     the top needs a few eigenvalues at once and a larger space, which is also the fallback.
     """
     op = spla.LinearOperator((size, size), matvec=apply, dtype=float)
-    tries = ((1, 30), (4, 60)) if warm else ((4, 60),)
+    cold = (4, 60, MAX_APPLICATIONS)
+    tries = ((1, 30, WARM_APPLICATIONS), cold) if warm else (cold,)
     last: spla.ArpackNoConvergence | None = None
-    for k, ncv in tries:
+    for k, ncv, budget in tries:
         ncv = min(ncv, size - 1)
         try:
             values, vectors = spla.eigs(
@@ -362,7 +363,7 @@ def _perron(
                 tol=EIGEN_TOL,
                 v0=start,
                 ncv=ncv,
-                maxiter=MAX_APPLICATIONS // ncv,
+                maxiter=budget // ncv,
             )
         except spla.ArpackNoConvergence as exc:
             last = exc
