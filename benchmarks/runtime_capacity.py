@@ -211,40 +211,79 @@ class RunResult:
     wall_s: float = 0.0
     log_path: str | None = None
     gcs_cpu_s: float = math.nan
+    gcs_main_cpu_s: float = math.nan  #: of it, the event loop's thread
     gcs_wall_s: float = math.nan
+    #: Steady-state CPU seconds per second of the station, all threads and main thread.
+    steady_cpu: tuple[float, float] = (math.nan, math.nan)
 
 
 class CpuWatch:
-    """CPU seconds (user + system, all threads) of a running process, read from /proc
-    every 0.2 s by a thread; :attr:`seconds` is the last reading before it exited."""
+    """CPU seconds (user + system) of a running process, read from /proc every 0.2 s by a
+    thread: :attr:`seconds` all its threads, :attr:`main_seconds` its main thread (the
+    event loop; the rest is the log writer's), the last readings before it exited, and
+    :attr:`readings` all of them (monotonic time, all threads, main thread)."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self.seconds = math.nan
+        self.main_seconds = math.nan
+        self.readings: list[tuple[float, float, float]] = []
+        self._child_total: dict[int, tuple[float, float]] = {}
         self._stop = threading.Event()
         self._tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def _read(self) -> float | None:
+    def _read(self, path: str) -> float | None:
         try:
-            with open(f"/proc/{self.pid}/stat") as fh:
+            with open(path) as fh:
                 fields = fh.read().rsplit(")", 1)[1].split()
         except OSError:
             return None
         return (int(fields[11]) + int(fields[12])) / self._tick  # utime, stime
 
+    def _children(self, pid: int) -> list[int]:
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as fh:
+                return [int(c) for c in fh.read().split()]
+        except OSError:
+            return []
+
+    def _update(self) -> bool:
+        """Read the process and its children (``--workers``: the workers are forked);
+        False once the process is gone."""
+        value = self._read(f"/proc/{self.pid}/stat")
+        main = self._read(f"/proc/{self.pid}/task/{self.pid}/stat")
+        if value is None or main is None:
+            return False
+        for child in self._children(self.pid):
+            self._child_total[child] = (
+                self._read(f"/proc/{child}/stat") or self._child_total.get(child, (0.0, 0.0))[0],
+                self._read(f"/proc/{child}/task/{child}/stat")
+                or self._child_total.get(child, (0.0, 0.0))[1],
+            )
+        value += sum(c[0] for c in self._child_total.values())
+        main += sum(c[1] for c in self._child_total.values())
+        self.seconds, self.main_seconds = value, main
+        self.readings.append((time.monotonic(), value, main))
+        return True
+
+    def rate(self, start: float, end: float) -> tuple[float, float]:
+        """CPU seconds per second (all threads, main thread) between two monotonic times:
+        the steady state, without the start-up's imports and design checks."""
+        inside = [r for r in self.readings if start <= r[0] <= end]
+        if len(inside) < 2:
+            return math.nan, math.nan
+        (t0, a0, m0), (t1, a1, m1) = inside[0], inside[-1]
+        return (a1 - a0) / (t1 - t0), (m1 - m0) / (t1 - t0)
+
     def _run(self) -> None:
         while not self._stop.wait(0.2):
-            value = self._read()
-            if value is None:
+            if not self._update():
                 return
-            self.seconds = value
 
     def stop(self) -> None:
-        value = self._read()
-        if value is not None:
-            self.seconds = value
+        self._update()
         self._stop.set()
         self._thread.join(1.0)
 
@@ -285,6 +324,7 @@ def run_capacity(
     stagger: bool = False,
     switch_interval_s: float | None = None,
     workers: int = 1,
+    warmup_s: float = 2.0,
 ) -> RunResult:
     """One ``gcs run`` with ``n`` masters and ``n`` vehicles in one host process; the log
     is read and removed unless ``keep_log`` (then it is :attr:`RunResult.log_path`)."""
@@ -349,9 +389,13 @@ def run_capacity(
         helper_cmd += [a for p in ports for a in ("--target", f"127.0.0.1:{p}")]
         helper_cmd += ["--stagger"] if stagger else []
         helper = subprocess.Popen(_pinned(helper_cmd, 1, pin), stdout=subprocess.PIPE, text=True)
+        # steady: the vehicles synced (the warm-up and a second more), before the end
+        steady = (time.monotonic() + warmup_s + 1.0, started + duration_s - 0.5)
         rest = _stop(gcs, duration_s + 30)
         watch.stop()
+        result.steady_cpu = watch.rate(*steady)
         result.gcs_cpu_s, result.gcs_wall_s = watch.seconds, time.monotonic() - started
+        result.gcs_main_cpu_s = watch.main_seconds
         result.summary = next(
             (ln for ln in rest.splitlines() if ln.startswith("gcs run:") and "ticks=" in ln), ""
         )
@@ -411,11 +455,15 @@ def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
     synced = sum(1 for v in r.per_vehicle if v["ticks"] > 0)
     veh = re.search(r"p99=([\d.]+)", r.vehicles_line)
     cpu = 100 * r.gcs_cpu_s / r.gcs_wall_s if r.gcs_wall_s > 0 else math.nan
+    steady, steady_main = r.steady_cpu
+    per_sample_us = 1e6 / (r.vehicles * 1e3 / dt_ms)  # CPU seconds per second -> µs each
     return [
         str(r.vehicles),
         f"{synced}/{r.vehicles}",
         str(samples),
         f"{cpu:.0f} %",
+        f"{100 * steady:.0f} %",
+        f"{steady * per_sample_us:.0f} ({steady_main * per_sample_us:.0f})",
         f"{median(proc):.2f}" if proc else "-",
         f"{percentile(proc, 0.99):.2f}" if proc else "-",
         f"{median(lateness):.2f}" if lateness else "-",
@@ -431,8 +479,9 @@ def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
 def _module(filename: str) -> str:
     path = Path(filename)
     for pkg in ("gcs", "sim_vehicle"):
-        if path.parent.name == pkg:
-            return f"{pkg}/{path.name}"
+        parts = path.parts
+        if pkg in parts and "site-packages" not in parts:
+            return "/".join(parts[len(parts) - 1 - parts[::-1].index(pkg) :])
     for lib in ("pymavlink", "numpy", "asyncio", "json", "mcap", "selectors", "threading", "queue"):
         if f"/{lib}/" in filename or path.stem == lib:
             return lib
@@ -445,6 +494,59 @@ IDLE_CALLS = (
     "<built-in method select.select>",
     "<method 'select' of 'select.epoll' objects>",
 )
+
+
+#: The parts of a vehicle's sample in the station's event loop: (label, file the function is
+#: in, its name); cumulative times, so an indented part is inside the one above it.
+SAMPLE_PARTS = (
+    ("datagrams in (all)", "gcs/shell/udp.py", "_on_readable"),
+    ("  recvmsg", "~", "<method 'recvmsg' of '_socket.socket' objects>"),
+    ("  MAVLink decode", "gcs/wire/protocol.py", "decode"),
+    ("  station: take the message", "gcs/station/core.py", "on_message"),
+    ("  re-arm the timer", "gcs/shell/runtime.py", "_arm"),
+    ("timer (all)", "gcs/shell/runtime.py", "_on_timer"),
+    ("  housekeeping (heartbeat, TIMESYNC)", "gcs/station/core.py", "poll"),
+    ("  station tick (all)", "gcs/station/core.py", "tick"),
+    ("    controller step", "gcs/control/remote.py", "step"),
+    ("    sensor packets in", "gcs/station/core.py", "_take_sensor_packets"),
+    ("    echoes in", "gcs/station/core.py", "_take_echo"),
+    ("    link statistics: settle commands", "gcs/station/links.py", "settle"),
+    ("    link statistics: assess (every 10th)", "gcs/station/core.py", "_assess"),
+    ("    build the command", "gcs/wire/protocol.py", "build_command"),
+    ("    log records built (.of)", "gcs/station/records.py", "of"),
+    ("    supervisor events", "gcs/station/core.py", "_feed"),
+    ("  send and log (all)", "gcs/shell/runtime.py", "_flush"),
+    ("    MAVLink encode", "gcs/wire/protocol.py", "encode"),
+    ("    sendto", "~", "<method 'sendto' of '_socket.socket' objects>"),
+    ("    log queue (McapLog.write)", "gcs/log/writer.py", "write"),
+    ("  timing record", "gcs/station/core.py", "record_timing"),
+    ("codec counters (1 Hz)", "gcs/shell/runtime.py", "_log_codecs"),
+)
+
+
+def sample_breakdown(path: str, vehicle_samples: int) -> str:
+    """µs per vehicle-sample of each part (cumulative, under cProfile: the profiler's own
+    cost inflates the many small calls), and the share of the loop's busy time."""
+    import pstats
+
+    stats = pstats.Stats(path).stats  # type: ignore[attr-defined]
+
+    def cumulative(file_end: str, name: str) -> float:
+        return sum(
+            row[3]
+            for (f, _l, n), row in stats.items()
+            if n == name and f.replace("\\", "/").endswith(file_end)
+        )
+
+    busy = cumulative("asyncio/base_events.py", "run_forever") - sum(
+        row[2] for k, row in stats.items() if k[2] in IDLE_CALLS
+    )
+    rows = []
+    for label, file_end, name in SAMPLE_PARTS:
+        t = cumulative(file_end, name)
+        rows.append([label, f"{1e6 * t / vehicle_samples:.1f}", f"{100 * t / busy:.0f} %"])
+    rows.append(["busy loop (all)", f"{1e6 * busy / vehicle_samples:.1f}", "100 %"])
+    return table(["part", "µs per vehicle-sample (profiled)", "share of busy"], rows)
 
 
 def profile_table(path: str, top: int = 12) -> tuple[str, str]:
@@ -603,11 +705,13 @@ def main(argv: list[str] | None = None) -> int:
                 stagger=args.stagger,
                 switch_interval_s=args.switch_interval,
                 workers=args.workers,
+                warmup_s=args.warmup,
             )
             row = capacity_row(r, scenario.dt_s * 1e3, args.warmup)
             rows.append(row)
             print(
-                f"  {n} vehicles: missed {row[10]}, processing p99 {row[5]} ms ({r.wall_s:.0f} s)",
+                f"  {n} vehicles: missed {row[12]}, {row[5]} µs per vehicle-sample, "
+                f"processing p99 {row[7]} ms ({r.wall_s:.0f} s)",
                 flush=True,
             )
         print(
@@ -617,6 +721,8 @@ def main(argv: list[str] | None = None) -> int:
                     "synced",
                     "samples",
                     "gcs CPU (one core)",
+                    "gcs CPU steady",
+                    "CPU µs per vehicle-sample (event loop)",
                     "processing median ms",
                     "processing p99 ms",
                     "lateness median ms",
@@ -700,6 +806,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(modules)
                 print()
                 print(functions)
+                samples = sum(v["ticks"] + v["skipped"] for v in r.per_vehicle)
+                print()
+                print(sample_breakdown(prof, max(1, samples)))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

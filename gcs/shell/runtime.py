@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import gc
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -246,14 +247,18 @@ class VehicleLink:
         self._arm()
 
     def _flush(self) -> None:
-        out, records = self.station.drain()
+        station = self.station
+        if not (station.outbox or station.records):  # most datagrams make nothing to send
+            return
+        out, records = station.drain()
         if out:
             now_unix_ns = time.time_ns()
             for msg in out:
                 self.endpoint.send(self.codec.encode(msg, now_unix_ns))
         if self._log is not None:
+            write, shift_ns = self._log.write, self._clock_shift_ns
             for topic, t_ns, record in records:
-                self._log.write(topic, t_ns + self._clock_shift_ns, record)
+                write(topic, t_ns + shift_ns, record)
 
     def send(self, msg: protocol.MAVLinkMessage) -> None:
         """A message of the station's own for the vehicle (its gimbal manager's request)."""
@@ -329,6 +334,11 @@ class StationRuntime:
             start_ns = time.monotonic_ns()
             try:
                 await self._open(start_ns)
+                # What start-up made (modules, scenario, gains: a million objects) out of the
+                # collector's sight: a full collection over it stalled every vehicle for
+                # 40-60 ms, several samples each, once every few seconds of a run.
+                gc.collect()
+                gc.freeze()
                 deadline = None
                 if opts.duration_s is not None:
                     deadline = loop.call_later(opts.duration_s, self._stop.set)
@@ -349,6 +359,7 @@ class StationRuntime:
                             await task
             finally:
                 self._close()
+                gc.unfreeze()
         return self._summary((time.monotonic_ns() - start_ns) / NS_PER_S)
 
     async def _open(self, start_ns: int) -> None:

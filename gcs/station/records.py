@@ -79,6 +79,7 @@ topic                        record (schema)            one message per
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -252,13 +253,14 @@ class EstimatorRecord(LogRecord):
 
     @classmethod
     def of(cls, state: ControllerState, tick_sample: int) -> EstimatorRecord:
-        estimate = np.asarray(state.estimate, dtype=float)
+        estimate = np.asarray(state.estimate, dtype=float).tolist()
         return cls(
             tick_sample=tick_sample,
-            estimate=tuple(estimate.tolist()),
+            estimate=tuple(estimate),
             sc_age=state.sc_age,
             fused_stamp=state.fused_stamp,
-            finite=bool(np.all(np.isfinite(estimate))),
+            # on the list: numpy's calls cost more than the test for a few values
+            finite=all(map(math.isfinite, estimate)),
         )
 
 

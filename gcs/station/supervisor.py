@@ -209,6 +209,9 @@ class Supervisor:
     ) -> None:
         self.config = config or SupervisorConfig()
         self.rules = rules
+        #: The rules that can fire in a state for an event type, in table order: each
+        #: packet is an event (hundreds a second per vehicle), most match no rule.
+        self._candidates: dict[tuple[State, type], tuple[Rule, ...]] = {}
         self.state = State.WAITING
         self.since_s = now_s
         self.synced = False
@@ -242,12 +245,14 @@ class Supervisor:
     def handle(self, event: Event) -> list[Transition]:
         """Apply one event; returns the transitions it caused (zero or one)."""
         self._bookkeep(event)
-        for rule in self.rules:
-            if (
-                rule.state is self.state
-                and isinstance(event, rule.event)
-                and rule.guard(self, event)
-            ):
+        key = (self.state, type(event))
+        candidates = self._candidates.get(key)
+        if candidates is None:
+            candidates = self._candidates[key] = tuple(
+                r for r in self.rules if r.state is self.state and isinstance(event, r.event)
+            )
+        for rule in candidates:
+            if rule.guard(self, event):
                 transition = Transition(
                     event.now_s, self.state, rule.target, rule.reason(self, event)
                 )

@@ -39,7 +39,7 @@ def test_a_finished_file(tmp_path: Path) -> None:
     times = [m.log_time_ns for m in contents.messages[:-1]]
     assert times == sorted(times)  # file order is the order written
     first = contents.messages[0]
-    assert (first.schema_name, first.sequence, first.log_time_ns) == ("gcs.LoopTiming", 0, 10**9)
+    assert (first.schema_name, first.sequence, first.log_time_ns) == ("gcs.LoopTiming", 1, 10**9)
 
 
 def test_a_cut_file_is_read_to_its_last_whole_chunk(tmp_path: Path) -> None:

@@ -28,6 +28,14 @@ from gcs.station.records import EstimatorRecord, LinkStatsRecord, LoopTimingReco
 from tests.helpers import PROJECT_ROOT
 
 
+@pytest.fixture(autouse=True, params=["foxglove", "mcap"])
+def writer_kind(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test with each MCAP writer under the thread."""
+    kind = str(request.param)
+    monkeypatch.setattr(writer_module, "default_writer", lambda: kind)
+    return kind
+
+
 def timing(i: int, **changes: Any) -> LoopTimingRecord:
     values: dict[str, Any] = {
         "tick_sample": i,
@@ -76,7 +84,7 @@ def test_round_trip_finished_file(tmp_path: Path) -> None:
     assert contents.metadata["run"] == {"scenario": "paper"}
     timings = [m for m in contents.messages if m.topic == "/v1/timing"]
     assert [json.loads(m.data)["tick_sample"] for m in timings] == list(range(500))
-    assert [m.sequence for m in timings] == list(range(500))
+    assert [m.sequence for m in timings] == list(range(1, 501))
     est = json.loads(next(m for m in contents.messages if m.topic == "/v1/estimator").data)
     assert est["estimate"] == [None, 1.0]  # strict JSON: no NaN literal
     assert json.loads(contents.schemas["gcs.Estimator"]) == json_schema(EstimatorRecord)
@@ -192,7 +200,7 @@ WRITER_SCRIPT = """
 import sys, time
 from gcs.log.writer import McapLog
 from gcs.station.records import LoopTimingRecord
-log = McapLog(sys.argv[1], chunk_size=2048, flush_interval_s=0.05)
+log = McapLog(sys.argv[1], chunk_size=2048, flush_interval_s=0.05, writer=sys.argv[2])
 i = 0
 while True:
     log.write("/v1/timing", 1000 + i, LoopTimingRecord(i, 0.0, 0.1, 0.2, 0.1, 0.1, 1, 1, 0))
@@ -203,10 +211,10 @@ while True:
 """
 
 
-def test_killed_run_leaves_readable_chunks(tmp_path: Path) -> None:
+def test_killed_run_leaves_readable_chunks(tmp_path: Path, writer_kind: str) -> None:
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-c", WRITER_SCRIPT, str(path)],
+        [sys.executable, "-c", WRITER_SCRIPT, str(path), writer_kind],
         stdout=subprocess.PIPE,
         text=True,
         cwd=PROJECT_ROOT,
