@@ -393,6 +393,7 @@ class StationRuntime:
                     name=name,
                     kind=opts.kind,
                     vehicle_ids=(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID),
+                    stats_phase=i,
                 ),
                 now_ns=start_ns,
                 certified_links=opts.certified_links,

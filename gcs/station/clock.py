@@ -331,7 +331,10 @@ class StationClock:
         if not self._placeable(report.sample, now_ns, (report, now_ns), out):
             return
         first_seq = self._first_seq.setdefault(report.sample, seq)
-        if len(self._first_seq) > 2 * self.phase.window:
+        # Pruned to the stamps the phase still holds (up to 2 windows) once it holds twice
+        # that: pruned at 2 windows, it was pruned at every packet once the phase was full
+        # (a tenth of a millisecond each, 10 s into a run).
+        if len(self._first_seq) > 4 * self.phase.window:
             self._first_seq = {
                 k: v
                 for k, v in self._first_seq.items()

@@ -43,9 +43,9 @@ At the tick for vehicle sample ``s`` (due ``tick_guard_ms`` after the vehicle's 
 2. takes the echoes: each sample's applied command goes to the controller once; first uses
    of command stamps settle into the C/A statistics;
 3. runs the controller step and queues the command stamped ``s + 1``;
-4. every ``stats_every`` samples, tests both links (and the loop's amplitude, and with an
-   active controller the fault estimate) against the certified set and feeds the
-   supervisor, and logs the link statistics.
+4. every ``stats_every`` samples (offset by ``stats_phase``), tests both links (and the
+   loop's amplitude, and with an active controller the fault estimate) against the
+   certified set and feeds the supervisor, and logs the link statistics.
 """
 
 from __future__ import annotations
@@ -136,6 +136,10 @@ class StationConfig:
     #: tick either way; its estimator waits tau_max samples, so a few ms do not matter.)
     delay_tolerance_ms: float = 7.0
     stats_every: int = 10  #: link statistics, assessment and log every N samples
+    #: ... at the samples ``stats_phase`` past a multiple of N: vehicles sampling in phase
+    #: are each given another, so that their assessments (a quarter of a millisecond
+    #: each) do not all fall on one tick and make its commands late.
+    stats_phase: int = 0
     #: Only messages from this (system, component) are taken, e.g. the vehicle's
     #: ``(protocol.VEHICLE_SYSTEM_ID, protocol.VEHICLE_COMPONENT_ID)`` as ``gcs run`` sets;
     #: others on the link are counted (``rejected["other_source"]``). None: from anyone.
@@ -575,7 +579,7 @@ class Station:
             ),
         )
         self._log_tracking(sample, reference, now_ns)
-        if sample % self.config.stats_every == 0:
+        if sample % self.config.stats_every == self.config.stats_phase % self.config.stats_every:
             self._assess(sample, now_ns)
         self._feed(Clock(now_ns / NS_PER_S), now_ns)
         return command

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,7 @@ from gcs.cli.main import main
 from gcs.errors import UsageError
 from gcs.log.reader import read_log
 from gcs.model.scenario import load_scenario
-from gcs.shell.runtime import RuntimeOptions, parse_master, run_station
+from gcs.shell.runtime import RuntimeOptions, StationRuntime, parse_master, run_station
 from gcs.shell.udp import ConnectionSpec as Master
 from tests.helpers import PROJECT_ROOT
 from tests.standin import StandInController
@@ -71,3 +72,20 @@ def test_runtime_without_vehicle_stops_cleanly(tmp_path: Path) -> None:
     contents = read_log(log)
     assert contents.finished
     assert {m.topic for m in contents.messages} >= {"/v1/supervisor/state", "/log/stats"}
+
+
+def test_vehicles_assess_their_links_at_different_samples() -> None:
+    """Vehicles sampling in phase would all test their links on one tick: each station is
+    given its own phase, by vehicle number (a fleet worker's first is not v1)."""
+    scenario = load_scenario(PAPER)
+    runtime = StationRuntime(
+        scenario,
+        [StandInController(), StandInController()],
+        [parse_master("udpin:127.0.0.1:0"), parse_master("udpin:127.0.0.1:0")],
+        RuntimeOptions(duration_s=0.2, handle_signals=False, first_vehicle=3),
+        announce=lambda _line: None,
+    )
+    frozen = gc.get_freeze_count()
+    asyncio.run(runtime.run())
+    assert [v.station.config.stats_phase for v in runtime.vehicles] == [2, 3]
+    assert gc.get_freeze_count() == frozen  # start-up's objects are collectable again

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 from pathlib import Path
@@ -13,12 +14,12 @@ from gcs.log.record import encode, json_schema
 from gcs.log.writer import McapLog
 from gcs.model.linkmodel import Blackout, LinkChange
 from gcs.model.scenario import Scenario, load_scenario
-from gcs.station.core import Station
+from gcs.station.core import Station, StationConfig
 from gcs.station.records import STATION_TOPICS, record_type_of
 from gcs.station.supervisor import State
 from gcs.wire import protocol
 from gcs.wire.protocol import flag_names
-from tests.harness import Setup, VirtualLoop, VirtualRun
+from tests.harness import VEHICLE_IDS, Setup, VirtualLoop, VirtualRun
 from tests.helpers import PROJECT_ROOT
 from tests.standin import StandInController
 
@@ -160,6 +161,18 @@ def test_gain_changes_logged() -> None:
     gains = [d for _, d in run.topic("gains")]
     assert len(gains) >= 3
     assert all(g["gain_modes"] != g["previous"] for g in gains[1:])
+
+
+@pytest.mark.parametrize("phase", [0, 3, 13])
+def test_link_statistics_every_tenth_sample_at_the_stations_phase(
+    paper: Scenario, phase: int
+) -> None:
+    config = StationConfig(vehicle_ids=VEHICLE_IDS, stats_phase=phase)
+    run = VirtualLoop(paper, StandInController(), Setup(station=config)).run(3.0)
+    samples = [d["tick_sample"] for _, d in run.topic("link/sc")]
+    assert len(samples) >= 15
+    assert {s % 10 for s in samples} == {phase % 10}
+    assert all(b - a == 10 for a, b in itertools.pairwise(samples))
 
 
 def with_sc(scenario: Scenario, **changes: Any) -> Scenario:
