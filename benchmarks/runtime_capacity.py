@@ -12,8 +12,14 @@
    samples that missed their deadline: a skipped tick, or a command sent later than
    ``dt - tick_guard`` after the tick was due (it then reaches the vehicle after the sample
    it was stamped for).
+   The station's CPU (its process and, with ``--workers``, the workers; from /proc) in the
+   steady state (after the warm-up, before the end): the share of a core, and per tick
+   run, in all threads and in the event loop's (the rest is the log writer thread's).
 3. ``--compare-log N``: N vehicles with and without the MCAP log (from the summary line of
    ``gcs run``: median and p99 of the per-sample processing, skipped ticks).
+4. ``--profile N``: N vehicles with the station's main thread under cProfile: own time by
+   module, the top functions, and the parts of a vehicle's sample (µs per vehicle-sample,
+   inflated by the profiler; ``station_cost.py`` times the core's parts without it).
 
 Usage: ``python benchmarks/runtime_capacity.py --gains G.json [--scenario F]
 [--vehicles 1 5 10 20 30 40] [--duration 12] [--compare-log 10] [--no-pin] [--quick]``
@@ -456,7 +462,9 @@ def capacity_row(r: RunResult, dt_ms: float, warmup_s: float) -> list[str]:
     veh = re.search(r"p99=([\d.]+)", r.vehicles_line)
     cpu = 100 * r.gcs_cpu_s / r.gcs_wall_s if r.gcs_wall_s > 0 else math.nan
     steady, steady_main = r.steady_cpu
-    per_sample_us = 1e6 / (r.vehicles * 1e3 / dt_ms)  # CPU seconds per second -> µs each
+    # CPU seconds per second -> µs per tick run (a skipped tick costs nothing)
+    ran = len(kept) / samples if samples else math.nan
+    per_sample_us = 1e6 / (r.vehicles * 1e3 / dt_ms * ran)
     return [
         str(r.vehicles),
         f"{synced}/{r.vehicles}",
@@ -710,7 +718,7 @@ def main(argv: list[str] | None = None) -> int:
             row = capacity_row(r, scenario.dt_s * 1e3, args.warmup)
             rows.append(row)
             print(
-                f"  {n} vehicles: missed {row[12]}, {row[5]} µs per vehicle-sample, "
+                f"  {n} vehicles: missed {row[12]}, {row[5]} µs per tick run, "
                 f"processing p99 {row[7]} ms ({r.wall_s:.0f} s)",
                 flush=True,
             )
@@ -722,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
                     "samples",
                     "gcs CPU (one core)",
                     "gcs CPU steady",
-                    "CPU µs per vehicle-sample (event loop)",
+                    "CPU µs per tick run (event loop)",
                     "processing median ms",
                     "processing p99 ms",
                     "lateness median ms",

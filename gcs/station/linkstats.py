@@ -593,29 +593,34 @@ class LinkStats:
         if span is None:
             return 0, 0, 0, counts, None
         lo, hi = span
-        expected = 0 if self.config.overtaking else hi - lo + 1
-        received = late = 0
+        # Runs on both links every 10th sample over 500 stamps: what does not change from
+        # one stamp to the next is looked up once, and tails are binned only where the
+        # loss is inferred from them (no receipts).
+        overtaking = self.config.overtaking
+        bin_tails = overtaking and self._receipts_window is None
+        tau_max = self.design.tau_max
+        delay_of, tail_of = self._delays.get, self._tails.get
+        received = late = tails = 0
         tail_hist = [0] * (TAIL_BINS + 1)
-        delays = self._delays
         prev: int | None = None
         for s in range(lo, hi + 1):
-            d = delays.get(s)
+            d = delay_of(s)
             if d is None:
-                if self.config.overtaking:
-                    tail = self._tails.get(s)
+                if overtaking:
+                    tail = tail_of(s)
                     if tail is not None:
-                        expected += 1
-                        tail_hist[_tail_bin(tail)] += 1
+                        tails += 1
+                        if bin_tails:
+                            tail_hist[_tail_bin(tail)] += 1
                 prev = None
                 continue
             received += 1
-            if self.config.overtaking:
-                expected += 1
-            if d > self.design.tau_max:
+            if d > tau_max:
                 late += 1
             if prev is not None and 0 <= prev < n and 0 <= d < n:
                 counts[prev][d] += 1
             prev = d
+        expected = received + tails if overtaking else hi - lo + 1
         if expected == 0:
             loss: float | None = None
         elif self.config.overtaking and self._receipts_window is not None:
