@@ -7,6 +7,8 @@
    thread can (queue large enough that nothing is dropped) and times it until ``close()``
    returns: messages/s and MB/s of JSON payload and of file, and the cost of one
    ``write()`` call on the loop's side (median, p99).
+   Then CPU per record of the caller and of the writer thread with the records paced as a
+   loop makes them (``--paced`` records; ``--writers``: the MCAP writers under the thread).
 3. Effect on the loop: N vehicles with and without ``--log`` (per-sample processing,
    median and p99 from the station's summary line), for each N in ``--compare``.
 
@@ -29,7 +31,7 @@ from runtime_capacity import run_capacity
 
 from gcs.log.reader import read_log
 from gcs.log.record import LogRecord, decode
-from gcs.log.writer import McapLog
+from gcs.log.writer import McapLog, WriterKind
 from gcs.model.scenario import load_scenario
 from gcs.station.records import record_type_of
 
@@ -83,6 +85,33 @@ def replay(mix: list[tuple[str, LogRecord, int]], n_records: int, tmp: str) -> d
     }
 
 
+def paced_cpu(
+    mix: list[tuple[str, LogRecord, int]], n_records: int, writer: WriterKind, tmp: str
+) -> dict[str, float]:
+    """CPU per record of the caller and of the writer thread, the records written in bursts
+    of 70 with 1 ms between (as ten vehicles' ticks make them; a burst as fast as possible
+    would hand the thread one long batch)."""
+    path = os.path.join(tmp, f"paced-{writer}.mcap")
+    log = McapLog(path, queue_size=n_records + 16, writer=writer)
+    process0, caller0 = time.process_time_ns(), time.thread_time_ns()
+    for i in range(n_records):
+        topic, record, _size = mix[i % len(mix)]
+        log.write(topic, 1_700_000_000_000_000_000 + i * 100_000, record)
+        if i % 70 == 69:
+            time.sleep(0.001)
+    caller = time.thread_time_ns() - caller0
+    log.close(timeout_s=600)
+    thread = (time.process_time_ns() - process0) - (time.thread_time_ns() - caller0)
+    size = os.path.getsize(path)
+    os.remove(path)
+    return {
+        "caller_us": caller / n_records / 1e3,
+        "thread_us": thread / n_records / 1e3,
+        "file_mb": size / 1e6,
+        "dropped": float(log.dropped),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(SCENARIOS / "device.toml"))
@@ -97,13 +126,23 @@ def main(argv: list[str] | None = None) -> int:
         help="vehicles for the with/without log comparison",
     )
     parser.add_argument("--duration", type=float, default=12.0, help="seconds per comparison")
+    parser.add_argument(
+        "--paced", type=int, default=70_000, help="records of the paced CPU measurement"
+    )
+    parser.add_argument(
+        "--writers",
+        nargs="+",
+        choices=["foxglove", "mcap"],
+        default=["foxglove", "mcap"],
+        help="MCAP writers under McapLog's thread to measure paced",
+    )
     parser.add_argument("--no-pin", action="store_true")
     parser.add_argument(
         "--quick", action="store_true", help="5 s record, 20000 records, no comparison"
     )
     args = parser.parse_args(argv)
     if args.quick:
-        args.record, args.records, args.compare = 5.0, 20_000, []
+        args.record, args.records, args.compare, args.paced = 5.0, 20_000, [], 7_000
     pin = not args.no_pin and shutil.which("taskset") is not None and (os.cpu_count() or 1) > 1
     scenario = load_scenario(args.scenario)
     schedule, where = load_gains(scenario, args.gains)
@@ -174,6 +213,18 @@ def main(argv: list[str] | None = None) -> int:
             "(writer s: from the first write() until close() returned; the calling thread "
             f"queued everything in {r['queued_s']:.2f} s)"
         )
+        print()
+        paced = [(kind, paced_cpu(mix, args.paced, kind, tmp)) for kind in args.writers]
+        print(
+            table(
+                ["writer under the thread", "caller µs a record", "thread µs a record", "file MB"],
+                [
+                    [k, f"{r['caller_us']:.2f}", f"{r['thread_us']:.2f}", f"{r['file_mb']:.1f}"]
+                    for k, r in paced
+                ],
+            )
+        )
+        print(f"({args.paced} records in bursts of 70, 1 ms apart; CPU of each thread)")
         if args.compare:
             print()
             rows = []

@@ -1,11 +1,11 @@
 """A fleet per ground station: the vehicles of one ``gcs run`` shared out to worker processes.
 
-One Python process serves a few dozen vehicles at 100 Hz (docs/benchmarks.md, "Fleet"); a
-fleet needs every core. ``gcs run --workers N`` starts N worker processes (forked), each a
-:class:`gcs.shell.runtime.StationRuntime` over a contiguous share of the ``--master``
-connections with its own sockets, timers and log writer: vehicles ``v1 .. vK`` in the
-first, ``vK+1 ..`` in the next, named as one process would name them. This process only
-gathers:
+One Python process serves about ten vehicles at 100 Hz on a core (docs/benchmarks.md,
+"Runtime capacity"); a fleet needs every core. ``gcs run --workers N`` starts N worker
+processes (forked), each a :class:`gcs.shell.runtime.StationRuntime` over a contiguous
+share of the ``--master`` connections with its own sockets, timers and log writer:
+vehicles ``v1 .. vK`` in the first, ``vK+1 ..`` in the next, named as one process would
+name them. This process only gathers:
 
 - what the workers announce (the masters they bound), printed in vehicle order;
 - their snapshots, a few times a second, into one :class:`StationSnapshot` for the screen
