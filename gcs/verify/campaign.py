@@ -79,6 +79,7 @@ def exact_mss(
     return {
         "radius_max": worst.radius,
         "cases": len(results),
+        "upper_bounds": sum(r.bound for r in results),
         "stable": worst.radius < 1.0,
         "links": {"sc": sc_links.describe(), "ca": ca_links.describe()},
         "ca_links_tested": len(links),

@@ -26,6 +26,7 @@ class VertexResult:
     completion: int  #: index of the chain (the C/A link) it ran on
     radius: float
     sc_arrival: float = 1.0
+    bound: bool = False  #: ``radius`` is an upper bound (:attr:`gcs.verify.mss.Radius.bound`)
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,7 @@ def chain_radii(job: ChainJob, stop_above: float | None = None) -> list[VertexRe
             loop = closed_loop_at(job.schedule, job.scenario, act, sen)
             r = loop_radius(loop, job.chain, arrival, job.aggregated, start)
             start = r.vector
-            out.append(VertexResult(act, sen, job.index, r.value, arrival))
+            out.append(VertexResult(act, sen, job.index, r.value, arrival, r.bound))
             if stop_above is not None and r.value >= stop_above:
                 return out
     return out

@@ -24,7 +24,10 @@ power iteration does not converge (its growth rate beats with the cluster's phas
   evolve by the same law on the blocks, with the same radius);
 - a cold start takes ~1000-2000 applications; a start from the Perron vector of a
   neighbouring case (another vertex of the same gain box on the same chain) takes 300-500:
-  :class:`Radius` carries the vector for that.
+  :class:`Radius` carries the vector for that;
+- where Arnoldi does not converge within its budget, an upper bound from one positive
+  definite weight takes its place (:func:`cone_bounds`, flagged ``bound``): enough to say
+  "stable", and within a few tenths of a percent of the radius on device.toml.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
@@ -53,6 +57,12 @@ MAX_APPLICATIONS = 20_000
 #: Power iterations before a cold Arnoldi start (they put the start vector in the cone's
 #: dominant directions, which halves the Arnoldi work).
 COLD_POWER_STEPS = 200
+#: Where Arnoldi does not converge, the bounds of :func:`cone_bounds`: power steps for the
+#: growth rate, the most terms of the weighted sum, and how far above the growth rate the
+#: sum is weighted.
+BOUND_GROWTH_STEPS = 3_000
+BOUND_MAX_TERMS = 40_000
+BOUND_MARGIN = 2e-4
 
 
 class RadiusNotConverged(RuntimeError):
@@ -69,6 +79,10 @@ class Radius:
     vector: Vector | None
     applications: int  #: operator applications it took
     reduced_states: int  #: chain states after the exact reduction
+    #: True when ``value`` is an upper bound on the radius, not the radius: the eigenvalue
+    #: iteration did not converge, and a Lyapunov-type bound was computed instead
+    #: (:func:`cone_bounds`).
+    bound: bool = False
 
 
 @dataclass(frozen=True)
@@ -335,8 +349,76 @@ def _class_radius(
             v = counted(v)
             v /= np.linalg.norm(v)
         start = v
-    value, vector = _perron(counted, size, start, warm)
+    try:
+        value, vector = _perron(counted, size, start, warm)
+    except RadiusNotConverged:
+        upper = cone_bounds(counted, dim, chain.size)[1]
+        if not np.isfinite(upper):
+            raise
+        return Radius(upper, None, count[0], chain.size, bound=True)
     return Radius(value, vector, count[0], chain.size)
+
+
+def _unpack(vec: Vector, n_states: int, dim: int) -> NDArray[np.float64]:
+    """Packed moments (as :func:`second_moment_operator` takes them) as matrices."""
+    upper = np.triu_indices(dim)
+    factor = np.where(upper[0] == upper[1], 1.0, np.sqrt(2.0))
+    out = np.empty((n_states, dim, dim))
+    packed = np.asarray(vec, dtype=float).reshape(n_states, -1) / factor
+    out[:, upper[0], upper[1]] = packed
+    out[:, upper[1], upper[0]] = packed
+    return out
+
+
+def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> tuple[float, float]:
+    """Lower and upper bounds on the radius of a second-moment operator ``T`` from one
+    positive definite weight, where the eigenvalue iteration fails.
+
+    For ``X = (X_s)`` with every ``X_s`` positive definite, ``T(X) <= c X`` blockwise (in
+    the Loewner order) gives ``rho(T) <= c``, and ``T(X) >= c' X`` gives ``rho(T) >= c'``:
+    ``T`` maps positive semidefinite moments to positive semidefinite ones, so ``T^k(X) <=
+    c^k X`` (the Collatz-Wielandt bounds on a cone; Krause, *Positive Dynamical Systems in
+    Discrete Time*, 2015, ch. 2). The weight is ``X = sum_k (T / beta)^k (I)`` with
+    ``beta`` just above the growth rate power iteration finds, so that ``T(X) = beta
+    (X - I)`` and ``c`` comes out just below ``beta``: the bound is within about
+    :data:`BOUND_MARGIN` (relative) of the radius when the sum converges; if it does not
+    (``beta`` below the radius), the margin is widened twice, tenfold each time, and the
+    upper bound is ``inf`` if it still does not within :data:`BOUND_MAX_TERMS` terms.
+    """
+    identity = identity_moments(dim, n_states)
+    v = identity / np.linalg.norm(identity)
+    logs = []
+    for _ in range(BOUND_GROWTH_STEPS):
+        v = apply(v)
+        norm = float(np.linalg.norm(v))
+        if norm == 0.0:
+            return 0.0, 0.0
+        logs.append(np.log(norm))
+        v /= norm
+    # the mean over the last half: the top eigenvalues' phases make single steps beat
+    growth = float(np.exp(np.mean(logs[len(logs) // 2 :])))
+    start = float(np.linalg.norm(identity))
+    for margin in (BOUND_MARGIN, 10 * BOUND_MARGIN, 100 * BOUND_MARGIN):
+        beta = growth * (1.0 + margin)
+        total = identity.copy()
+        term = identity.copy()
+        for _ in range(BOUND_MAX_TERMS):
+            term = apply(term) / beta
+            total += term
+            size = float(np.linalg.norm(term))
+            if size < 1e-10 * float(np.linalg.norm(total)) or size > 1e6 * start:
+                break
+        if size < 1e-10 * float(np.linalg.norm(total)):
+            break  # converged: beta is above the radius
+    else:
+        return growth, float("inf")
+    x = _unpack(total, n_states, dim)
+    tx = _unpack(apply(total), n_states, dim)
+    lower, upper = np.inf, 0.0
+    for xs, txs in zip(x, tx, strict=True):
+        ratios = scipy.linalg.eigh(txs, xs, eigvals_only=True)
+        lower, upper = min(lower, float(ratios[0])), max(upper, float(ratios[-1]))
+    return lower, upper
 
 
 def _perron(

@@ -38,9 +38,15 @@ class Verification:
         lines = []
         if self.mss is not None:
             verdict = "mean-square stable" if self.mss["stable"] else "NOT mean-square stable"
+            bounds = self.mss.get("upper_bounds", 0)
+            of_which = (
+                f" ({bounds} of them upper bounds: the eigenvalue iteration did not converge)"
+                if bounds
+                else ""
+            )
             lines.append(
                 f"exact test: radius max {self.mss['radius_max']:.4f} over "
-                f"{self.mss['cases']} cases: {verdict}"
+                f"{self.mss['cases']} cases{of_which}: {verdict}"
             )
             bank = self.mss.get("bank")
             if bank is not None:

@@ -159,3 +159,21 @@ def test_sparse_transition_matrix_is_accepted() -> None:
         mats, np.array([1.0]), sp.csr_matrix([[0.5, 0.5], [0.5, 0.5]]), np.array([0, 1])
     )
     assert r == pytest.approx(1.25)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_cone_bounds_hold_the_radius_between_them(seed: int) -> None:
+    from gcs.verify.mss import cone_bounds, second_moment_operator
+
+    rng = np.random.default_rng(200 + seed)
+    n, states = 6, 3
+    mats = [[_shift_like(rng, n, copies=2) for _ in range(2)] for _ in range(states)]
+    scale = 0.97 / np.sqrt(_dense_radius(mats, np.array([0.4, 0.6]), np.eye(states)))
+    mats = [[scale * m for m in pair] for pair in mats]
+    p = rng.dirichlet(np.ones(states), size=states)
+    w = np.array([0.4, 0.6])
+    exact = _dense_radius(mats, w, p)
+    apply, _ = second_moment_operator(mats, w, p, np.arange(states))
+    lower, upper = cone_bounds(apply, n, states)
+    assert lower <= exact * (1 + 1e-9) and exact <= upper * (1 + 1e-9)
+    assert upper <= exact * (1 + 1e-2)
