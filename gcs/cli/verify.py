@@ -161,7 +161,9 @@ def run(args: argparse.Namespace) -> int:
             except RadiusNotConverged as exc:
                 unfinished = str(exc)
                 log.message(f"exact test not finished: {unfinished}")
-            if mss is not None and bank is not None and len(bank.members) > 1:
+            if mss is not None and mss.get("stopped"):
+                log.message(f"stopped: {mss['cases']} of {mss['cases_total']} exact cases finished")
+            elif mss is not None and bank is not None and len(bank.members) > 1:
                 name = Path(bank_path or "").name
                 log.message(f"bank {name}: dwell time on the scenario's completions")
                 mss["bank"] = bank_dwell(bank, scenario, progress=log.count, executor=executor)
@@ -176,4 +178,5 @@ def run(args: argparse.Namespace) -> int:
     if unfinished is not None:
         print(f"gcs verify: the exact test did not finish: {unfinished}", file=sys.stderr)
         return 4
-    return 0 if stopped is None else 130
+    interrupted = stopped is not None or (mss is not None and bool(mss.get("stopped")))
+    return 130 if interrupted else 0

@@ -71,25 +71,38 @@ def exact_mss(
     results: list[VertexResult] = []
     # the largest chains first: they take the longest, and the rest fill in around them
     order = sorted(range(len(links)), key=lambda i: -links[i].chain.size)
-    for _, batch in executor.run(exact_chain, shared, order):
-        results.extend(batch)
-        if progress is not None:
-            progress("mss", len(results), total)
+    stopped = False
+    try:
+        for _, batch in executor.run(exact_chain, shared, order):
+            results.extend(batch)
+            if progress is not None:
+                progress("mss", len(results), total)
+    except KeyboardInterrupt:
+        stopped = True  # what is finished is said, as for the Monte Carlo
+    out: dict[str, Any] = {
+        "cases": len(results),
+        "cases_total": total,
+        "upper_bounds": sum(r.bound for r in results),
+        "links": {"sc": sc_links.describe(), "ca": ca_links.describe()},
+        "ca_links_tested": len({r.completion for r in results}),
+        "chain_states_max": max(v.chain.size for v in links),
+    }
+    if stopped:
+        out["stopped"] = True
+    if not results:
+        return {**out, "radius_max": None, "stable": None, "worst": None}
     worst = max(results, key=lambda r: r.radius)
     return {
+        **out,
         "radius_max": worst.radius,
-        "cases": len(results),
-        "upper_bounds": sum(r.bound for r in results),
-        "stable": worst.radius < 1.0,
-        "links": {"sc": sc_links.describe(), "ca": ca_links.describe()},
-        "ca_links_tested": len(links),
+        # stopped half-way, a radius below 1 so far says nothing of the cases not run
+        "stable": worst.radius < 1.0 if not stopped else (False if worst.radius >= 1.0 else None),
         "worst": {
             "actuator_gain": list(worst.actuator_gain),
             "sensor_gain": worst.sensor_gain,
             "ca_link": links[worst.completion].label,
             "sc_arrival": worst.sc_arrival,
         },
-        "chain_states_max": max(v.chain.size for v in links),
     }
 
 

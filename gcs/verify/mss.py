@@ -53,7 +53,7 @@ EIGEN_TOL = 1e-7
 #: Arnoldi gives up after about this many operator applications: from a neighbour's
 #: vector (it converges in a few hundred when the neighbour is close) and from scratch.
 WARM_APPLICATIONS = 2_000
-MAX_APPLICATIONS = 20_000
+MAX_APPLICATIONS = 8_000
 #: Power iterations before a cold Arnoldi start (they put the start vector in the cone's
 #: dominant directions, which halves the Arnoldi work).
 COLD_POWER_STEPS = 200
@@ -62,7 +62,7 @@ COLD_POWER_STEPS = 200
 #: sum is weighted.
 BOUND_GROWTH_STEPS = 3_000
 BOUND_MAX_TERMS = 40_000
-BOUND_MARGIN = 2e-4
+BOUND_MARGIN = 1e-3
 
 
 class RadiusNotConverged(RuntimeError):
@@ -379,11 +379,12 @@ def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> t
     ``T`` maps positive semidefinite moments to positive semidefinite ones, so ``T^k(X) <=
     c^k X`` (the Collatz-Wielandt bounds on a cone; Krause, *Positive Dynamical Systems in
     Discrete Time*, 2015, ch. 2). The weight is ``X = sum_k (T / beta)^k (I)`` with
-    ``beta`` just above the growth rate power iteration finds, so that ``T(X) = beta
-    (X - I)`` and ``c`` comes out just below ``beta``: the bound is within about
-    :data:`BOUND_MARGIN` (relative) of the radius when the sum converges; if it does not
+    ``beta`` just above the growth rate power iteration finds, summed until its terms are a
+    hundredth of the first (the bound holds for any partial sum: ``c`` is computed from
+    ``T(X)`` itself), so that ``T(X)`` is nearly ``beta (X - I)`` and ``c`` comes out near
+    ``beta``: within about :data:`BOUND_MARGIN` (relative) of the radius; if the terms grow
     (``beta`` below the radius), the margin is widened twice, tenfold each time, and the
-    upper bound is ``inf`` if it still does not within :data:`BOUND_MAX_TERMS` terms.
+    upper bound is ``inf`` if they still do not die away within :data:`BOUND_MAX_TERMS` terms.
     """
     identity = identity_moments(dim, n_states)
     v = identity / np.linalg.norm(identity)
@@ -406,10 +407,10 @@ def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> t
             term = apply(term) / beta
             total += term
             size = float(np.linalg.norm(term))
-            if size < 1e-10 * float(np.linalg.norm(total)) or size > 1e6 * start:
+            if size < 1e-2 * start or size > 1e6 * start:
                 break
-        if size < 1e-10 * float(np.linalg.norm(total)):
-            break  # converged: beta is above the radius
+        if size < 1e-2 * start:
+            break  # the terms have died away: beta is above the radius
     else:
         return growth, float("inf")
     x = _unpack(total, n_states, dim)

@@ -37,17 +37,21 @@ class Verification:
         """The exact test's verdict (when it ran), then one row per controller."""
         lines = []
         if self.mss is not None:
-            verdict = "mean-square stable" if self.mss["stable"] else "NOT mean-square stable"
+            stable = self.mss["stable"]
+            verdict = {True: "mean-square stable", False: "NOT mean-square stable"}.get(
+                stable, "no verdict"
+            )
             bounds = self.mss.get("upper_bounds", 0)
             of_which = (
                 f" ({bounds} of them upper bounds: the eigenvalue iteration did not converge)"
                 if bounds
                 else ""
             )
-            lines.append(
-                f"exact test: radius max {self.mss['radius_max']:.4f} over "
-                f"{self.mss['cases']} cases{of_which}: {verdict}"
-            )
+            cases = f"{self.mss['cases']} cases"
+            if self.mss.get("stopped"):
+                cases = f"{self.mss['cases']} of {self.mss['cases_total']} cases (stopped)"
+            radius = number(self.mss["radius_max"], ".4f", missing="-")
+            lines.append(f"exact test: radius max {radius} over {cases}{of_which}: {verdict}")
             bank = self.mss.get("bank")
             if bank is not None:
                 held = "holds" if bank["holds"] else "does NOT hold"

@@ -146,3 +146,27 @@ def test_demo_scenario_certifies_its_whole_set_with_its_weights() -> None:
     box = schedule.certified.box
     assert (box.fault_scale, box.sector_scale) == (1.0, 1.0)
     assert schedule.certificate["loop"]["radius_max"] < 0.998
+
+
+class _StopsAfterOne:
+    """An executor that finishes one item, then is interrupted (Ctrl-C)."""
+
+    def run(self, work, shared, items):  # type: ignore[no-untyped-def]
+        first, *_ = items
+        yield first, work(shared, first)
+        raise KeyboardInterrupt
+
+    def close(self) -> None:
+        pass
+
+
+def test_an_exact_test_stopped_half_way_says_what_it_has(toy_design: GainSchedule) -> None:
+    from gcs.verify.campaign import exact_mss
+
+    out = exact_mss(toy_design, load_scenario(TOY), executor=_StopsAfterOne())  # type: ignore[arg-type]
+    assert out["stopped"] is True
+    assert out["cases"] == 8 * 2  # one chain's gain vertices at both S/C arrivals
+    assert out["cases_total"] == 7 * 8 * 2
+    assert out["ca_links_tested"] == 1
+    assert out["radius_max"] < 1.0
+    assert out["stable"] is None  # the cases not run may still fail
