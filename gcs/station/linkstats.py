@@ -623,7 +623,7 @@ class LinkStats:
         expected = received + tails if overtaking else hi - lo + 1
         if expected == 0:
             loss: float | None = None
-        elif self.config.overtaking and self._receipts_window is not None:
+        elif overtaking and self._receipts_window is not None:
             expected = self._receipts_window.sent
             loss = self._receipts_window.loss_rate
         elif self.config.overtaking:

@@ -242,34 +242,54 @@ def second_moment_operator(
         for a, (lo, hi) in enumerate(itertools.pairwise(bounds))
         if hi > lo
     ]
-    upper = np.triu_indices(dim)
-    # packed: the upper triangle, off-diagonal entries times sqrt(2) (an isometry of the
-    # symmetric matrices)
-    factor = np.where(upper[0] == upper[1], 1.0, np.sqrt(2.0))
-    flat_upper = upper[0] * dim + upper[1]
-    flat_lower = upper[1] * dim + upper[0]
+    packing = _Packing.of(dim)
 
     def apply(vec: Vector) -> Vector:
-        packed = np.asarray(vec, dtype=float).reshape(n_states, -1) / factor
-        unpacked = np.empty((n_states, dim * dim))
-        unpacked[:, flat_upper] = packed
-        unpacked[:, flat_lower] = packed
-        q = unpacked.reshape(n_states, dim, dim)
+        q = packing.unpack(vec, n_states)
         out = np.zeros_like(q)
         for a, states in by_mode:
             for congruence in scaled[a]:
                 congruence.add_to(out[states], q[states])
-        flat = out.reshape(n_states, dim * dim)[:, flat_upper] * factor
-        return np.asarray(pt @ flat).reshape(-1)
+        return np.asarray(pt @ packing.pack(out)).reshape(-1)
 
-    return apply, n_states * len(factor)
+    return apply, n_states * packing.size
+
+
+@dataclass(frozen=True)
+class _Packing:
+    """Symmetric ``dim x dim`` matrices as their upper triangle, the entries off the
+    diagonal times sqrt(2) (an isometry of the symmetric matrices)."""
+
+    dim: int
+    flat_upper: NDArray[np.int64]  #: the upper triangle's entries in a flattened matrix
+    flat_lower: NDArray[np.int64]  #: and their mirror images
+    factor: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, dim: int) -> _Packing:
+        rows, cols = np.triu_indices(dim)
+        factor = np.where(rows == cols, 1.0, np.sqrt(2.0))
+        return cls(dim, rows * dim + cols, cols * dim + rows, factor)
+
+    @property
+    def size(self) -> int:
+        return len(self.factor)
+
+    def pack(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A stack of matrices (states, dim, dim) as rows of packed entries."""
+        return np.asarray(q.reshape(len(q), -1)[:, self.flat_upper] * self.factor)
+
+    def unpack(self, vec: Vector, n_states: int) -> NDArray[np.float64]:
+        packed = np.asarray(vec, dtype=float).reshape(n_states, -1) / self.factor
+        flat = np.empty((n_states, self.dim * self.dim))
+        flat[:, self.flat_upper] = packed
+        flat[:, self.flat_lower] = packed
+        return flat.reshape(n_states, self.dim, self.dim)
 
 
 def identity_moments(dim: int, n_states: int) -> Vector:
     """Every chain state's moment the identity, packed as the operator takes it."""
-    upper = np.triu_indices(dim)
-    one = (upper[0] == upper[1]).astype(float)
-    return np.tile(one, n_states)
+    return np.tile(_Packing.of(dim).pack(np.eye(dim)[None])[0], n_states)
 
 
 def second_moment_radius(
@@ -359,17 +379,6 @@ def _class_radius(
     return Radius(value, vector, count[0], chain.size)
 
 
-def _unpack(vec: Vector, n_states: int, dim: int) -> NDArray[np.float64]:
-    """Packed moments (as :func:`second_moment_operator` takes them) as matrices."""
-    upper = np.triu_indices(dim)
-    factor = np.where(upper[0] == upper[1], 1.0, np.sqrt(2.0))
-    out = np.empty((n_states, dim, dim))
-    packed = np.asarray(vec, dtype=float).reshape(n_states, -1) / factor
-    out[:, upper[0], upper[1]] = packed
-    out[:, upper[1], upper[0]] = packed
-    return out
-
-
 def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> tuple[float, float]:
     """Lower and upper bounds on the radius of a second-moment operator ``T`` from one
     positive definite weight, where the eigenvalue iteration fails.
@@ -413,8 +422,9 @@ def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> t
             break  # the terms have died away: beta is above the radius
     else:
         return growth, float("inf")
-    x = _unpack(total, n_states, dim)
-    tx = _unpack(apply(total), n_states, dim)
+    packing = _Packing.of(dim)
+    x = packing.unpack(total, n_states)
+    tx = packing.unpack(apply(total), n_states)
     lower, upper = np.inf, 0.0
     for xs, txs in zip(x, tx, strict=True):
         ratios = scipy.linalg.eigh(txs, xs, eigvals_only=True)
