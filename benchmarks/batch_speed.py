@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from common import SCENARIOS, load_gains, machine, table
+from common import SCENARIOS, machine, required_gains, table
 
 from gcs.model.scenario import load_scenario
 from gcs.verify.batchloop import run_many
@@ -32,9 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.runs, args.duration = 8, 5.0
     scenario = load_scenario(args.scenario)
-    schedule, where = load_gains(scenario, args.gains)
-    if schedule is None:
-        raise SystemExit(f"{args.scenario}: no gains ({where}); pass --gains")
+    schedule, _ = required_gains(scenario, args.scenario, args.gains)
     print(f"batched Monte Carlo: {scenario.name}, {args.runs} runs of {args.duration:g} s")
     print(f"machine: {machine()}")
     seeds = list(range(1, args.runs + 1))

@@ -66,3 +66,11 @@ def load_gains(scenario: Any, path: str | None) -> tuple[Any, str]:
     if found is None:
         return None, why
     return GainSchedule.load(found, scenario.fingerprint), "designed (cached)"
+
+
+def required_gains(scenario: Any, scenario_path: str, path: str | None) -> tuple[Any, str]:
+    """:func:`load_gains`, ending the benchmark with one line when there are none."""
+    schedule, where = load_gains(scenario, path)
+    if schedule is None:
+        raise SystemExit(f"{scenario_path}: no gains ({where}); pass --gains")
+    return schedule, where

@@ -26,7 +26,7 @@ import tempfile
 import time
 from collections import Counter
 
-from common import SCENARIOS, load_gains, machine, median, percentile, table
+from common import SCENARIOS, machine, median, percentile, required_gains, table
 from runtime_capacity import run_capacity
 
 from gcs.log.reader import read_log
@@ -145,9 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         args.record, args.records, args.compare, args.paced = 5.0, 20_000, [], 7_000
     pin = not args.no_pin and shutil.which("taskset") is not None and (os.cpu_count() or 1) > 1
     scenario = load_scenario(args.scenario)
-    schedule, where = load_gains(scenario, args.gains)
-    if schedule is None:
-        raise SystemExit(f"{args.scenario}: no gains ({where}); pass --gains")
+    schedule, where = required_gains(scenario, args.scenario, args.gains)
     tmp = tempfile.mkdtemp(prefix="gcs-mcap-")
     try:
         gains = args.gains or os.path.join(tmp, "gains.json")

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import SCENARIOS, load_gains, machine, median, percentile, table
+from common import SCENARIOS, machine, median, percentile, required_gains, table
 
 from gcs.model.scenario import load_scenario
 
@@ -654,9 +654,7 @@ def main(argv: list[str] | None = None) -> int:
         and (os.cpu_count() or 1) > 1
     )
     scenario = load_scenario(args.scenario)
-    schedule, where = load_gains(scenario, args.gains)
-    if schedule is None:
-        raise SystemExit(f"{args.scenario}: no gains ({where}); pass --gains")
+    schedule, where = required_gains(scenario, args.scenario, args.gains)
     gains_path = args.gains
     tmp = tempfile.mkdtemp(prefix="gcs-capacity-")
     try:

@@ -29,7 +29,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the virtual loop lives with the tests
 
-from common import SCENARIOS, load_gains, machine, table  # noqa: E402
+from common import SCENARIOS, machine, required_gains, table  # noqa: E402
 
 from gcs.control.factory import make_controllers  # noqa: E402
 from gcs.log.writer import McapLog  # noqa: E402
@@ -125,9 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
-    schedule, where = load_gains(scenario, args.gains)
-    if schedule is None:
-        raise SystemExit(f"{args.scenario}: no gains ({where}); pass --gains")
+    schedule, where = required_gains(scenario, args.scenario, args.gains)
     print(f"station cost: {scenario.name} at {scenario.rate_hz:g} Hz, gains {where}")
     print(f"machine: {machine()}")
     with tempfile.TemporaryDirectory(prefix="gcs-cost-") as tmp:
