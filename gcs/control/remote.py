@@ -40,7 +40,7 @@ MAX_CATCH_UP = 10_000
 #: The weight the last row gives its own earlier rows in what it assumes was applied (step
 #: 4 of the module docstring). On device.toml's gains the full loop's radius at constant
 #: delay 3 is 1.028 with 0 and 0.996 with 0.2; with 0.3 and more the fault box's high-gain
-#: corners lose it again (1.007), and with 1 a last row that is never used grows by itself
+#: corners lose it again (1.006), and with 1 a last row that is never used grows by itself
 #: (1.005 a sample on a perfect link). docs/design.md, "Old ages", has the table.
 LAST_ROW_MEMORY = 0.2
 
