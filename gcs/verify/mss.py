@@ -22,12 +22,19 @@ power iteration does not converge (its growth rate beats with the cluster's phas
   internal transition contribute nothing), and within each class to the coarsest
   partition by mode that is strongly lumpable (the sums ``Q_B = sum_{s in B} Q_s`` then
   evolve by the same law on the blocks, with the same radius);
+- Arnoldi runs on ``T + cI`` (``c`` the growth of the start vector), whose only
+  eigenvalue of largest modulus is ``rho + c``: a chain that cycles through its states
+  (a delay pattern that repeats) gives ``T`` several eigenvalues of modulus ``rho``, on a
+  circle, and on such a chain unshifted Arnoldi took 5-10 times longer and once returned
+  1.0017 for a loop whose radius is 0.9937;
 - a cold start takes ~1000-2000 applications; a start from the Perron vector of a
-  neighbouring case (another vertex of the same gain box on the same chain) takes 300-500:
+  neighbouring case (another vertex of the same gain box on the same chain) takes fewer:
   :class:`Radius` carries the vector for that;
-- where Arnoldi does not converge within its budget, an upper bound from one positive
-  definite weight takes its place (:func:`cone_bounds`, flagged ``bound``): enough to say
-  "stable", and within a few tenths of a percent of the radius on device.toml.
+- where Arnoldi does not converge within its budget, or its value is within
+  :data:`VERDICT_BAND` of 1, an upper bound from one positive definite weight takes its
+  place (:func:`cone_bounds`, flagged ``bound``): it holds however badly conditioned the
+  eigenvalue is, which decides "stable" where it matters, and is within about 0.15 % of
+  the radius on device.toml.
 """
 
 from __future__ import annotations
@@ -54,6 +61,11 @@ EIGEN_TOL = 1e-7
 #: vector (it converges in a few hundred when the neighbour is close) and from scratch.
 WARM_APPLICATIONS = 2_000
 MAX_APPLICATIONS = 8_000
+#: A radius Arnoldi puts this close to 1 is replaced by the upper bound of
+#: :func:`cone_bounds`, which holds whatever the eigenvalue's conditioning: the loop's
+#: operators are far from normal and their top eigenvalues come in tight clusters, and
+#: Arnoldi's value was seen up to 7e-4 from the power iteration's on device.toml's loop.
+VERDICT_BAND = 3e-3
 #: Power iterations before a cold Arnoldi start (they put the start vector in the cone's
 #: dominant directions, which halves the Arnoldi work).
 COLD_POWER_STEPS = 200
@@ -372,14 +384,18 @@ def _class_radius(
     try:
         value, vector = _perron(counted, size, start, warm)
     except RadiusNotConverged:
-        upper = cone_bounds(counted, dim, chain.size)[1]
+        value, vector = 1.0, None
+    if abs(value - 1.0) < VERDICT_BAND:
+        upper = cone_bounds(counted, dim, chain.size, None if vector is None else value)[1]
         if not np.isfinite(upper):
-            raise
-        return Radius(upper, None, count[0], chain.size, bound=True)
+            raise RadiusNotConverged("no eigenvalue and no finite bound on the radius")
+        return Radius(upper, vector, count[0], chain.size, bound=True)
     return Radius(value, vector, count[0], chain.size)
 
 
-def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> tuple[float, float]:
+def cone_bounds(
+    apply: Callable[[Vector], Vector], dim: int, n_states: int, growth: float | None = None
+) -> tuple[float, float]:
     """Lower and upper bounds on the radius of a second-moment operator ``T`` from one
     positive definite weight, where the eigenvalue iteration fails.
 
@@ -388,7 +404,9 @@ def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> t
     ``T`` maps positive semidefinite moments to positive semidefinite ones, so ``T^k(X) <=
     c^k X`` (the Collatz-Wielandt bounds on a cone; Krause, *Positive Dynamical Systems in
     Discrete Time*, 2015, ch. 2). The weight is ``X = sum_k (T / beta)^k (I)`` with
-    ``beta`` just above the growth rate power iteration finds, summed until its terms are a
+    ``beta`` just above ``growth`` (an estimate of the radius; by default the growth rate
+    power iteration finds: a few thousand steps, which the top eigenvalues' beats can leave
+    off by half a percent), summed until its terms are a
     hundredth of the first (the bound holds for any partial sum: ``c`` is computed from
     ``T(X)`` itself), so that ``T(X)`` is nearly ``beta (X - I)`` and ``c`` comes out near
     ``beta``: within about :data:`BOUND_MARGIN` (relative) of the radius; if the terms grow
@@ -396,17 +414,18 @@ def cone_bounds(apply: Callable[[Vector], Vector], dim: int, n_states: int) -> t
     upper bound is ``inf`` if they still do not die away within :data:`BOUND_MAX_TERMS` terms.
     """
     identity = identity_moments(dim, n_states)
-    v = identity / np.linalg.norm(identity)
-    logs = []
-    for _ in range(BOUND_GROWTH_STEPS):
-        v = apply(v)
-        norm = float(np.linalg.norm(v))
-        if norm == 0.0:
-            return 0.0, 0.0
-        logs.append(np.log(norm))
-        v /= norm
-    # the mean over the last half: the top eigenvalues' phases make single steps beat
-    growth = float(np.exp(np.mean(logs[len(logs) // 2 :])))
+    if growth is None:
+        v = identity / np.linalg.norm(identity)
+        logs = []
+        for _ in range(BOUND_GROWTH_STEPS):
+            v = apply(v)
+            norm = float(np.linalg.norm(v))
+            if norm == 0.0:
+                return 0.0, 0.0
+            logs.append(np.log(norm))
+            v /= norm
+        # the mean over the last half: the top eigenvalues' phases make single steps beat
+        growth = float(np.exp(np.mean(logs[len(logs) // 2 :])))
     start = float(np.linalg.norm(identity))
     for margin in (BOUND_MARGIN, 10 * BOUND_MARGIN, 100 * BOUND_MARGIN):
         beta = growth * (1.0 + margin)
@@ -442,9 +461,14 @@ def _perron(
     space converges in a few hundred applications; from a cold start the tight cluster at
     the top needs a few eigenvalues at once and a larger space, which is also the fallback.
     """
-    op = spla.LinearOperator((size, size), matvec=apply, dtype=float)
+    # Krein-Rutman: the radius rho is itself an eigenvalue, so T + cI (c > 0) has
+    # rho + c as its only eigenvalue of largest modulus, where T can have several of modulus
+    # rho (a chain that cycles through its states puts them on a circle). c is the
+    # growth the start vector shows.
+    shift = float(np.linalg.norm(apply(start)) / np.linalg.norm(start))
+    op = spla.LinearOperator((size, size), matvec=lambda v: apply(v) + shift * v, dtype=float)
     cold = (4, 60, MAX_APPLICATIONS)
-    tries = ((1, 30, WARM_APPLICATIONS), cold) if warm else (cold,)
+    tries = ((4, 40, WARM_APPLICATIONS), cold) if warm else (cold,)
     last: spla.ArpackNoConvergence | None = None
     for k, ncv, budget in tries:
         ncv = min(ncv, size - 1)
@@ -463,5 +487,5 @@ def _perron(
             continue
         i = int(np.argmax(np.abs(values)))
         vector = np.real(vectors[:, i])
-        return float(np.abs(values[i])), vector if vector.sum() >= 0 else -vector
+        return float(np.abs(values[i])) - shift, vector if vector.sum() >= 0 else -vector
     raise RadiusNotConverged(f"the mean-square radius did not converge ({last})")

@@ -177,3 +177,35 @@ def test_the_cone_bounds_hold_the_radius_between_them(seed: int) -> None:
     lower, upper = cone_bounds(apply, n, states)
     assert lower <= exact * (1 + 1e-9) and exact <= upper * (1 + 1e-9)
     assert upper <= exact * (1 + 1e-2)
+
+
+def test_a_repeating_delay_pattern_gets_the_radius_the_cone_bound_allows() -> None:
+    """On a C/A link whose delay alternates 2, 3, 2, ... the operator has its top
+    eigenvalues on a circle. Unshifted Arnoldi returned 1.0017 here, above the upper bound
+    that holds for any cone-preserving map; power iteration gives 0.9937."""
+    from gcs.control.gains import GainSchedule
+    from gcs.model.agechain import build_age_chain
+    from gcs.model.scenario import load_scenario
+    from gcs.verify.loopcheck import closed_loop_at
+    from gcs.verify.mss import cone_bounds, second_moment_operator
+    from tests.helpers import PROJECT_ROOT, designed_gains
+
+    path = PROJECT_ROOT / "scenarios" / "device.toml"
+    scenario = load_scenario(path)
+    schedule = GainSchedule.load(designed_gains(path), fingerprint=scenario.fingerprint)
+    delays = np.zeros((4, 4))
+    for mode, after in ((0, 1), (1, 2), (2, 3), (3, 2)):
+        delays[mode, after] = 1.0
+    chain = build_age_chain(delays, 1.0, schedule.n_ages)
+    (cycle,) = reduced_chains(chain.transition, chain.ages)
+    assert cycle.size == 2
+    box = schedule.certified.box
+    loop = closed_loop_at(schedule, scenario, box.actuator_min, box.sensor_max)
+    w = np.array([0.0, 1.0])
+    got = moment_radius(loop.matrices, w, cycle.transition, cycle.modes)
+    apply, _ = second_moment_operator(loop.matrices, w, cycle.transition, cycle.modes)
+    upper = cone_bounds(apply, loop.matrices[0][0].shape[0], cycle.size, got.value)[1]
+    assert not got.bound
+    assert got.value <= upper * (1 + 1e-9)
+    assert got.value == pytest.approx(upper, rel=3e-3)
+    assert got.value < 0.997
