@@ -353,7 +353,7 @@ def moment_radius(
             vector = r.vector
         best = r if r.value > best.value else best
     total_states = sum(c.size for c in classes)
-    return Radius(best.value, vector, applications, total_states)
+    return Radius(best.value, vector, applications, total_states, best.bound)
 
 
 def _class_radius(

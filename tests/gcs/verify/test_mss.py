@@ -209,3 +209,17 @@ def test_a_repeating_delay_pattern_gets_the_radius_the_cone_bound_allows() -> No
     assert got.value <= upper * (1 + 1e-9)
     assert got.value == pytest.approx(upper, rel=3e-3)
     assert got.value < 0.997
+
+
+def test_a_radius_near_1_is_the_cone_bound_and_says_so() -> None:
+    rng = np.random.default_rng(7)
+    n, states = 6, 3
+    mats = [[_shift_like(rng, n, copies=2) for _ in range(2)] for _ in range(states)]
+    p = rng.dirichlet(np.ones(states), size=states)
+    w = np.array([0.4, 0.6])
+    scale = np.sqrt(0.999 / _dense_radius(mats, w, p))
+    mats = [[scale * m for m in pair] for pair in mats]
+    exact = _dense_radius(mats, w, p)
+    got = moment_radius(mats, w, p, np.arange(states), dense_limit=0)
+    assert got.bound
+    assert exact <= got.value * (1 + 1e-9) and got.value <= exact * (1 + 3e-3)
