@@ -92,17 +92,25 @@ def exact_mss(
     if not results:
         return {**out, "radius_max": None, "stable": None, "worst": None}
     worst = max(results, key=lambda r: r.radius)
+    failing = sorted((r for r in results if r.radius >= 1.0), key=lambda r: -r.radius)
     return {
         **out,
         "radius_max": worst.radius,
+        "not_stable": [_case(r, links[r.completion].label) for r in failing],
         # stopped half-way, a radius below 1 so far says nothing of the cases not run
         "stable": worst.radius < 1.0 if not stopped else (False if worst.radius >= 1.0 else None),
-        "worst": {
-            "actuator_gain": list(worst.actuator_gain),
-            "sensor_gain": worst.sensor_gain,
-            "ca_link": links[worst.completion].label,
-            "sc_arrival": worst.sc_arrival,
-        },
+        "worst": _case(worst, links[worst.completion].label),
+    }
+
+
+def _case(result: VertexResult, ca_link: str) -> dict[str, Any]:
+    return {
+        "actuator_gain": list(result.actuator_gain),
+        "sensor_gain": result.sensor_gain,
+        "ca_link": ca_link,
+        "sc_arrival": result.sc_arrival,
+        "radius": result.radius,
+        "upper_bound": result.bound,
     }
 
 

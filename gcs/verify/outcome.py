@@ -9,6 +9,10 @@ from typing import Any
 
 from gcs.units import number
 
+#: Cases the table names where the exact test finds no mean-square stability (the JSON has
+#: every one).
+SHOWN_FAILING = 5
+
 
 @dataclass(frozen=True)
 class Verification:
@@ -43,7 +47,7 @@ class Verification:
             )
             bounds = self.mss.get("upper_bounds", 0)
             of_which = (
-                f" ({bounds} of them upper bounds: the eigenvalue iteration did not converge)"
+                f" ({bounds} of them upper bounds: near 1, or no eigenvalue converged)"
                 if bounds
                 else ""
             )
@@ -52,6 +56,16 @@ class Verification:
                 cases = f"{self.mss['cases']} of {self.mss['cases_total']} cases (stopped)"
             radius = number(self.mss["radius_max"], ".4f", missing="-")
             lines.append(f"exact test: radius max {radius} over {cases}{of_which}: {verdict}")
+            failing = self.mss.get("not_stable", [])
+            for case in failing[:SHOWN_FAILING]:
+                gains = ", ".join(f"{g:g}" for g in case["actuator_gain"])
+                lines.append(
+                    f"  radius {case['radius']:.4f} on C/A {case['ca_link']}, S/C arrival "
+                    f"{case['sc_arrival']:g}, net gains actuator ({gains}) sensor "
+                    f"{case['sensor_gain']:g}"
+                )
+            if len(failing) > SHOWN_FAILING:
+                lines.append(f"  and {len(failing) - SHOWN_FAILING} more (--json lists them all)")
             bank = self.mss.get("bank")
             if bank is not None:
                 held = "holds" if bank["holds"] else "does NOT hold"

@@ -170,3 +170,29 @@ def test_an_exact_test_stopped_half_way_says_what_it_has(toy_design: GainSchedul
     assert out["ca_links_tested"] == 1
     assert out["radius_max"] < 1.0
     assert out["stable"] is None  # the cases not run may still fail
+
+
+def test_an_exact_test_that_fails_names_every_case_that_failed(
+    toy_design: GainSchedule,
+) -> None:
+    """Gains asked to hold for ten times the actuator gain they were designed for: the
+    cases past 1 are listed, worst first, and the table names them."""
+    from dataclasses import replace
+
+    from gcs.verify.campaign import exact_mss
+    from gcs.verify.outcome import Verification
+
+    box = toy_design.certified.box
+    far = replace(box, theta_max=tuple(10 * t for t in box.theta_max))
+    schedule = replace(toy_design, certified=replace(toy_design.certified, box=far))
+    out = exact_mss(schedule, load_scenario(TOY), executor=_StopsAfterOne())  # type: ignore[arg-type]
+    failing = out["not_stable"]
+    assert out["stable"] is False and failing
+    assert len(failing) < out["cases"]  # the designed end of the box still holds
+    radii = [case["radius"] for case in failing]
+    assert min(radii) >= 1.0 and radii == sorted(radii, reverse=True)
+    assert failing[0] == out["worst"] and radii[0] == out["radius_max"]
+    designed_top = max(box.actuator_max)
+    assert all(max(case["actuator_gain"]) > designed_top for case in failing)
+    lines = Verification(out, {}).table_lines()
+    assert f"radius {radii[0]:.4f} on C/A {failing[0]['ca_link']}" in "\n".join(lines)
