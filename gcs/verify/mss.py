@@ -457,9 +457,10 @@ def _perron(
     """The largest eigenvalue in modulus of a cone-preserving map and its eigenvector.
 
     The map's spectral radius is one of its eigenvalues (Krein-Rutman); ARPACK finds it
-    from ``start``. From a neighbour's vector (``warm``) one eigenvalue with a small search
-    space converges in a few hundred applications; from a cold start the tight cluster at
-    the top needs a few eigenvalues at once and a larger space, which is also the fallback.
+    from ``start``. The tight cluster at the top needs a few eigenvalues at once (one alone
+    from a neighbour's vector converged to the wrong member of the cluster, 0.9923 for
+    0.9941): from a neighbour's vector (``warm``) in a smaller space and budget, from a
+    cold start in a larger one, which is also the warm start's fallback.
     """
     # Krein-Rutman: the radius rho is itself an eigenvalue, so T + cI (c > 0) has
     # rho + c as its only eigenvalue of largest modulus, where T can have several of modulus
