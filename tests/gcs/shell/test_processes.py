@@ -15,7 +15,10 @@ from gcs.shell.processes import ChildProcess, LoopbackPlan, Programs, run_loopba
 #: Stands in for sim-link, sim-vehicle and gcs run: writes its arguments to ROLE.json,
 #: prints the start-up line the real program prints, and closes on SIGINT as they do.
 STAND_IN = r"""
-import json, sys, time
+import json, signal, sys, time
+# a runner that starts the suite in the background hands SIGINT on ignored; the real
+# programs take it with their own handlers, and so does this stand-in
+signal.signal(signal.SIGINT, signal.default_int_handler)
 role, where, args = sys.argv[1], sys.argv[2], sys.argv[3:]
 with open(f"{where}/{role}.json", "w") as f:
     json.dump(args, f)
@@ -49,7 +52,8 @@ def test_wait_for_a_line_then_stop_cleanly() -> None:
         "p",
         python(
             # the line inside the try: a stop may come as soon as it is printed
-            "import time\ntry:\n    print('ready port=4242', flush=True)\n    time.sleep(60)\n"
+            "import signal, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "try:\n    print('ready port=4242', flush=True)\n    time.sleep(60)\n"
             "except KeyboardInterrupt:\n    print('stopped')"
         ),
     )
