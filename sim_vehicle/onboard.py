@@ -104,4 +104,4 @@ class OnboardLoop:
         limit = math.pi / 2 - 1e-3
         self.roll_rad = max(-limit, min(limit, self.roll_rad + self.roll_rate_rad_s * self.dt_s))
         self.pitch_rad = max(-limit, min(limit, self.pitch_rad + self.pitch_rate_rad_s * self.dt_s))
-        return np.clip(u, -self.input_limit, self.input_limit)
+        return np.asarray(np.clip(u, -self.input_limit, self.input_limit), dtype=float)
