@@ -240,10 +240,10 @@ class ActiveController:
         self._g = scenario.faults.actuator_nonlinearity
         self._f = scenario.faults.sensor_nonlinearity
         self._limit = tuple(float(v) for v in scenario.vehicle.input_full_scale)
-        box = fallback.schedule.certified.box
         # the model gains the schedules predict with: accommodation aims at them
-        self._torque_gain = tuple(float(v) for v in box.actuator_center)
-        self._sensor_gain = float(box.sensor_center)
+        self._torque_gain, self._sensor_gain = fallback.schedule.model_gains(
+            plant.discrete()[1], plant.c, plant.camera_output_index
+        )
         self._cam = plant.camera_output_index if CAMERA_STATE_INDEX in plant.sensor_rows else None
         self._rates = [i for i, s in enumerate(plant.sensor_rows) if s in RATE_STATES]
         self.n_ages = fallback.schedule.n_ages

@@ -49,7 +49,10 @@ def accommodated_net_box(scenario: Scenario, fallback: GainSchedule, box: FaultB
     the truth in ``box`` (:func:`gcs.model.accommodated.accommodated_box`), around the model
     gains of ``fallback`` (which every member of a bank shares)."""
     d = scenario.design
-    centre = fallback.certified.box
+    plant = scenario.plant
+    torque_gain, sensor_gain = fallback.model_gains(
+        plant.discrete()[1], plant.c, plant.camera_output_index
+    )
     return accommodated_box(
         box.theta_min,
         box.theta_max,
@@ -58,8 +61,8 @@ def accommodated_net_box(scenario: Scenario, fallback: GainSchedule, box: FaultB
         scenario.faults.actuator_nonlinearity,
         scenario.faults.sensor_nonlinearity,
         Bounds(d.input_bound, d.output_bound_rad),
-        centre.actuator_center,
-        centre.sensor_center,
+        torque_gain,
+        sensor_gain,
     )
 
 

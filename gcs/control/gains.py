@@ -98,6 +98,21 @@ class GainSchedule:
     def estimator_matrix(self) -> NDArray[np.float64]:
         return np.array(self.estimator_gain, dtype=float)
 
+    def model_gains(
+        self, bd: NDArray[np.float64], c: NDArray[np.float64], camera_row: int
+    ) -> tuple[tuple[float, ...], float]:
+        """The net gains the controller's model assumes, per actuator and on the camera
+        channel: ``bd_nominal = bd diag(theta_hat)``, ``c_nominal[camera] = s_hat c[camera]``
+        for the true plant's ``bd`` and ``c``. The design takes them at its box's centre;
+        a box narrowed afterwards (:mod:`gcs.design.patterns`) keeps the gains and so these."""
+        b_hat, c_hat = self.b, self.c
+        theta = tuple(
+            float(b_hat[:, i] @ bd[:, i] / (bd[:, i] @ bd[:, i])) for i in range(bd.shape[1])
+        )
+        row = c[camera_row]
+        sensor = float(c_hat[camera_row] @ row / (row @ row))
+        return theta, sensor
+
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2, default=_json_default)
 

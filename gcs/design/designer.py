@@ -13,6 +13,9 @@
    stable at every vertex of the gain box, on the lumped chain of the centre completion.
 5. If any step fails, bisect: first on the sectors' scale with the whole fault box, then,
    if even no sector fails, on the fault box's scale; report the largest set that passed.
+6. Pattern check (:mod:`gcs.design.patterns`): the full loop on the link set's delay laws
+   that reorder the most, without loss; where it fails, the gains are kept and the top of
+   one actuator's fault range is lowered until it holds.
 
 Steps 2 to 4 for one box are :func:`certify_box` and :func:`loop_check`, on the links and
 chains of :func:`design_links`; the bank's members (:mod:`gcs.design.bank`) are certified
@@ -30,6 +33,7 @@ import numpy as np
 
 from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
 from gcs.design.jumpmodel import DesignModel
+from gcs.design.patterns import first_failure, narrow_box, pattern_links
 from gcs.design.robust import certify_links
 from gcs.design.synthesis import (
     Weights,
@@ -44,6 +48,7 @@ from gcs.model.faultbox import NetGainBox, requested_box
 from gcs.model.linkset import LinkSet
 from gcs.model.scenario import Scenario
 from gcs.verify.loopcheck import check_vertices
+from gcs.verify.vertices import VertexLink
 
 N_AGES = 4
 #: With one sensor the estimator waits this many samples beyond the S/C delay bound, so
@@ -327,11 +332,82 @@ def design(
             best = attempt(MIN_SCALE, 0.0)
             if best is not None:
                 best = _bisect(lambda s: attempt(s, 0.0), best, MIN_SCALE, 1.0)
+    if best is not None:
+        t2 = time.perf_counter()
+        best = _screen_patterns(best, scenario, links, report, say)
+        timings["pattern_check"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - started
     if best is not None:
         best = _with(best, timings_s=dict(timings))
     report.schedule = best
     return report
+
+
+def _screen_patterns(
+    schedule: GainSchedule,
+    scenario: Scenario,
+    links: DesignLinks,
+    report: DesignReport,
+    say: Progress,
+) -> GainSchedule | None:
+    """Step 6: ``schedule`` with its box narrowed until the full loop holds on every delay
+    pattern of :func:`gcs.design.patterns.pattern_links` (None: no narrowing of one
+    actuator's range makes it hold)."""
+    patterns = pattern_links(links.ca, N_AGES)
+    if not patterns:
+        return schedule
+    box = schedule.certified.box
+    scale = (box.fault_scale, box.sector_scale)
+    say(f"pattern check: the full loop on {len(patterns)} delay patterns without loss ...")
+    failed: list[VertexLink] = []
+    narrowed: list[str] = []
+    worst = float("nan")
+    for _ in range(len(patterns) + 1):
+        failure, worst = first_failure(schedule, scenario, box, patterns, LOOP_RADIUS_LIMIT)
+        if failure is None:
+            break
+        say(f"  {failure.describe()}")
+        failed.append(failure.link)
+
+        def passes(trial: NetGainBox) -> bool:
+            # the newest failure first: the likeliest to fail again, and a failure stops it
+            newest_first = failed[::-1]
+            return (
+                first_failure(schedule, scenario, trial, newest_first, LOOP_RADIUS_LIMIT)[0] is None
+            )
+
+        got = narrow_box(passes, box)
+        if got is None:
+            report.attempts.append(Attempt(scale, False, "patterns", failure.describe()))
+            say("  no single actuator's fault range narrowed makes it hold")
+            return None
+        smaller, i = got
+        top = smaller.actuator_max[i]
+        line = (
+            f"theta{i + 1} at most {smaller.theta_max[i]:.3f} (of {box.theta_max[i]:g}; net "
+            f"actuator gain at most {top:.3f}): {failure.describe()}"
+        )
+        narrowed.append(line)
+        say(f"  narrowed: {line}")
+        box = smaller
+    else:  # every pattern failed in turn: each narrowing made a new one fail
+        report.attempts.append(Attempt(scale, False, "patterns", "every pattern failed in turn"))
+        return None
+    loop = dict(schedule.certificate.get("loop", {}))
+    if narrowed:
+        loop = loop_check(schedule, scenario, links, box)
+        if loop["radius_max"] >= LOOP_RADIUS_LIMIT:
+            detail = f"centre chain radius {loop['radius_max']:.4f} on the narrowed box"
+            report.attempts.append(Attempt(scale, False, "patterns", detail))
+            return None
+        schedule = _with(schedule, certified=replace(schedule.certified, box=box))
+    loop["patterns"] = {
+        "links": [p.label for p in patterns],
+        "radius_max": worst,
+        "narrowed": narrowed,
+    }
+    say(f"  patterns: loop radius at most {worst:.4f}")
+    return _with(schedule, certificate={**schedule.certificate, "loop": loop})
 
 
 def _bisect(

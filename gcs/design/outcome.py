@@ -51,7 +51,7 @@ def certified_lines(schedule: GainSchedule, scenario: Scenario) -> list[str]:
         LinkSet.requested(scenario.sc, scenario.design.links),
         LinkSet.requested(scenario.ca, scenario.design.links),
     )
-    whole = c.fault_scale == 1.0 and c.sector_scale == 1.0 and links == asked
+    whole = c == req and links == asked
     part = (
         "the whole requested set" if whole else "NOT the whole requested set, only this part of it"
     )
@@ -89,6 +89,16 @@ def certified_lines(schedule: GainSchedule, scenario: Scenario) -> list[str]:
         lines.append(f"  {name}: {got.describe()}{note}")
     lines.append(
         f"  loop radius at the box vertices: {loop.get('radius_max', float('nan')):.4f} "
-        "(run gcs verify for the exact test at the vertices of the links and the Monte Carlo)"
+        "on the scenario's centre chain"
+    )
+    patterns = loop.get("patterns")
+    if patterns:
+        lines.append(
+            f"  loop radius on {len(patterns['links'])} delay patterns without loss (cycles "
+            f"through every delay, held at the bound): {patterns['radius_max']:.4f}"
+        )
+        lines += [f"  fault box narrowed to hold them: {line}" for line in patterns["narrowed"]]
+    lines.append(
+        "  (run gcs verify for the exact test at every vertex of the links and the Monte Carlo)"
     )
     return lines

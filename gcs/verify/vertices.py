@@ -36,14 +36,14 @@ class VertexLink:
     chain: AgeChain
 
 
-def _key(chain: AgeChain) -> tuple[object, ...]:
+def chain_key(chain: AgeChain) -> tuple[object, ...]:
     return tuple(
         (c.size, c.modes.tobytes(), np.round(c.transition.toarray(), 12).tobytes())
         for c in reduced_chains(chain.transition, chain.ages)
     )
 
 
-def _matrix_label(p: np.ndarray) -> str:
+def matrix_label(p: np.ndarray) -> str:
     if np.all((p == 0.0) | (p == 1.0)):  # a deterministic law: the mode after each mode
         return "delay modes " + " ".join(f"{i}->{int(np.argmax(row))}" for i, row in enumerate(p))
     return "delay rows " + "; ".join(" ".join(f"{v:.2f}" for v in row) for row in p)
@@ -60,7 +60,7 @@ def vertex_links(
     seen: set[tuple[object, ...]] = set()
 
     def add(label: str, chain: AgeChain) -> None:
-        key = _key(chain)
+        key = chain_key(chain)
         if key not in seen:
             seen.add(key)
             out.append(VertexLink(label, chain))
@@ -75,5 +75,5 @@ def vertex_links(
     for arrival in sorted({links.arrival_min, 1.0}):
         for rows in itertools.product(*per_row):
             p = np.vstack(rows)
-            add(f"{_matrix_label(p)}, arrival {arrival:g}", build_age_chain(p, arrival, n_ages))
+            add(f"{matrix_label(p)}, arrival {arrival:g}", build_age_chain(p, arrival, n_ages))
     return out
