@@ -7,7 +7,7 @@
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies its
    faults, else ``device.toml`` (the paper's faults with the device's full sensor report),
    and says which and why (:mod:`gcs.design.choice`).
-2. Gets its gains: designed the first time (about a minute, progress on stderr) and cached
+2. Gets its gains: designed the first time (about three minutes, progress on stderr) and cached
    (with ``--controller active`` also the bank of schedules, a few more minutes,
    :mod:`gcs.design.bankcache`)
    (:mod:`gcs.design.cache`: ``$GCS_CACHE_DIR``, else ``$XDG_CACHE_HOME/gimbal-ftc``, else
@@ -105,7 +105,7 @@ def _forward(line: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    # bad arguments stop the demo before a minute of design
+    # bad arguments stop the demo before minutes of design
     if args.report:
         if not args.log:
             raise UsageError("--report: needs --log (the report is made from the log)")
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         key_path = str(Path(args.signing_key_file).resolve())
     station_args: list[str] = []
     for out in args.out:
-        parse_connection(out, "--out")  # refused now, not after a minute of design
+        parse_connection(out, "--out")  # refused now, not after minutes of design
         station_args += ["--out", out]
     if args.foxglove is not None:
         LiveAddress.parse(args.foxglove)
