@@ -1,8 +1,10 @@
 """The gains cache: designed gain schedules and the records of failed designs, on disk.
 
-A design takes a minute, so ``gcs demo`` (and the tests and benchmarks that fly the demo's
+A design takes minutes, so ``gcs demo`` (and the tests and benchmarks that fly the demo's
 gains) design a scenario once and keep the result. An entry is keyed by the scenario's
-fingerprint (the parts of the scenario a schedule depends on) and by a digest of the source
+fingerprint (the parts of the scenario a schedule depends on, not its name: scenarios that
+differ only in the faults they fly, such as ``device.toml`` and ``device-fault-outside.toml``,
+share one design) and by a digest of the source
 of every module the design runs: that set is read from the import graph of
 :mod:`gcs.design.designer` (transitively, within :mod:`gcs`), not kept by hand, so a change
 to any module the design uses is designed anew rather than served stale gains.
@@ -151,7 +153,7 @@ class GainsCache:
 
     def _stem(self, scenario: Scenario) -> str:
         digest = self.design_digest[:DIGEST_CHARS]
-        return f"gains-{scenario.name}-{scenario.fingerprint}-{digest}"
+        return f"gains-{scenario.fingerprint}-{digest}"
 
     def gains_path(self, scenario: Scenario) -> Path:
         """Where the scenario's designed schedule is kept."""

@@ -156,6 +156,19 @@ def test_entries_are_keyed_by_scenario_and_design(tmp_path: Path) -> None:
     assert cache.recorded_failure(scenario) is None
 
 
+def test_scenarios_that_differ_only_in_the_faults_they_fly_share_one_entry(
+    tmp_path: Path,
+) -> None:
+    scenario, schedule = lqr_schedule(str(DEVICE))
+    outside = load_scenario(PROJECT_ROOT / "scenarios" / "device-fault-outside.toml")
+    assert outside.name != scenario.name and outside.fingerprint == scenario.fingerprint
+    cache = GainsCache(tmp_path / "cache", "a" * 64)
+    path = cache.store_gains(scenario, schedule)
+    assert cache.cached_gains(outside) == path
+    # a scenario with another design section is another entry
+    assert cache.cached_gains(load_scenario(TOY)) is None
+
+
 def test_an_entry_that_does_not_load_is_not_served(tmp_path: Path) -> None:
     scenario, _ = lqr_schedule(str(DEVICE))
     cache = GainsCache(tmp_path, "c" * 64)
