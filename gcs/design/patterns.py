@@ -59,8 +59,9 @@ def _law(order: Sequence[int], n_modes: int) -> np.ndarray:
 def _cycle_laws(n_modes: int) -> list[np.ndarray]:
     """The delay laws of the module docstring, the most demanding first (so that a check
     that stops at the first failure stops soon): the delays falling by one sample a step
-    (3, 2, 1, 0, 3, ...: every packet of a cycle arrives at once and the oldest is used
-    first), the delay held at the bound, then every other cyclic order."""
+    (3, 2, 1, 0, 3, ...: the packets of four stamps arrive together every fourth sample, and
+    the command in use ages from 0 to 3 in between), the delay held at the bound, then
+    every other cyclic order."""
     falling = (0, *range(n_modes - 1, 0, -1))
     hold = np.zeros((n_modes, n_modes))
     hold[:, n_modes - 1] = 1.0
