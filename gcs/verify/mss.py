@@ -27,6 +27,9 @@ power iteration does not converge (its growth rate beats with the cluster's phas
   (a delay pattern that repeats) gives ``T`` several eigenvalues of modulus ``rho``, on a
   circle, and on such a chain unshifted Arnoldi took 5-10 times longer and once returned
   1.0017 for a loop whose radius is 0.9937;
+- a chain that is one deterministic cycle of ``L`` states (a delay pattern that repeats,
+  without loss) is taken once around instead (:func:`cycle_operator`): the radius is the
+  ``L``-th root of that map's, which has no circle of eigenvalues;
 - a cold start takes ~1000-2000 applications; a start from the Perron vector of a
   neighbouring case (another vertex of the same gain box on the same chain) takes fewer:
   :class:`Radius` carries the vector for that;
@@ -86,8 +89,9 @@ class Radius:
     """The spectral radius of a second-moment operator, with what produced it."""
 
     value: float
-    #: The Perron vector found (stacked moments over the reduced chain), to start a
-    #: neighbouring case from; None from the dense path.
+    #: The Perron vector found (stacked moments over the reduced chain; on a chain that is
+    #: one deterministic cycle, the moment of its first state under :func:`cycle_operator`),
+    #: to start a neighbouring case from; None from the dense path.
     vector: Vector | None
     applications: int  #: operator applications it took
     reduced_states: int  #: chain states after the exact reduction
@@ -232,22 +236,7 @@ def second_moment_operator(
     n_states = p.shape[0]
     dim = matrices[0][0].shape[0]
     pt = p.T.tocsr()
-    weights = np.asarray(sub_weights, dtype=float)
-    copying = np.ones(dim, dtype=bool)
-    for per_mode in matrices:
-        for m in per_mode:
-            copying &= _copy_rows(np.asarray(m, dtype=float))
-    order = np.concatenate([np.flatnonzero(~copying), np.flatnonzero(copying)])
-    n_dense = int(np.count_nonzero(~copying))
-    # sqrt(w) M, so that sum_g (sqrt(w) M) Q (sqrt(w) M)^T needs no extra scaling
-    scaled = [
-        [
-            _Congruence.of(np.sqrt(w) * np.asarray(matrices[a][g])[np.ix_(order, order)], n_dense)
-            for g, w in enumerate(weights)
-            if w > 0
-        ]
-        for a in range(len(matrices))
-    ]
+    scaled = _mode_congruences(matrices, sub_weights)
     bounds = np.searchsorted(modes, np.arange(len(matrices) + 1))
     by_mode = [
         (a, slice(int(lo), int(hi)))
@@ -265,6 +254,74 @@ def second_moment_operator(
         return np.asarray(pt @ packing.pack(out)).reshape(-1)
 
     return apply, n_states * packing.size
+
+
+def _mode_congruences(
+    matrices: list[list[Matrix]], sub_weights: NDArray[np.float64]
+) -> list[list[_Congruence]]:
+    """``sqrt(w_g) M[a, g]`` for every mode ``a`` and sub-mode ``g`` of positive weight, as
+    congruences in one basis for every mode (the rows that copy no single entry in any of
+    the matrices first), so that the maps of different modes can follow one another."""
+    dim = matrices[0][0].shape[0]
+    weights = np.asarray(sub_weights, dtype=float)
+    copying = np.ones(dim, dtype=bool)
+    for per_mode in matrices:
+        for m in per_mode:
+            copying &= _copy_rows(np.asarray(m, dtype=float))
+    order = np.concatenate([np.flatnonzero(~copying), np.flatnonzero(copying)])
+    n_dense = int(np.count_nonzero(~copying))
+    # sqrt(w) M, so that sum_g (sqrt(w) M) Q (sqrt(w) M)^T needs no extra scaling
+    return [
+        [
+            _Congruence.of(np.sqrt(w) * np.asarray(matrices[a][g])[np.ix_(order, order)], n_dense)
+            for g, w in enumerate(weights)
+            if w > 0
+        ]
+        for a in range(len(matrices))
+    ]
+
+
+def cycle_operator(
+    matrices: list[list[Matrix]], sub_weights: NDArray[np.float64], cycle_modes: list[int]
+) -> tuple[Callable[[Vector], Vector], int]:
+    """The second-moment map once around a chain that is one deterministic cycle, through
+    states of modes ``cycle_modes`` in turn, on one packed moment, and its size:
+
+        C(Q) = F[a_{L-1}](... F[a_0](Q)),   F[a](Q) = sum_g w[g] M[a, g] Q M[a, g]^T.
+
+    On such a chain the operator ``T`` of the module docstring moves each state's moment to
+    the next, so ``T^L`` is block diagonal with blocks that are rotations of ``C`` (the
+    same nonzero spectrum): ``rho(T) = rho(C)^(1/L)``. ``T`` has its top eigenvalues on a
+    circle, ``C`` has not, and Arnoldi on ``C`` needs about a tenth of the applications
+    (each as costly as one of ``T``): 135 against 1342 on device.toml's loop with the
+    delays falling 3, 2, 1, 0.
+    """
+    scaled = _mode_congruences(matrices, sub_weights)
+    packing = _Packing.of(matrices[0][0].shape[0])
+
+    def apply(vec: Vector) -> Vector:
+        q = packing.unpack(vec, 1)
+        for a in cycle_modes:
+            out = np.zeros_like(q)
+            for congruence in scaled[a]:
+                congruence.add_to(out, q)
+            q = out
+        return np.asarray(packing.pack(q)).reshape(-1)
+
+    return apply, packing.size
+
+
+def _cycle_modes(chain: ReducedChain) -> list[int] | None:
+    """The modes in turn around ``chain`` if it is one deterministic cycle (every state
+    has one successor, with probability 1), else None."""
+    p = sp.csr_matrix(chain.transition)
+    if p.nnz != chain.size or np.any(np.diff(p.indptr) != 1) or np.any(p.data != 1.0):
+        return None
+    out, state = [], 0
+    for _ in range(chain.size):
+        out.append(int(chain.modes[state]))
+        state = int(p.indices[p.indptr[state]])
+    return out if state == 0 else None
 
 
 @dataclass(frozen=True)
@@ -363,11 +420,22 @@ def _class_radius(
     start: Vector | None,
     dense_limit: int,
 ) -> Radius:
-    apply, size = second_moment_operator(matrices, sub_weights, chain.transition, chain.modes)
+    cycle = _cycle_modes(chain)
+    if cycle is not None and len(cycle) > 1:
+        apply, size = cycle_operator(matrices, sub_weights, cycle)
+        blocks, steps = 1, len(cycle)
+    else:
+        apply, size = second_moment_operator(matrices, sub_weights, chain.transition, chain.modes)
+        blocks, steps = chain.size, 1
+
+    def per_sample(value: float) -> float:
+        return float(max(value, 0.0) ** (1.0 / steps))
+
     dim = matrices[0][0].shape[0]
     if size <= dense_limit:
         dense = np.column_stack([apply(e) for e in np.eye(size)])
-        return Radius(float(np.max(np.abs(np.linalg.eigvals(dense)))), None, size, chain.size)
+        top = float(np.max(np.abs(np.linalg.eigvals(dense))))
+        return Radius(per_sample(top), None, size, chain.size)
     count = [0]
 
     def counted(vec: Vector) -> Vector:
@@ -376,21 +444,21 @@ def _class_radius(
 
     warm = start is not None and start.shape == (size,)
     if start is None or not warm:
-        v = identity_moments(dim, chain.size) / chain.size
+        v = identity_moments(dim, blocks) / blocks
         for _ in range(COLD_POWER_STEPS):
             v = counted(v)
             v /= np.linalg.norm(v)
         start = v
     try:
-        value, vector = _perron(counted, size, start, warm)
+        top, vector = _perron(counted, size, start, warm)
     except RadiusNotConverged:
-        value, vector = 1.0, None
-    if abs(value - 1.0) < VERDICT_BAND:
-        upper = cone_bounds(counted, dim, chain.size, None if vector is None else value)[1]
+        top, vector = 1.0, None
+    if abs(per_sample(top) - 1.0) < VERDICT_BAND:
+        upper = cone_bounds(counted, dim, blocks, None if vector is None else top)[1]
         if not np.isfinite(upper):
             raise RadiusNotConverged("no eigenvalue and no finite bound on the radius")
-        return Radius(upper, vector, count[0], chain.size, bound=True)
-    return Radius(value, vector, count[0], chain.size)
+        return Radius(per_sample(upper), vector, count[0], chain.size, bound=True)
+    return Radius(per_sample(top), vector, count[0], chain.size)
 
 
 def cone_bounds(

@@ -77,6 +77,29 @@ def test_rows_that_copy_an_entry_give_the_same_operator(seed: int) -> None:
     assert iterative.value == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_a_chain_that_is_one_cycle_is_taken_once_around(seed: int) -> None:
+    """A repeating pattern: the radius is the L-th root of the map once around the cycle
+    (in one basis for every mode), equal to the operator's written out."""
+    rng = np.random.default_rng(seed)
+    n, states = 5, 4
+    mats = [[_shift_like(rng, n, copies=2) for _ in range(2)] for _ in range(states)]
+    order = rng.permutation(states)
+    p = np.zeros((states, states))
+    for a, b in zip(order, np.roll(order, -1), strict=True):
+        p[a, b] = 1.0
+    w = np.array([0.3, 0.7])
+    scale = np.sqrt(0.9 / _dense_radius(mats, w, p))  # clear of the cone bound's band
+    mats = [[scale * m for m in pair] for pair in mats]
+    exact = _dense_radius(mats, w, p)
+    arnoldi = moment_radius(mats, w, p, np.arange(states), dense_limit=0)
+    dense = moment_radius(mats, w, p, np.arange(states))
+    assert arnoldi.vector is not None and arnoldi.vector.shape == (n * (n + 1) // 2,)
+    assert not arnoldi.bound
+    assert arnoldi.value == pytest.approx(exact, rel=1e-6)
+    assert dense.value == pytest.approx(exact, rel=1e-9)
+
+
 def test_a_neighbour_s_vector_starts_the_next_case() -> None:
     rng = np.random.default_rng(11)
     n, states = 8, 5
