@@ -7,7 +7,7 @@
 1. Chooses the scenario: the one given, else ``paper.toml`` if the design certifies its
    faults, else ``device.toml`` (the paper's faults with the device's full sensor report),
    and says which and why (:mod:`gcs.design.choice`).
-2. Gets its gains: designed the first time (about three minutes, progress on stderr) and cached
+2. Gets its gains: designed the first time (about two minutes, progress on stderr) and cached
    (with ``--controller active`` also the bank of schedules, a few more minutes,
    :mod:`gcs.design.bankcache`)
    (:mod:`gcs.design.cache`: ``$GCS_CACHE_DIR``, else ``$XDG_CACHE_HOME/gimbal-ftc``, else
