@@ -11,7 +11,8 @@ narrower box around the model's gain, and a schedule designed for that narrower 
 Every member keeps the fallback's model (the same ``Bd`` and ``C`` centres, the estimator
 lag): only its feedback gains and its estimator gain differ, so a switch leaves the loop's
 state as it is. Each is certified as the whole-box design is, by the designer's own steps
-(:func:`gcs.design.designer.certify_box` and :func:`~gcs.design.designer.loop_check`): the
+(:func:`gcs.design.designer.certify_box`, :func:`~gcs.design.designer.loop_check` and the
+pattern check of :mod:`gcs.design.patterns`, which leaves out a member that fails it): the
 synthesis LMI over its box's vertices on the centre completion's age rows, the certificate
 LMI over every link of the scenario's certified link set (``[design] links``, the same set
 as the fallback's), the estimator's Bernoulli LMI at both ends of the S/C arrival range and
@@ -35,6 +36,7 @@ from gcs.control.faultstate import FaultBox
 from gcs.control.gains import GainSchedule, matrix_tuple
 from gcs.design.designer import (
     LOOP_RADIUS_LIMIT,
+    N_AGES,
     SOLVER,
     BoxFailure,
     DesignLinks,
@@ -43,6 +45,7 @@ from gcs.design.designer import (
     design_weights,
     loop_check,
 )
+from gcs.design.patterns import first_failure, pattern_links
 from gcs.design.synthesis import Weights
 from gcs.model.accommodated import within
 from gcs.model.faultbox import NetGainBox
@@ -141,6 +144,17 @@ def design_member(
     worst = loop["radius_max"]
     if worst >= LOOP_RADIUS_LIMIT:
         return None, f"loop radius {worst:.4f} >= {LOOP_RADIUS_LIMIT}"
+    patterns = pattern_links(links.ca, N_AGES)
+    if patterns:
+        # a member is not narrowed: its box is the bank's choice, and it passes or it is left out
+        failure, on_patterns = first_failure(schedule, scenario, net, patterns, LOOP_RADIUS_LIMIT)
+        if failure is not None:
+            return None, f"pattern check: {failure.describe()}"
+        loop["patterns"] = {
+            "links": [p.label for p in patterns],
+            "radius_max": on_patterns,
+            "narrowed": [],
+        }
     elapsed = time.perf_counter() - started
     say(f"  {box.label()}: certified, loop radius {worst:.4f} ({elapsed:.1f} s)")
     return (

@@ -37,6 +37,9 @@ def test_a_member_is_certified_with_the_fallbacks_model(tmp_path: Path) -> None:
     member = bank.members[1].schedule
     assert same_model(fallback, member) is None
     assert member.certificate["loop"]["radius_max"] < 0.998
+    # and on the delay patterns that reorder the most, as the fallback's design is
+    assert len(member.certificate["loop"]["patterns"]["links"]) == 5
+    assert member.certificate["loop"]["patterns"]["radius_max"] < 0.998
     # certified over the same link set as the fallback, by the same certificate
     for name in ("ca_arrival", "sc_arrival", "ca_completions", "sc_chains", "ca_chains"):
         assert getattr(member.certified, name) == getattr(fallback.certified, name), name
