@@ -36,7 +36,6 @@ from gcs.control.faultstate import FaultBox
 from gcs.control.gains import GainSchedule, matrix_tuple
 from gcs.design.designer import (
     LOOP_RADIUS_LIMIT,
-    N_AGES,
     SOLVER,
     BoxFailure,
     DesignLinks,
@@ -45,7 +44,7 @@ from gcs.design.designer import (
     design_weights,
     loop_check,
 )
-from gcs.design.patterns import first_failure, pattern_links
+from gcs.design.patterns import first_failure, pattern_record
 from gcs.design.synthesis import Weights
 from gcs.model.accommodated import within
 from gcs.model.faultbox import NetGainBox
@@ -144,17 +143,14 @@ def design_member(
     worst = loop["radius_max"]
     if worst >= LOOP_RADIUS_LIMIT:
         return None, f"loop radius {worst:.4f} >= {LOOP_RADIUS_LIMIT}"
-    patterns = pattern_links(links.ca, N_AGES)
-    if patterns:
+    if links.patterns:
         # a member is not narrowed: its box is the bank's choice, and it passes or it is left out
-        failure, on_patterns = first_failure(schedule, scenario, net, patterns, LOOP_RADIUS_LIMIT)
+        failure, on_patterns = first_failure(
+            schedule, scenario, net, links.patterns, LOOP_RADIUS_LIMIT
+        )
         if failure is not None:
             return None, f"pattern check: {failure.describe()}"
-        loop["patterns"] = {
-            "links": [p.label for p in patterns],
-            "radius_max": on_patterns,
-            "narrowed": [],
-        }
+        loop["patterns"] = pattern_record(links.patterns, on_patterns)
     elapsed = time.perf_counter() - started
     say(f"  {box.label()}: certified, loop radius {worst:.4f} ({elapsed:.1f} s)")
     return (

@@ -33,7 +33,7 @@ import numpy as np
 
 from gcs.control.gains import CertifiedSet, GainSchedule, matrix_tuple
 from gcs.design.jumpmodel import DesignModel
-from gcs.design.patterns import first_failure, narrow_box, pattern_links
+from gcs.design.patterns import first_failure, narrow_box, pattern_links, pattern_record
 from gcs.design.robust import certify_links
 from gcs.design.synthesis import (
     Weights,
@@ -115,6 +115,8 @@ class DesignLinks:
     rows_center: list[list[np.ndarray]]
     #: every C/A link of the set, for the certificate
     polytope: PolytopeAgeChain
+    #: the set's C/A delay patterns the loop is checked on (:mod:`gcs.design.patterns`)
+    patterns: tuple[VertexLink, ...]
 
     def certified_set(self, scenario: Scenario, box: NetGainBox, note: str = "") -> CertifiedSet:
         """What a schedule that passed on ``box`` is certified for."""
@@ -144,6 +146,7 @@ def design_links(scenario: Scenario) -> DesignLinks:
         center=center,
         rows_center=_age_rows([center]),
         polytope=build_polytope_chain(ca_links.chains, ca_links.arrival_min, N_AGES),
+        patterns=tuple(pattern_links(ca_links, N_AGES)),
     )
 
 
@@ -353,7 +356,7 @@ def _screen_patterns(
     """Step 6: ``schedule`` with its box narrowed until the full loop holds on every delay
     pattern of :func:`gcs.design.patterns.pattern_links` (None: no narrowing of one
     actuator's range makes it hold)."""
-    patterns = pattern_links(links.ca, N_AGES)
+    patterns = links.patterns
     if not patterns:
         return schedule
     box = schedule.certified.box
@@ -361,8 +364,9 @@ def _screen_patterns(
     say(f"pattern check: the full loop on {len(patterns)} delay patterns without loss ...")
     failed: list[VertexLink] = []
     narrowed: list[str] = []
-    worst = float("nan")
-    for _ in range(len(patterns) + 1):
+    # Each round ends on a box where every pattern failed so far holds, so the next failure
+    # is a new pattern: at most len(patterns) rounds narrow, and the one after passes.
+    while True:
         failure, worst = first_failure(schedule, scenario, box, patterns, LOOP_RADIUS_LIMIT)
         if failure is None:
             break
@@ -390,9 +394,6 @@ def _screen_patterns(
         narrowed.append(line)
         say(f"  narrowed: {line}")
         box = smaller
-    else:  # every pattern failed in turn: each narrowing made a new one fail
-        report.attempts.append(Attempt(scale, False, "patterns", "every pattern failed in turn"))
-        return None
     loop = dict(schedule.certificate.get("loop", {}))
     if narrowed:
         loop = loop_check(schedule, scenario, links, box)
@@ -401,11 +402,7 @@ def _screen_patterns(
             report.attempts.append(Attempt(scale, False, "patterns", detail))
             return None
         schedule = _with(schedule, certified=replace(schedule.certified, box=box))
-    loop["patterns"] = {
-        "links": [p.label for p in patterns],
-        "radius_max": worst,
-        "narrowed": narrowed,
-    }
+    loop["patterns"] = pattern_record(patterns, worst, narrowed)
     say(f"  patterns: loop radius at most {worst:.4f}")
     return _with(schedule, certificate={**schedule.certificate, "loop": loop})
 

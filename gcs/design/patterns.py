@@ -125,6 +125,18 @@ def first_failure(
     return failure, worst.radius
 
 
+def pattern_record(
+    patterns: Sequence[VertexLink], radius_max: float, narrowed: Sequence[str] = ()
+) -> dict[str, object]:
+    """What a schedule's certificate says of the pattern check (``certificate["loop"]
+    ["patterns"]``): the patterns, the largest radius on them, and what was narrowed."""
+    return {
+        "links": [p.label for p in patterns],
+        "radius_max": radius_max,
+        "narrowed": list(narrowed),
+    }
+
+
 def _with_top(box: NetGainBox, i: int, theta_top: float) -> NetGainBox:
     top = list(box.theta_max)
     top[i] = theta_top

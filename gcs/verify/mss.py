@@ -292,9 +292,9 @@ def cycle_operator(
     On such a chain the operator ``T`` of the module docstring moves each state's moment to
     the next, so ``T^L`` is block diagonal with blocks that are rotations of ``C`` (the
     same nonzero spectrum): ``rho(T) = rho(C)^(1/L)``. ``T`` has its top eigenvalues on a
-    circle, ``C`` has not, and Arnoldi on ``C`` needs about a tenth of the applications
-    (each as costly as one of ``T``): 135 against 1342 on device.toml's loop with the
-    delays falling 3, 2, 1, 0.
+    circle, ``C`` has not, and Arnoldi on ``C`` needs a fraction of the applications (each
+    as costly as one of ``T``): from a cold start on device.toml's loop with the delays
+    falling 3, 2, 1, 0, 262 against 1,342, the 200 power steps before Arnoldi included.
     """
     scaled = _mode_congruences(matrices, sub_weights)
     packing = _Packing.of(matrices[0][0].shape[0])
