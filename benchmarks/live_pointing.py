@@ -35,6 +35,9 @@ def main() -> int:
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
     truth_path = Path(args.log).with_suffix(".vehicle.mcap")
+    for path in (Path(args.log), truth_path):
+        if not path.is_file():
+            raise SystemExit(f"live_pointing: {path}: no such log (gcs demo --log writes both)")
     samples: dict[int, float] = {}
     faults: list[tuple[float, str]] = []
     for m in read_log(truth_path).messages:

@@ -22,6 +22,10 @@ Around the remote controller (:class:`gcs.control.switching.SwitchableController
    narrowest member whose box holds the estimate, widened by ``enter_sigmas`` standard
    deviations, is flown; it is left for the fallback as soon as the estimate, widened by
    ``stay_sigmas``, leaves its box (a fault that changed makes the narrow certificate void).
+4. **Planned moves** (:mod:`gcs.control.moves`): with the model made exact by the
+   accommodation, the loop follows a planned trajectory toward the target rather than
+   steering to the reference's equilibrium, within the torque the weakest motor of the
+   fault box gives (:func:`feedforward_budget`); the integral runs against the plan.
 
 With a bank of one schedule (the gains file alone) it is accommodation without switching.
 """
@@ -34,12 +38,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.control.bank import ScheduleBank
-from gcs.control.correction import forward, invert
+from gcs.control.correction import forward, invert, monotone_limit
 from gcs.control.faultest import FaultEstimator, FaultEstimatorConfig
 from gcs.control.faultstate import ActiveState, FaultBox, FaultEstimate, ScheduleInUse
+from gcs.control.gains import GainSchedule
 from gcs.control.interface import CommandSet, ControllerState
-from gcs.control.refmodel import ReferenceModel
+from gcs.control.moves import MovePlanner, RiseInverse, move_family
+from gcs.control.remote import steady_state
 from gcs.control.switching import SwitchableController
+from gcs.model.faults import Nonlinearity
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
 from gcs.model.sensors import RATE_STATES
@@ -93,6 +100,33 @@ def estimator_config(scenario: Scenario, **changes: object) -> FaultEstimatorCon
         estimate_omega=CAMERA_STATE_INDEX in rows and len(rows) > 1,
     )
     return replace(config, **changes)  # type: ignore[arg-type]
+
+
+#: The share of the torque each motor can give (at the box's weakest) that the planned
+#: moves may ask for: the rest is the feedback's.
+FEEDFORWARD_SHARE = 1.0
+
+
+def feedforward_budget(
+    scenario: Scenario, box: FaultBox, schedule: GainSchedule
+) -> tuple[float, ...]:
+    """The most torque, per input and in the controller's terms, the planned moves ask for.
+
+    A motor of effectiveness ``theta`` gives ``theta u + g(u)``, increasing only up to the end
+    of its branch (:func:`gcs.control.correction.monotone_limit`) or its full scale; the
+    weakest ``theta`` of ``box`` gives the least there. :data:`FEEDFORWARD_SHARE` of it,
+    over the model gain that accommodation aims at."""
+    g = scenario.faults.actuator_nonlinearity
+    plant = scenario.plant
+    model_gain, _ = schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)
+    out = []
+    for i, (theta, limit, gain) in enumerate(
+        zip(box.theta_min, scenario.vehicle.input_full_scale, model_gain, strict=True)
+    ):
+        n = g if g.channels is None or i in g.channels else Nonlinearity()
+        end = min(monotone_limit(theta, n), float(limit))
+        out.append(FEEDFORWARD_SHARE * forward(end, theta, n) / gain)
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -225,13 +259,26 @@ class ActiveController:
         config: FaultEstimatorConfig | None = None,
         policy: SelectionPolicy | None = None,
         trace: bool = False,
+        prepare: bool = True,
     ) -> None:
+        """``prepare``: build every member's law now (a few milliseconds each), so that a
+        switch costs the 100 Hz path nothing; a run on the virtual clock, which has no
+        deadline, can leave it to the first switch to each."""
         self.bank = bank
         #: Each tick's estimate (only when asked for: the live loop does not keep it).
         self.trace = EstimateTrace() if trace else None
         fallback = bank.fallback
         self.inner = SwitchableController(fallback.schedule)
-        self.reference_model = ReferenceModel(fallback.schedule)
+        if prepare:
+            self.inner.prepare(m.schedule for m in bank.members)
+        schedule = fallback.schedule
+        self.planner = MovePlanner(
+            move_family(schedule.a, schedule.b, schedule.dt_s),
+            feedforward_budget(scenario, fallback.box, schedule),
+        )
+        self._rise = RiseInverse(scenario.reference.smoothing_s, scenario.dt_s)
+        self._x_ss, self._u_ss = steady_state(schedule.a, schedule.b, 1.0)
+        self._last_sample: int | None = None
         self.estimator = FaultEstimator(config or estimator_config(scenario))
         self.selector = ScheduleSelector(
             tuple(m.box for m in bank.members), policy or SelectionPolicy(bank.dwell_samples)
@@ -300,14 +347,24 @@ class ActiveController:
         estimator.step(sample)
         estimate = estimator.estimate
         if self.selector.update(sample, estimate):
-            schedule = self.bank.members[self.selector.index].schedule
-            self.inner.switch_to(schedule)
-            self.reference_model.use(schedule)
+            self.inner.switch_to(self.bank.members[self.selector.index].schedule)
         self._theta_used, self._omega_used = self._clamped(estimate)
         if estimate is not None and estimate.gyro_bias_rad_s:
             self._bias_used = np.asarray(estimate.gyro_bias_rad_s, dtype=float)
-        command = self.inner.step_following(sample, reference_rad, self.reference_model.expected())
-        self.reference_model.step(reference_rad)
+        planner = self.planner
+        gap = 1 if self._last_sample is None else sample - self._last_sample
+        self._last_sample = sample
+        planner.advance(self._rise.target(sample, reference_rad), gap)
+        ages = self.n_ages
+        offset = np.concatenate(
+            [
+                (planner.states(1, ages) - reference_rad * self._x_ss).reshape(-1),
+                (planner.inputs(0, ages + 1) - reference_rad * self._u_ss).reshape(-1),
+            ]
+        )
+        command = self.inner.step_tracking(
+            sample, reference_rad, planner.expected_camera_rad(), offset
+        )
         rows = self.predistort(np.asarray(command.u_by_age, dtype=float))
         estimator.on_command(command.stamp, rows)
         if self.trace is not None:
@@ -344,5 +401,6 @@ class ActiveController:
                 omega_used=self._omega_used,
                 certified=self.bank.fallback.box,
                 bank_size=len(self.bank.members),
+                planned_rad=self.planner.expected_camera_rad(),
             ),
         )

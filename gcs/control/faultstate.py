@@ -91,3 +91,5 @@ class ActiveState:
     #: The certified box of the whole bank (the fallback's): estimates outside it alarm.
     certified: FaultBox
     bank_size: int = 1  #: schedules in the bank
+    #: The camera angle the planned move has now (:mod:`gcs.control.moves`).
+    planned_rad: float | None = None

@@ -156,8 +156,11 @@ class RemoteController:
                 return np.asarray(plan[age])
         return self._assumed(t)
 
-    def step(self, sample: int, reference_rad: float) -> CommandSet:
-        """Compute the packet stamped ``sample + 1``; call once per sample, in order."""
+    def step(self, sample: int, reference_rad: float, offset: Vector | None = None) -> CommandSet:
+        """Compute the packet stamped ``sample + 1``; call once per sample, in order.
+
+        ``offset``: steer toward a model trajectory rather than the reference's equilibrium
+        (:meth:`_rows_law`; :attr:`offset_size` long)."""
         tau = sample - self.lag
         if self._xf_stamp is None:
             self._xf_stamp = tau - 1
@@ -186,7 +189,10 @@ class RemoteController:
         self._q += self.dt_s * (reference_rad - float(self._estimate[CAMERA_STATE_INDEX]))
         self._reference = reference_rad
         w = np.concatenate([self._xf, planned, kept, [self._q, reference_rad]])
-        rows = (self._rows_map @ w).reshape(self.n_ages, self.n_u)
+        flat = self._rows_map @ w
+        if offset is not None:
+            flat = flat + self._offset_map @ offset
+        rows = flat.reshape(self.n_ages, self.n_u)
         stamp = sample + 1
         self._plans[stamp] = rows
         self._sample = sample
@@ -199,19 +205,33 @@ class RemoteController:
         return plan[age] if plan is not None and age < len(plan) else np.zeros(self.n_u)
 
     def _rows_law(
-        self, xf: Vector, planned: Vector, kept: Vector, q: float, reference_rad: float
+        self,
+        xf: Vector,
+        planned: Vector,
+        kept: Vector,
+        q: float,
+        reference_rad: float,
+        offset: Vector | None = None,
     ) -> NDArray[np.float64]:
         """The packet's rows (steps 3 and 4 of the module docstring), written out: ``xf`` the
         filtered state at ``tau = k - D``, ``planned`` row 0 of the packets stamped
         ``tau .. k``, ``kept`` the last row of the packets stamped ``tau - L .. k``, ``q``
-        the integral after this step's advance."""
+        the integral after this step's advance.
+
+        The law steers toward the equilibrium of the reference, ``(x_ss, u_ss)``; with
+        ``offset`` (:meth:`_split_offset`), toward a model trajectory ``(x_t, u_t)`` that
+        differs from it by ``offset``: row ``a`` is ``u_t(k + 1 + a) + K_a [x - x_t(k + 1 +
+        a); u_prev - u_t(k + a); q]`` and the integral runs on ``x_t,3 - x_3``."""
         m, lag, last = self.n_u, self.lag, self.n_ages - 1
         r = reference_rad
         x_ss, u_ss = r * self._x_ss_per_rad, r * self._u_ss_per_rad
+        dx, du = self._split_offset(offset)
+        x_t = [x_ss + d for d in dx]  # samples k + 1 .. k + 1 + L
+        u_t = [u_ss + d for d in du]  # samples k .. k + 1 + L
 
         def command(age: int, x: Vector, u_prev: Vector, q_now: float) -> Vector:
-            dz = np.concatenate([x - x_ss, u_prev - u_ss, [q_now]])
-            return np.asarray(u_ss + self.k[age] @ dz)
+            dz = np.concatenate([x - x_t[age], u_prev - u_t[age], [q_now]])
+            return np.asarray(u_t[age + 1] + self.k[age] @ dz)
 
         assumed = [planned[i * m : (i + 1) * m] for i in range(lag + 1)]
         x = xf
@@ -221,7 +241,7 @@ class RemoteController:
         z_x, z_u, z_q = x, assumed[-1], q
         for a in range(last):
             rows[a] = command(a, z_x, z_u, z_q)
-            z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
+            z_q = z_q + self.dt_s * float(x_t[a][CAMERA_STATE_INDEX] - z_x[CAMERA_STATE_INDEX])
             z_x = self.a @ z_x + self.b @ rows[a]
             z_u = rows[a]
         # the last row: the same assumptions, blended with its own rows (step 4)
@@ -232,10 +252,25 @@ class RemoteController:
             own = kept[i * m : (i + 1) * m]
             u = LAST_ROW_MEMORY * own + (1.0 - LAST_ROW_MEMORY) * other
             if i > lag:  # the integral has advanced to k + 1 already
-                z_q = z_q + self.dt_s * (r - float(z_x[CAMERA_STATE_INDEX]))
+                target = x_t[i - lag - 1][CAMERA_STATE_INDEX]
+                z_q = z_q + self.dt_s * float(target - z_x[CAMERA_STATE_INDEX])
             z_x = self.a @ z_x + self.b @ u
         rows[last] = command(last, z_x, u, z_q)
         return rows
+
+    @property
+    def offset_size(self) -> int:
+        """Length of a trajectory offset: ``x`` at ``k + 1 .. k + 1 + L``, then ``u`` at
+        ``k .. k + 1 + L``."""
+        return int(self.n_ages * self.n_x + (self.n_ages + 1) * self.n_u)
+
+    def _split_offset(self, offset: Vector | None) -> tuple[list[Vector], list[Vector]]:
+        n, m, ages = self.n_x, self.n_u, self.n_ages
+        if offset is None:
+            return [np.zeros(n)] * ages, [np.zeros(m)] * (ages + 1)
+        xs = offset[: ages * n].reshape(ages, n)
+        us = offset[ages * n :].reshape(ages + 1, m)
+        return list(xs), list(us)
 
     def _precompute(self) -> None:
         """The law's linear maps, built once: the step is then a few products.
@@ -243,7 +278,8 @@ class RemoteController:
         Prediction from the filtered stamp ``k - D`` with the planned commands
         ``u(k - D) .. u(k)``: the state at ``k`` (the estimate). The rows: linear in
         ``[x_f, planned, kept, q, r]`` (:meth:`_rows_law`), found by running it on the basis
-        vectors (it is affine-free: ``x_ss`` and ``u_ss`` are linear in ``r``).
+        vectors (it is affine-free: ``x_ss`` and ``u_ss`` are linear in ``r``); the rows'
+        response to a trajectory offset the same way.
         """
         n, m, lag = self.n_x, self.n_u, self.lag
         powers = [np.eye(n)]
@@ -263,6 +299,10 @@ class RemoteController:
                 parts[0], parts[1], parts[2], float(parts[3][0]), float(parts[4][0])
             )
             self._rows_map[:, i] = rows.reshape(-1)
+        self._offset_map = np.zeros((self.n_ages * m, self.offset_size))
+        zeros = (np.zeros(n), np.zeros(n_planned), np.zeros(n_kept))
+        for i, e in enumerate(np.eye(self.offset_size)):
+            self._offset_map[:, i] = self._rows_law(*zeros, 0.0, 0.0, e).reshape(-1)
 
     @property
     def step_maps(self) -> StepMaps:

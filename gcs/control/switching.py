@@ -10,11 +10,14 @@ which is what the dwell-time certificate of :mod:`gcs.verify.switching` assumes.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs.control.gains import GainSchedule
 from gcs.control.interface import CommandSet
-from gcs.control.remote import RemoteController
+from gcs.control.remote import RemoteController, Vector
 
 
 def same_model(a: GainSchedule, b: GainSchedule) -> str | None:
@@ -27,11 +30,42 @@ def same_model(a: GainSchedule, b: GainSchedule) -> str | None:
     return None
 
 
+#: What a switch exchanges: the schedule, its gains per age, its estimator gain, and the
+#: law's maps built from them.
+_Flown = tuple[
+    GainSchedule,
+    list[NDArray[np.float64]],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]
+
+
 class SwitchableController(RemoteController):
     """:class:`RemoteController` with :meth:`switch_to` (see the module docstring)."""
 
+    def __init__(self, schedule: GainSchedule, history: int = 32) -> None:
+        super().__init__(schedule, history)
+        self._prepared: dict[int, _Flown] = {id(schedule): self._flown()}
+
+    def _flown(self) -> _Flown:
+        return (self.schedule, self.k, self.gain_l, self._rows_map, self._offset_map)
+
+    def prepare(self, schedules: Iterable[GainSchedule]) -> None:
+        """Build the law's maps of each of ``schedules`` now (a few milliseconds each), so
+        that switching to one later costs the 100 Hz path nothing."""
+        flying = self.schedule
+        for schedule in schedules:
+            if id(schedule) not in self._prepared:
+                self.switch_to(schedule)
+        self.switch_to(flying)
+
     def switch_to(self, schedule: GainSchedule) -> None:
         """Fly ``schedule`` from the next step on."""
+        prepared = self._prepared.get(id(schedule))
+        if prepared is not None:  # its model was checked when it was prepared
+            self.schedule, self.k, self.gain_l, self._rows_map, self._offset_map = prepared
+            return
         why = same_model(self.schedule, schedule)
         if why is not None:
             raise ValueError(f"cannot switch to this schedule: {why}")
@@ -39,9 +73,15 @@ class SwitchableController(RemoteController):
         self.k = schedule.gain_matrices()
         self.gain_l = schedule.estimator_matrix
         self._precompute()
+        self._prepared[id(schedule)] = self._flown()
 
-    def step_following(self, sample: int, reference_rad: float, expected_rad: float) -> CommandSet:
-        """:meth:`step`, with the integral taken of ``expected_rad - x_3`` rather than of
-        ``reference_rad - x_3`` (see :mod:`gcs.control.refmodel`)."""
+    def step_tracking(
+        self, sample: int, reference_rad: float, expected_rad: float, offset: Vector
+    ) -> CommandSet:
+        """:meth:`step` toward a planned trajectory (:mod:`gcs.control.moves`): ``offset``
+        from the reference's equilibrium as :meth:`RemoteController.step` takes it, and the
+        integral taken of ``expected_rad - x_3`` (the plan's camera angle now) rather than
+        of ``reference_rad - x_3``: with the model right it stays at rest while the loop
+        follows the plan, and it still removes any steady error."""
         self._q += self.dt_s * (expected_rad - reference_rad)
-        return self.step(sample, reference_rad)
+        return self.step(sample, reference_rad, offset)

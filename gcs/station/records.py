@@ -406,6 +406,7 @@ class FaultEstimateRecord(LogRecord):
     theta_used: tuple[float, ...]  #: what the accommodation uses (held in the box)
     omega_used: float
     schedule: int  #: bank member flown (0: the whole box)
+    planned_rad: float | None  #: the camera angle of the planned move, now
 
     @classmethod
     def of(cls, active: ActiveState, tick_sample: int) -> FaultEstimateRecord:
@@ -425,6 +426,7 @@ class FaultEstimateRecord(LogRecord):
             theta_used=active.theta_used,
             omega_used=active.omega_used,
             schedule=active.schedule.index,
+            planned_rad=active.planned_rad,
         )
 
 

@@ -274,7 +274,7 @@ def make_controller(
         return ConventionalController(scenario.plant, schedule.n_ages)
     if kind == "active":
         flown = bank or ScheduleBank.single(schedule, design_box(scenario))
-        return ActiveController(scenario, flown, trace=True)
+        return ActiveController(scenario, flown, trace=True, prepare=False)
     return RemoteController(schedule)
 
 

@@ -50,24 +50,28 @@ def estimate(omega: float, theta: tuple[float, float], std: float = 0.01) -> Fau
 
 def test_accommodation_points_the_true_angle_where_asked() -> None:
     """device.toml, exact sensors, the LQR schedule: passive settles about a fifth short of
-    the first step, active within 2 % (the last second before the next step)."""
+    the first step; active, on planned moves, within 1 % of every step (the last second
+    before the next change), the return to 0 at 10 s too, held only 2 s, and with less
+    torque than the passive loop asks for."""
     scenario, schedule = lqr_schedule(DEVICE)
     scenario = dataclasses.replace(scenario, sensor_errors=None)
     setup = loop_setup(scenario)
-    windows = step_windows(scenario.reference, 6.0)
-    passive = run_loop(setup, RemoteController(schedule), 6.0, 2, keep_trace=True)
+    windows = step_windows(scenario.reference, 12.0)
+    assert [w.at_s for w in windows] == [1.0, 6.0, 10.0]
+    passive = run_loop(setup, RemoteController(schedule), 12.0, 2, keep_trace=True)
     active = run_loop(
         setup,
         ActiveController(scenario, ScheduleBank.single(schedule, design_box(scenario))),
-        6.0,
+        12.0,
         2,
         keep_trace=True,
     )
     assert passive.camera_rad is not None and active.camera_rad is not None
-    p = step_pointing(passive.camera_rad, scenario.dt_s, windows)[0]
-    a = step_pointing(active.camera_rad, scenario.dt_s, windows)[0]
-    assert p.error_share > 0.1, p
-    assert abs(a.error_share) < 0.02, a
+    p = step_pointing(passive.camera_rad, scenario.dt_s, windows)
+    a = step_pointing(active.camera_rad, scenario.dt_s, windows)
+    assert p[0].error_share > 0.1, p
+    assert all(abs(step.error_share) < 0.01 for step in a), a
+    assert max(active.max_abs_input) < max(passive.max_abs_input)
 
 
 def test_predistortion_and_the_echo_map_are_inverse() -> None:
@@ -136,7 +140,11 @@ def test_a_bank_member_with_another_model_cannot_be_flown() -> None:
         (BankMember(WHOLE, schedule), BankMember(LOW, other)),
         10,
     )
-    c = ActiveController(scenario, bank)
+    # refused when the controller is built (it prepares every member's law then) ...
+    with pytest.raises(ValueError, match="bd_nominal differs"):
+        ActiveController(scenario, bank)
+    # ... or, left to the first switch, at the switch
+    c = ActiveController(scenario, bank, prepare=False)
     with pytest.raises(ValueError, match="bd_nominal differs"):
         c.inner.switch_to(other)
 
@@ -151,3 +159,31 @@ def test_an_estimate_outside_the_whole_box_flies_no_member() -> None:
     assert sel.index == 1
     assert sel.update(25, estimate(0.4, (1.0, 0.7)))  # left it: back at once
     assert sel.index == 0
+
+
+def test_the_feedforward_budget_is_what_the_weakest_motor_gives() -> None:
+    """At theta 0.5, ``0.5 u + 0.6 u cos u`` stops increasing at u = 1.23 N m, where it
+    gives 0.86; over the model gain that is the most the planned moves may ask for. Without
+    the nonlinearity the motor gives theta_min times its full scale."""
+    from gcs.control.active import feedforward_budget
+    from gcs.model.faults import Nonlinearity
+
+    scenario, schedule = lqr_schedule(DEVICE)
+    plant = scenario.plant
+    gain, _ = schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)
+    budget = feedforward_budget(scenario, WHOLE, schedule)
+    reach = [b * g for b, g in zip(budget, gain, strict=True)]
+    assert np.allclose(reach, 0.86, atol=0.01), reach
+    # a narrower box's weakest motor is stronger
+    assert all(
+        n > b for n, b in zip(feedforward_budget(scenario, HIGH, schedule), budget, strict=True)
+    )
+    linear = dataclasses.replace(
+        scenario,
+        faults=dataclasses.replace(
+            scenario.faults, actuator_nonlinearity=Nonlinearity("none", 0.0)
+        ),
+    )
+    full_scale = scenario.vehicle.input_full_scale
+    expect = [0.5 * f / g for f, g in zip(full_scale, gain, strict=True)]
+    assert np.allclose(feedforward_budget(linear, WHOLE, schedule), expect, rtol=1e-9)

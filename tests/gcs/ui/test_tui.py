@@ -293,4 +293,4 @@ def test_faults_panel_shows_the_estimates_beside_the_box_and_the_alarm(
         assert "schedule 0 of 1" in text
         assert re.search(r"gyro bias [+-]\d\.\d [+-]\d\.\d mrad/s", text)
     else:
-        assert re.search(r"est ω 0\.4\d±0\.0\d θ 1\.\d\d±", text)
+        assert re.search(r"est ω 0\.4\d±0\.0\d θ [01]\.\d\d±", text)
