@@ -25,7 +25,8 @@ Around the remote controller (:class:`gcs.control.switching.SwitchableController
 4. **Planned moves** (:mod:`gcs.control.moves`): with the model made exact by the
    accommodation, the loop follows a planned trajectory toward the target rather than
    steering to the reference's equilibrium, within the torque the weakest motor of the
-   fault box gives (:func:`feedforward_budget`); the integral runs against the plan.
+   flown schedule's box gives (:func:`feedforward_budget`); the integral runs against the
+   plan.
 
 With a bank of one schedule (the gains file alone) it is accommodation without switching.
 """
@@ -272,6 +273,8 @@ class ActiveController:
         if prepare:
             self.inner.prepare(m.schedule for m in bank.members)
         schedule = fallback.schedule
+        # each member's: its box's weakest motors give more than the whole box's
+        self._budgets = tuple(feedforward_budget(scenario, m.box, schedule) for m in bank.members)
         self.planner = MovePlanner(
             move_family(schedule.a, schedule.b, schedule.dt_s),
             feedforward_budget(scenario, fallback.box, schedule),
@@ -348,6 +351,7 @@ class ActiveController:
         estimate = estimator.estimate
         if self.selector.update(sample, estimate):
             self.inner.switch_to(self.bank.members[self.selector.index].schedule)
+            self.planner.budget = np.asarray(self._budgets[self.selector.index])
         self._theta_used, self._omega_used = self._clamped(estimate)
         if estimate is not None and estimate.gyro_bias_rad_s:
             self._bias_used = np.asarray(estimate.gyro_bias_rad_s, dtype=float)

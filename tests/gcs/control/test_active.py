@@ -187,3 +187,24 @@ def test_the_feedforward_budget_is_what_the_weakest_motor_gives() -> None:
     full_scale = scenario.vehicle.input_full_scale
     expect = [0.5 * f / g for f, g in zip(full_scale, gain, strict=True)]
     assert np.allclose(feedforward_budget(linear, WHOLE, schedule), expect, rtol=1e-9)
+
+
+def test_the_budget_follows_the_schedule_flown() -> None:
+    """A member's box has stronger weakest motors than the whole box: its moves may ask
+    for more, and back on the fallback for the whole box's again."""
+    from gcs.control.active import feedforward_budget
+
+    scenario, schedule = lqr_schedule(DEVICE)
+    bank = ScheduleBank(
+        scenario.name,
+        scenario.fingerprint,
+        (BankMember(WHOLE, schedule), BankMember(HIGH, schedule)),
+        10,
+    )
+    c = ActiveController(scenario, bank)
+    whole, high = (np.asarray(feedforward_budget(scenario, b, schedule)) for b in (WHOLE, HIGH))
+    assert np.array_equal(c.planner.budget, whole)
+    for sample, index in ((0, 1), (1, 0)):
+        c.selector.update = lambda _s, _e, i=index: bool(setattr(c.selector, "index", i)) or True
+        c.step(sample, 0.0)
+        assert np.array_equal(c.planner.budget, high if index else whole)
