@@ -18,8 +18,8 @@ with ``x(N) = x_ss`` and ``u(N - 1) = u_ss`` (:func:`gcs.control.remote.steady_s
 ``p(s) = 10 s^3 - 15 s^4 + 6 s^5`` is the minimum-jerk profile (Flash and Hogan, *J.
 Neurosci.* 5(7), 1985), which the camera follows closely for ``w`` large. It is an
 equality-constrained least-squares problem, solved by its KKT system. Peak torque per
-radian falls steeply with ``T``: on ``device.toml``'s plant 50 N m/rad at 0.4 s, 18 at 1 s,
-3 at 3 s (base motor).
+radian falls steeply with ``T``: on ``device.toml``'s plant 51 N m/rad at 0.4 s, 17 at 1 s,
+2.7 at 3 s (base motor).
 
 **The planner** (:class:`MovePlanner`) superposes scaled unit moves: each change ``d`` of
 the target starts a move ``d * unit_move(T)`` at the next sample, with the shortest ``T``
