@@ -33,7 +33,11 @@ from gcs.model.plant import CAMERA_STATE_INDEX  # noqa: E402
 from gcs.model.scenario import load_scenario  # noqa: E402
 
 
-def least_torque(ad: np.ndarray, bd: np.ndarray, dt_s: float, duration_s: float, bounded: bool):
+def least_torque(
+    ad: np.ndarray, bd: np.ndarray, dt_s: float, duration_s: float, bounded: bool
+) -> tuple[np.ndarray, float]:
+    """The least peak torque per motor for a unit move of ``duration_s`` (the camera kept
+    within [0, 1] when ``bounded``), and the lowest the camera goes."""
     n, m = bd.shape
     x_ss, u_ss = steady_state(ad, bd, 1.0)
     steps = round(duration_s / dt_s)
@@ -109,7 +113,9 @@ def main() -> int:
             rows,
         )
     )
-    budget = feedforward_budget(scenario, design_box(scenario), schedule)
+    plant = scenario.plant
+    gain, _ = schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)
+    budget = feedforward_budget(scenario, design_box(scenario), gain)
     settling = plain_settling(schedule, dt)
     print(f"\nplain law (age 0) on the model: a step settles (5 %) in {settling:.2f} s")
     print("feedforward budget: " + ", ".join(f"{b:.3f}" for b in budget) + " N m")

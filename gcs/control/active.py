@@ -33,6 +33,7 @@ With a bank of one schedule (the gains file alone) it is accommodation without s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -42,12 +43,10 @@ from gcs.control.bank import ScheduleBank
 from gcs.control.correction import forward, invert, monotone_limit
 from gcs.control.faultest import FaultEstimator, FaultEstimatorConfig
 from gcs.control.faultstate import ActiveState, FaultBox, FaultEstimate, ScheduleInUse
-from gcs.control.gains import GainSchedule
 from gcs.control.interface import CommandSet, ControllerState
 from gcs.control.moves import MovePlanner, RiseInverse, move_family
 from gcs.control.remote import steady_state
 from gcs.control.switching import SwitchableController
-from gcs.model.faults import Nonlinearity
 from gcs.model.plant import CAMERA_STATE_INDEX
 from gcs.model.scenario import Scenario
 from gcs.model.sensors import RATE_STATES
@@ -109,22 +108,20 @@ FEEDFORWARD_SHARE = 1.0
 
 
 def feedforward_budget(
-    scenario: Scenario, box: FaultBox, schedule: GainSchedule
+    scenario: Scenario, box: FaultBox, model_gain: Sequence[float]
 ) -> tuple[float, ...]:
     """The most torque, per input and in the controller's terms, the planned moves ask for.
 
     A motor of effectiveness ``theta`` gives ``theta u + g(u)``, increasing only up to the end
     of its branch (:func:`gcs.control.correction.monotone_limit`) or its full scale; the
     weakest ``theta`` of ``box`` gives the least there. :data:`FEEDFORWARD_SHARE` of it,
-    over the model gain that accommodation aims at."""
+    over the model gain that accommodation aims at (``GainSchedule.model_gains``)."""
     g = scenario.faults.actuator_nonlinearity
-    plant = scenario.plant
-    model_gain, _ = schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)
     out = []
     for i, (theta, limit, gain) in enumerate(
         zip(box.theta_min, scenario.vehicle.input_full_scale, model_gain, strict=True)
     ):
-        n = g if g.channels is None or i in g.channels else Nonlinearity()
+        n = g.on_channel(i)
         end = min(monotone_limit(theta, n), float(limit))
         out.append(FEEDFORWARD_SHARE * forward(end, theta, n) / gain)
     return tuple(out)
@@ -273,11 +270,17 @@ class ActiveController:
         if prepare:
             self.inner.prepare(m.schedule for m in bank.members)
         schedule = fallback.schedule
+        plant = scenario.plant
+        # the model gains the schedules predict with: accommodation aims at them
+        self._torque_gain, self._sensor_gain = schedule.model_gains(
+            plant.discrete()[1], plant.c, plant.camera_output_index
+        )
         # each member's: its box's weakest motors give more than the whole box's
-        self._budgets = tuple(feedforward_budget(scenario, m.box, schedule) for m in bank.members)
+        self._budgets = tuple(
+            feedforward_budget(scenario, m.box, self._torque_gain) for m in bank.members
+        )
         self.planner = MovePlanner(
-            move_family(schedule.a, schedule.b, schedule.dt_s),
-            feedforward_budget(scenario, fallback.box, schedule),
+            move_family(schedule.a, schedule.b, schedule.dt_s), self._budgets[0]
         )
         self._rise = RiseInverse(scenario.reference.smoothing_s, scenario.dt_s)
         self._x_ss, self._u_ss = steady_state(schedule.a, schedule.b, 1.0)
@@ -286,14 +289,11 @@ class ActiveController:
         self.selector = ScheduleSelector(
             tuple(m.box for m in bank.members), policy or SelectionPolicy(bank.dwell_samples)
         )
-        plant = scenario.plant
-        self._g = scenario.faults.actuator_nonlinearity
+        # g as each motor has it: a nonlinearity on some channels leaves the others linear
+        g = scenario.faults.actuator_nonlinearity
+        self._g = tuple(g.on_channel(i) for i in range(plant.n_inputs))
         self._f = scenario.faults.sensor_nonlinearity
         self._limit = tuple(float(v) for v in scenario.vehicle.input_full_scale)
-        # the model gains the schedules predict with: accommodation aims at them
-        self._torque_gain, self._sensor_gain = fallback.schedule.model_gains(
-            plant.discrete()[1], plant.c, plant.camera_output_index
-        )
         self._cam = plant.camera_output_index if CAMERA_STATE_INDEX in plant.sensor_rows else None
         self._rates = [i for i, s in enumerate(plant.sensor_rows) if s in RATE_STATES]
         self.n_ages = fallback.schedule.n_ages
@@ -332,7 +332,7 @@ class ActiveController:
         out = np.empty_like(u)
         for i, v in enumerate(u.tolist()):
             v = max(-self._limit[i], min(self._limit[i], v))
-            out[i] = forward(v, self._theta_used[i], self._g) / self._torque_gain[i]
+            out[i] = forward(v, self._theta_used[i], self._g[i]) / self._torque_gain[i]
         return out
 
     def predistort(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -340,7 +340,7 @@ class ActiveController:
         out = np.empty_like(rows)
         for (a, i), v in np.ndenumerate(rows):
             out[a, i] = invert(
-                self._torque_gain[i] * float(v), self._theta_used[i], self._g, self._limit[i]
+                self._torque_gain[i] * float(v), self._theta_used[i], self._g[i], self._limit[i]
             )
         return out
 

@@ -160,7 +160,9 @@ class MovePlanner:
         self._x_unit = self.moves[0].states[-1]
         self._u_unit = self.moves[0].inputs[-1]
         n, m = self._x_unit.size, self._u_unit.size
-        self.horizon = max(mv.inputs.shape[0] for mv in self.moves) + 8
+        #: Samples ahead the plan is kept: the longest move, to its end state; past it
+        #: every move holds, so the plan does too.
+        self.horizon = max(mv.states.shape[0] for mv in self.moves)
         h = self.horizon
         # each unit move over the whole horizon, held at its end
         self._hx = np.tile(self._x_unit, (len(self.moves), h, 1))

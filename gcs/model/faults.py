@@ -33,6 +33,12 @@ class Nonlinearity:
         """False when it is identically zero."""
         return not (self.kind == "none" or self.gain == 0.0)
 
+    def on_channel(self, channel: int) -> Nonlinearity:
+        """What acts on ``channel`` alone: this nonlinearity, or none there."""
+        if self.channels is None or channel in self.channels:
+            return Nonlinearity(self.kind, self.gain)
+        return Nonlinearity()
+
     def apply(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
         if not self.active:
             return np.zeros_like(v)

@@ -31,6 +31,16 @@ LOW = FaultBox((0.7, 0.5), (1.0, 0.8), 0.5, 0.8)
 HIGH = FaultBox((0.7, 0.7), (1.0, 1.0), 0.7, 1.0)
 
 
+def _bank(scenario, *members: BankMember) -> ScheduleBank:
+    """A bank of ``members`` for ``scenario`` (the first the fallback), dwell 10 samples."""
+    return ScheduleBank(scenario.name, scenario.fingerprint, members, 10)
+
+
+def _model_gain(scenario, schedule) -> tuple[float, ...]:
+    plant = scenario.plant
+    return schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)[0]
+
+
 def estimate(omega: float, theta: tuple[float, float], std: float = 0.01) -> FaultEstimate:
     return FaultEstimate(
         stamp=0,
@@ -134,12 +144,7 @@ def test_a_bank_member_with_another_model_cannot_be_flown() -> None:
     other = dataclasses.replace(
         schedule, bd_nominal=tuple(tuple(2 * v for v in r) for r in schedule.bd_nominal)
     )
-    bank = ScheduleBank(
-        scenario.name,
-        scenario.fingerprint,
-        (BankMember(WHOLE, schedule), BankMember(LOW, other)),
-        10,
-    )
+    bank = _bank(scenario, BankMember(WHOLE, schedule), BankMember(LOW, other))
     # refused when the controller is built (it prepares every member's law then) ...
     with pytest.raises(ValueError, match="bd_nominal differs"):
         ActiveController(scenario, bank)
@@ -164,29 +169,31 @@ def test_an_estimate_outside_the_whole_box_flies_no_member() -> None:
 def test_the_feedforward_budget_is_what_the_weakest_motor_gives() -> None:
     """At theta 0.5, ``0.5 u + 0.6 u cos u`` stops increasing at u = 1.23 N m, where it
     gives 0.86; over the model gain that is the most the planned moves may ask for. Without
-    the nonlinearity the motor gives theta_min times its full scale."""
+    the nonlinearity the motor gives theta_min times its full scale, and a nonlinearity on
+    one channel leaves the other linear."""
     from gcs.control.active import feedforward_budget
     from gcs.model.faults import Nonlinearity
 
     scenario, schedule = lqr_schedule(DEVICE)
-    plant = scenario.plant
-    gain, _ = schedule.model_gains(plant.discrete()[1], plant.c, plant.camera_output_index)
-    budget = feedforward_budget(scenario, WHOLE, schedule)
+    gain = _model_gain(scenario, schedule)
+    budget = feedforward_budget(scenario, WHOLE, gain)
     reach = [b * g for b, g in zip(budget, gain, strict=True)]
     assert np.allclose(reach, 0.86, atol=0.01), reach
     # a narrower box's weakest motor is stronger
-    assert all(
-        n > b for n, b in zip(feedforward_budget(scenario, HIGH, schedule), budget, strict=True)
-    )
-    linear = dataclasses.replace(
-        scenario,
-        faults=dataclasses.replace(
-            scenario.faults, actuator_nonlinearity=Nonlinearity("none", 0.0)
-        ),
-    )
+    assert all(n > b for n, b in zip(feedforward_budget(scenario, HIGH, gain), budget, strict=True))
+
+    def with_g(g: Nonlinearity):
+        return dataclasses.replace(
+            scenario, faults=dataclasses.replace(scenario.faults, actuator_nonlinearity=g)
+        )
+
     full_scale = scenario.vehicle.input_full_scale
     expect = [0.5 * f / g for f, g in zip(full_scale, gain, strict=True)]
-    assert np.allclose(feedforward_budget(linear, WHOLE, schedule), expect, rtol=1e-9)
+    linear = feedforward_budget(with_g(Nonlinearity("none", 0.0)), WHOLE, gain)
+    assert np.allclose(linear, expect, rtol=1e-9)
+    second_only = feedforward_budget(with_g(Nonlinearity("v_cos_v", 0.6, (1,))), WHOLE, gain)
+    assert np.isclose(second_only[0], linear[0], rtol=1e-9)
+    assert np.isclose(second_only[1], budget[1], rtol=1e-9)
 
 
 def test_the_budget_follows_the_schedule_flown() -> None:
@@ -195,16 +202,32 @@ def test_the_budget_follows_the_schedule_flown() -> None:
     from gcs.control.active import feedforward_budget
 
     scenario, schedule = lqr_schedule(DEVICE)
-    bank = ScheduleBank(
-        scenario.name,
-        scenario.fingerprint,
-        (BankMember(WHOLE, schedule), BankMember(HIGH, schedule)),
-        10,
+    c = ActiveController(
+        scenario, _bank(scenario, BankMember(WHOLE, schedule), BankMember(HIGH, schedule))
     )
-    c = ActiveController(scenario, bank)
-    whole, high = (np.asarray(feedforward_budget(scenario, b, schedule)) for b in (WHOLE, HIGH))
+    gain = _model_gain(scenario, schedule)
+    whole, high = (np.asarray(feedforward_budget(scenario, b, gain)) for b in (WHOLE, HIGH))
     assert np.array_equal(c.planner.budget, whole)
     for sample, index in ((0, 1), (1, 0)):
         c.selector.update = lambda _s, _e, i=index: bool(setattr(c.selector, "index", i)) or True
         c.step(sample, 0.0)
         assert np.array_equal(c.planner.budget, high if index else whole)
+
+
+def test_predistortion_inverts_g_only_where_it_acts() -> None:
+    """g on motor 2 alone: motor 1's command is the torque over theta, motor 2's inverts g."""
+    from gcs.control.correction import forward
+    from gcs.model.faults import Nonlinearity
+
+    scenario, schedule = lqr_schedule(DEVICE)
+    g = Nonlinearity("v_cos_v", 0.6, (1,))
+    scenario = dataclasses.replace(
+        scenario, faults=dataclasses.replace(scenario.faults, actuator_nonlinearity=g)
+    )
+    c = ActiveController(scenario, ScheduleBank.single(schedule, design_box(scenario)))
+    c._theta_used = (0.8, 0.6)
+    gain = _model_gain(scenario, schedule)
+    sent = c.predistort(np.array([[0.3, 0.3]]))[0]
+    assert np.isclose(sent[0], gain[0] * 0.3 / 0.8, rtol=1e-12)
+    assert np.isclose(forward(sent[1], 0.6, g.on_channel(1)), gain[1] * 0.3, rtol=1e-9)
+    assert not np.isclose(sent[1], gain[1] * 0.3 / 0.6)

@@ -293,4 +293,8 @@ def test_faults_panel_shows_the_estimates_beside_the_box_and_the_alarm(
         assert "schedule 0 of 1" in text
         assert re.search(r"gyro bias [+-]\d\.\d [+-]\d\.\d mrad/s", text)
     else:
-        assert re.search(r"est ω 0\.4\d±0\.0\d θ [01]\.\d\d±", text)
+        found = re.search(r"est ω 0\.4\d±0\.0\d θ (\d\.\d\d)±(\d\.\d\d)", text)
+        assert found, text
+        # motor 1 is healthy: its estimate is within two of its standard deviations of 1
+        theta, std = float(found[1]), float(found[2])
+        assert abs(theta - 1.0) <= 2 * std + 0.005, found[0]
